@@ -7,6 +7,16 @@ commands (each answered with a COMMAND_ACK, refusals explained in a STATUSTEXT) 
 way standard MAVLink clients expect: HEARTBEAT, EXTENDED_SYS_STATE, ATTITUDE, LOCAL_POSITION_NED,
 POSITION_TARGET_LOCAL_NED, STATUSTEXT. Any valid uplink message resets the link monitor; 5 s without
 one and the mode machine lands the vehicle.
+
+The translation estimator is the vision estimator (:mod:`onboard.vision_estimator`) unless the caller
+hands the node another (the lockstep runner's or the real-time process's TEST ONLY truth estimator).
+The node feeds the vision estimator what the flight computer has and nothing else: every IMU sample
+after the AHRS update, every barometer sample, the ground's OFNAV_FLOW_FIELD from the radio, and, while
+the vehicle stands on its landing gear, that it does (zero-velocity updates). It closes the paper's
+3NKF loop (section 3.1): right after each flow field it sends OFNAV_FLOW_PREDICTION (rates, predicted
+velocity and depths) to the ground, whose next flow field is searched around it (the next frame pair's
+middle is about as far after the latest IMU sample as the video and radio latency, a few tens of
+milliseconds); and it reports the estimator's state at the telemetry rate (OFNAV_VISION_STATE).
 """
 
 from __future__ import annotations
@@ -44,7 +54,10 @@ from onboard.estimate import StateEstimate, TranslationEstimator
 from onboard.land_detector import LandDetector, LandDetectorParams
 from onboard.link_monitor import LinkMonitor
 from onboard.modes import ModeMachine, ModeOutput, ModeParams, VehicleInputs
+from onboard.sfm_ekf import SfmEkfParams
+from onboard.vision_estimator import ImuInput, VisionEstimator, VisionParams
 from protocol.bus import Bus
+from protocol.camera import CameraModel
 from protocol.clock import Clock
 from protocol.codec import MavlinkCodec, wall_signing_timestamp
 from protocol.commanding import (
@@ -63,6 +76,27 @@ from protocol.topics import Link, Topics
 _STATUSTEXT_CHUNK = 50
 
 
+def flight_vision_params() -> VisionParams:
+    """The vision estimator as the vehicle flies it: the estimator's defaults but two.
+
+    - ``position_source = "ekf"``: the odometer flown is the integrated EKF velocity, not the paper's
+      integrated centre flow. Both share the EKF's depth, hence its scale; the EKF velocity fuses all
+      nine vectors with the IMU, where the centre flow is one vector (and, when it is missing, bridged
+      with the EKF anyway). In the lockstep flights of bench/vision_scenarios.py the two come within
+      a few millimetres of each other, the EKF's a little closer to truth on most flights.
+    - ``SfmEkfParams.tilt_random_walk_per_accel = 0.005`` instead of 0.035. That default is chosen
+      for the covariance's honesty while coasting on the IMU (tests/test_vision_estimator.py). In
+      closed loop, where every manoeuvre changes the horizontal specific force, so much freedom lets
+      the tilt-error state wander by degrees, and through its product with the horizontal velocity in
+      eq. 17 the depths (the scale) with it: on the trajectories of sim/scenarios/trajectories_gusts
+      the height's RMS error was 0.24 m and the velocity's 0.10 m/s with 0.035, 0.05 m and 0.03 m/s
+      with 0.005 (0.1 m and 0.05 m/s with 0.01, worse again with 0.002 and 0), for the same 0.02-0.04 m
+      in the 200 s hover. The cost: the velocity's covariance grows more slowly than its error while
+      the vision is lost, which the 0.7 s coasting limit (SfmEkfParams.max_coast_s) bounds.
+    """
+    return VisionParams(ekf=SfmEkfParams(tilt_random_walk_per_accel=0.005), position_source="ekf")
+
+
 @dataclass(frozen=True)
 class OnboardConfig:
     """Flight software settings.
@@ -74,8 +108,13 @@ class OnboardConfig:
         telemetry_rate_hz: ATTITUDE, LOCAL_POSITION_NED and POSITION_TARGET_LOCAL_NED rate.
         heartbeat_rate_hz: HEARTBEAT and EXTENDED_SYS_STATE rate (>= 1 Hz).
         resting_height_m: height of the body origin above the ground when landed (the landing gear);
-            the height estimates start from it.
+            the height estimates start from it (the vision estimator's ``resting_height_m`` is set
+            from it).
         signing_key: the radio's 32-byte MAVLink signing key (None only for unsigned test links).
+        camera: the downward camera (intrinsics and mounting), for the vision estimator.
+        vision: the vision estimator's settings (:func:`flight_vision_params`).
+        flow_prediction: send OFNAV_FLOW_PREDICTION after each flow field (the 3NKF loop, section
+            3.1); False opens the loop, for measuring what the prediction brings.
     """
 
     system_id: int = 1
@@ -91,6 +130,9 @@ class OnboardConfig:
     ahrs: AhrsParams = field(default_factory=AhrsParams)
     baro_height: BaroHeightParams = field(default_factory=BaroHeightParams)
     land_detector: LandDetectorParams = field(default_factory=LandDetectorParams)
+    camera: CameraModel = field(default_factory=CameraModel)
+    vision: VisionParams = field(default_factory=flight_vision_params)
+    flow_prediction: bool = True
 
 
 def _descent_commanded(output: ModeOutput, hover_thrust_n: float) -> bool:
@@ -145,7 +187,8 @@ class OnboardNode:
         buses: RADIO (uplink in, downlink out) and WIRING (sensors in, actuators out).
         clock: the flight computer's clock.
         topics: the vehicle's topic names.
-        estimator: where velocity, height and position come from.
+        estimator: where velocity, height and position come from; None: the vision estimator, made
+            from ``config``.
         signing_timestamp: signing time source (the lockstep runner derives it from simulated time).
     """
 
@@ -157,13 +200,21 @@ class OnboardNode:
         buses: Mapping[Link, Bus],
         clock: Clock,
         topics: Topics,
-        estimator: TranslationEstimator,
+        estimator: TranslationEstimator | None = None,
         signing_timestamp: Callable[[], int] = wall_signing_timestamp,
     ) -> None:
         self.config = config
         self.clock = clock
         self.topics = topics
+        if estimator is None:
+            estimator = VisionEstimator(
+                replace(config.vision, resting_height_m=config.resting_height_m), config.camera
+            )
         self.estimator = estimator
+        #: The estimator when it is the vision estimator (the node then feeds it), else None.
+        self.vision: VisionEstimator | None = estimator if isinstance(estimator, VisionEstimator) else None
+        self.predictions_sent = 0
+        self._gear_on_ground = False
         self._radio_bus = buses[Link.RADIO]
         self._wiring_bus = buses[Link.WIRING]
         self.radio = MavlinkCodec(
@@ -212,12 +263,49 @@ class OnboardNode:
             self.ahrs.update(message.time_usec, gyro, accel, mag)
             accel_up = -float(self.ahrs.world_acceleration_mps2(accel)[2])
             self.baro.predict(message.time_usec, accel_up)
+            if self.vision is not None and self.ahrs.initialised:
+                self.vision.on_imu(
+                    ImuInput(message.time_usec, accel, self.ahrs.rates_frd_radps, self.ahrs.R_WB_matrix)
+                )
+                if self._standing() or self._gear_down(message.time_usec):
+                    # From arming on, the odometer's origin is the take-off point; elsewhere (after
+                    # a landing) the position stays where the vehicle came down.
+                    keep = self.modes.mode not in (FlightMode.IDLE, FlightMode.TAKEOFF)
+                    self.vision.on_ground(message.time_usec, keep_position=keep)
         elif kind == "SCALED_PRESSURE":
+            if self.vision is not None:
+                self.vision.on_pressure(message.time_boot_ms * 1000, message.press_abs)
             if self.modes.mode is FlightMode.DISARMED:
                 # On the ground the barometer's reference follows the weather until arming, so the
                 # height starts at the landing gear's at take-off.
                 self.baro.set_reference(message.press_abs, height_m=self.config.resting_height_m)
             self.baro.update_pressure(message.time_boot_ms * 1000, message.press_abs)
+
+    def _gear_down(self, now_us: int) -> bool:
+        """A landing flown on the vision estimate (LAND) whose height has come down to the landing
+        gear's: the gear is on the ground (it cannot be lower over the flat ground); EMERGENCY_LAND
+        flies on the barometer-inertial filter instead. The vision estimate needs telling: the flow
+        fades out in the last 0.15 m (the ground too close to the camera), and the touchdown's
+        deceleration, a few milliseconds long, falls between the 50 Hz accelerometer samples, while
+        on the gear the specific force is the same as in a hover. Left alone, the estimate descends
+        on through the ground at the landing's rate, and the controller, seeing the descent it
+        asked for, never pulls the thrust down for the land detector to see."""
+        if self.vision is None or self.modes.mode is not FlightMode.LAND:
+            self._gear_on_ground = False
+            return False
+        if not self._gear_on_ground:
+            # Once down, it stays down until the landing ends (the land detector's confirmation takes
+            # 0.5 s, and a zero-velocity update lifts the height above the gear's by its noise).
+            estimate = StateEstimate(time_us=now_us)
+            self.vision.fill(estimate, now_us)
+            self._gear_on_ground = estimate.has_height and estimate.height_m <= self.config.resting_height_m
+        return self._gear_on_ground
+
+    def _standing(self) -> bool:
+        """The vehicle rests on its landing gear: on the ground modes, or taking off while the land
+        detector still sees it landed (the rotors spinning up)."""
+        mode = self.modes.mode
+        return mode in (FlightMode.DISARMED, FlightMode.IDLE) or (mode is FlightMode.TAKEOFF and self._landed)
 
     # --- estimate and control ------------------------------------------------------------------
 
@@ -311,6 +399,17 @@ class OnboardNode:
             self._handle(sticks, now)
         elif hasattr(self.estimator, "on_uplink_message"):
             self.estimator.on_uplink_message(message, now)
+            if kind == "OFNAV_FLOW_FIELD":
+                self._send_flow_prediction()
+
+    def _send_flow_prediction(self) -> None:
+        """OFNAV_FLOW_PREDICTION for the ground's next flow field (the 3NKF loop, section 3.1)."""
+        if self.vision is None or not self.config.flow_prediction:
+            return
+        prediction = self.vision.prediction()
+        if prediction is not None:
+            self._send_radio(prediction.to_message())
+            self.predictions_sent += 1
 
     def _handle(self, command: Command, now_us: int) -> CommandResult:
         self.commands_handled += 1
@@ -471,3 +570,7 @@ class OnboardNode:
                     control.yaw_rate_radps,
                 )
             )
+        if self.vision is not None:
+            state = self.vision.vision_state(now_us)
+            if state is not None:
+                self._send_radio(state.to_message())

@@ -5,10 +5,11 @@ the telemetry and heartbeat tasks, the uplink and the sensors handled on the run
 arrive. It listens on the radio link (the link emulator relays the ground to it) and connects to the
 simulator's wiring link.
 
-The translation estimator: the vision estimator is not built yet. Without it the flight software has
-none and refuses to take off (it says so at start and every 30 s in a STATUSTEXT). With the test switch
-``onboard.test_truth_estimator`` it flies on the simulator's truth (:mod:`onboard.truth_feed`, TEST ONLY),
-and every log line, status and STATUSTEXT says so.
+The translation estimator is the vision estimator (:mod:`onboard.vision_estimator`), fed by the IMU
+and barometer on the wiring link and by the ground's OFNAV_FLOW_FIELD on the radio, and nothing else:
+the process opens no link to the simulator's truth. Only the test switch ``onboard.test_truth_estimator``
+makes it fly on the simulator's truth instead (:mod:`onboard.truth_feed`, TEST ONLY), and then every log
+line, status and a STATUSTEXT every 30 s say so.
 
 Logged with the onboard's own times (``t_us``, the clock the node sees): ``mode`` (each mode change, with
 the time of the last valid uplink and the uplink count at that moment), ``uplink_lost`` (the link
@@ -23,7 +24,7 @@ import math
 import sys
 from collections.abc import Sequence
 
-from onboard.estimate import StateEstimate, TranslationEstimator
+from onboard.estimate import TranslationEstimator
 from onboard.node import OnboardConfig, OnboardNode
 from protocol.config import ConfigError, OfnavConfig
 from protocol.flight_modes import FlightMode
@@ -39,17 +40,6 @@ NOTICE_PERIOD_S = 30.0
 UPLINK_GAP_US = 1_000_000
 
 
-class NoTranslationEstimator:
-    """What the flight software has until the vision estimator exists: nothing to fly on."""
-
-    name = "none (the vision estimator is not built yet)"
-    notice = "no translation estimator (vision not built yet): take-off refused"
-
-    def fill(self, estimate: StateEstimate, now_us: int) -> None:
-        estimate.source = self.name
-        estimate.healthy = False
-
-
 def onboard_config_from(config: OfnavConfig, signing_key: bytes) -> OnboardConfig:
     r = config.rates
     return OnboardConfig(
@@ -61,14 +51,14 @@ def onboard_config_from(config: OfnavConfig, signing_key: bytes) -> OnboardConfi
     )
 
 
-def translation_estimator(process: RealtimeProcess) -> tuple[TranslationEstimator, str]:
-    """The estimator to fly on and the notice the vehicle repeats about it."""
+def translation_estimator(process: RealtimeProcess) -> tuple[TranslationEstimator | None, str | None]:
+    """The estimator to fly on (None: the node's own vision estimator) and the notice the vehicle
+    repeats about it (None: nothing to warn about)."""
     if process.config.onboard.test_truth_estimator:
         from onboard.truth_feed import NOTICE, open_truth_feed  # TEST ONLY
 
         return open_truth_feed(process), NOTICE
-    estimator = NoTranslationEstimator()
-    return estimator, estimator.notice
+    return None, None
 
 
 class OnboardLog:
@@ -78,7 +68,7 @@ class OnboardLog:
     wraps the node's ``status_text`` to log what it sends.
     """
 
-    def __init__(self, node: OnboardNode, process: RealtimeProcess, estimator_note: str) -> None:
+    def __init__(self, node: OnboardNode, process: RealtimeProcess, estimator_note: str | None) -> None:
         self.node = node
         self.process = process
         self.log = process.log
@@ -154,8 +144,9 @@ class OnboardLog:
             self.log.event("uplink_back", t_us=link.last_uplink_us, uplink_messages=link.message_count)
 
     def notice(self, now_us: int) -> None:
-        """Tell the ground what the vehicle flies on (a test estimator, or nothing)."""
-        self.node.status_text(self.estimator_note, mavlink.MAV_SEVERITY_WARNING)
+        """Tell the ground when the vehicle flies on a test estimator."""
+        if self.estimator_note is not None:
+            self.node.status_text(self.estimator_note, mavlink.MAV_SEVERITY_WARNING)
 
     def status(self) -> dict:
         node, link = self.node, self.node.link
@@ -174,7 +165,24 @@ class OnboardLog:
             "commands_handled": node.commands_handled,
             "ahrs_initialised": node.ahrs.initialised,
             "height_m": round(estimate.height_m, 3) if estimate is not None and estimate.has_height else None,
+            "estimate_healthy": estimate.healthy if estimate is not None else False,
             "baro_height_m": round(node.baro.height_m, 3) if math.isfinite(node.baro.height_m) else None,
+            "vision": self._vision_status(now),
+        }
+
+    def _vision_status(self, now_us: int) -> dict | None:
+        vision = self.node.vision
+        if vision is None:
+            return None
+        return {
+            "initialised": vision.initialised,
+            "healthy": vision.healthy(now_us),
+            "coasting_s": round(vision.ekf.coasting_s(now_us), 3) if vision.initialised else None,
+            "flow_fields": vision.flow_fields,
+            "flow_too_late": vision.flow_too_late,
+            "flow_bad": vision.flow_bad,
+            "flow_vectors_used": vision.flow_vectors_used,
+            "predictions_sent": self.node.predictions_sent,
         }
 
 
@@ -200,12 +208,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     observer = OnboardLog(node, process, note)
     process.add_status(observer.status)
     notice_us = round(NOTICE_PERIOD_S * 1e6)
+    notices = (
+        [] if note is None else [PeriodicTask("estimator_notice", notice_us, observer.notice, notice_us - 1)]
+    )
     return process.run(
         node,
-        extra_tasks=[PeriodicTask("estimator_notice", notice_us, observer.notice, phase_us=notice_us - 1)],
+        extra_tasks=notices,
         hooks=RunnerHooks(after_task=observer.after_task, after_delivery=observer.after_delivery),
         duration_s=args.duration,
-        ready={"estimator": estimator.name, "test_truth_estimator": config.onboard.test_truth_estimator},
+        ready={"estimator": node.estimator.name, "test_truth_estimator": config.onboard.test_truth_estimator},
     )
 
 

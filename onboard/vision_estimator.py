@@ -371,7 +371,13 @@ class VisionEstimator:
 
     # ---------------------------------------------------------------------------------- inputs
 
-    def on_ground(self, time_us: int, R_WB: np.ndarray | None = None, height_m: float | None = None) -> None:
+    def on_ground(
+        self,
+        time_us: int,
+        R_WB: np.ndarray | None = None,
+        height_m: float | None = None,
+        keep_position: bool = False,
+    ) -> None:
         """The vehicle rests on the ground at ``time_us`` (and has for ``fusion_delay_s``), its body
         origin ``height_m`` above it (default ``resting_height_m``), with the attitude R_WB (default
         the latest IMU sample's, else level).
@@ -379,8 +385,9 @@ class VisionEstimator:
         The first call starts the EKF at rest at its horizon; later ones are zero-velocity updates
         (:meth:`onboard.sfm_ekf.SfmEkf.update_at_rest`), which keep what the filter learns while
         standing: the barometer's offset, the AHRS's tilt error, the accelerometer's bias. The
-        odometers are held at zero (the take-off point). Call it at every IMU sample while the
-        vehicle stands (DISARMED, IDLE, and TAKEOFF until the land detector sees it leave)."""
+        odometers are held at zero (the take-off point), or, with ``keep_position`` (a touchdown away
+        from the take-off point), where they are. Call it at every IMU sample while the vehicle
+        stands (DISARMED, IDLE, and TAKEOFF until the land detector sees it leave)."""
         time_us = int(time_us)
         if R_WB is None:
             R_WB = self._records[-1].model.R_WB if self._records else np.eye(3)
@@ -394,7 +401,8 @@ class VisionEstimator:
         else:
             self._advance(horizon_us)
             self.ekf.update_at_rest(R_WB, camera_height)
-        self.odometer.reset(self.ekf.time_us)
+        position = self.odometer.position_ne_m(self.params.position_source) if keep_position else (0, 0)
+        self.odometer.reset(self.ekf.time_us, position)
         self._correct_output()
 
     def initialise(

@@ -124,10 +124,6 @@ def _summary(config: OfnavConfig, launcher: Launcher, links: dict) -> list[str]:
     lines.append(f"vehicle flies on: {onboard.get('estimator')}")
     if config.onboard.test_truth_estimator:
         lines.append("  TEST ONLY: the flight software reads the simulator's truth, not vision")
-    else:
-        lines.append(
-            "  take-off is refused until the vision estimator exists (test flights: --test-truth-estimator)"
-        )
     lines += [
         f"GCS: the web panel is not built yet; the ground process will serve it at "
         f"http://{config.ground.gcs_host}:{config.ground.gcs_port}",
@@ -208,6 +204,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--test-truth-estimator",
         action="store_true",
-        help="TEST ONLY: let the flight software fly on the simulator's truth (no vision estimator yet)",
+        help="TEST ONLY: let the flight software fly on the simulator's truth instead of vision",
     )
     parser.set_defaults(func=lambda args: up(args.config, args.out, args.test_truth_estimator))
