@@ -2,6 +2,12 @@
 
 This is the one module (with :mod:`sim.lockstep`) allowed to import the other nodes: the simulator
 hosts the flight software and the ground station, as in software-in-the-loop testing.
+
+The flight software flies on the estimator the scenario names: the vision estimator (the onboard
+node's own, fed by nothing but the vehicle's wiring and the radio), or, for tests of the controller
+alone, the TEST ONLY truth estimator, which only this module can hand the truth feed. For the metrics
+only, an :class:`OdometerProbe` reads both of the vision estimator's odometers at 10 Hz (the vehicle
+reports the one it flies on).
 """
 
 from __future__ import annotations
@@ -17,18 +23,20 @@ import numpy as np
 
 from ground.node import GroundConfig, GroundNode
 from onboard.modes import ModeParams
-from onboard.node import OnboardConfig, OnboardNode
+from onboard.node import OnboardConfig, OnboardNode, flight_vision_params
 from onboard.truth_estimator import TruthEstimator
+from onboard.vision_estimator import VisionEstimator, VisionParams
 from protocol.bus import FixedLatency, InMemoryBus
 from protocol.clock import SimClock
 from protocol.codec import SIGNING_EPOCH_UNIX_S
 from protocol.flight_modes import FlightMode
+from protocol.node import PeriodicTask
 from protocol.tlog import SIM_EPOCH_UNIX_US
 from protocol.topics import Link, Topics
 from sim.link import LinkEmulator
 from sim.lockstep import LockstepRunner
 from sim.node import SimConfig, SimNode
-from sim.recorder import FlightRecord, FlightRecorder
+from sim.recorder import FlightRecord, FlightRecorder, Series
 from sim.report import compute_metrics, write_plots
 from sim.scenario import Scenario
 from sim.wind import Gust, WindParams
@@ -65,6 +73,51 @@ def sim_config_for(scenario: Scenario, camera_enabled: bool | None = None) -> Si
     )
 
 
+class OdometerProbe:
+    """Reads both odometers of the vision estimator at 10 Hz (evaluation only: a lockstep "node" that
+    looks into the flight software; the vehicle itself reports only the odometer it flies on)."""
+
+    name = "probe"
+
+    def __init__(self, estimator: VisionEstimator) -> None:
+        self.estimator = estimator
+        self.rows: dict[str, list[tuple[float, np.ndarray]]] = {"flow": [], "ekf": []}
+
+    def periodic_tasks(self) -> list[PeriodicTask]:
+        return [PeriodicTask("odometers", 100_000, self._sample)]
+
+    def _sample(self, now_us: int) -> None:
+        if not self.estimator.initialised:
+            return
+        for source, rows in self.rows.items():
+            rows.append((now_us / 1e6, self.estimator.position_ne_m(source)))
+
+    def series(self) -> dict[str, Series]:
+        return {
+            source: Series(np.array([t for t, _ in rows]), np.array([p for _, p in rows]).reshape(-1, 2))
+            for source, rows in self.rows.items()
+        }
+
+
+def vision_counters(estimator: VisionEstimator) -> dict:
+    """What the vision estimator took and dropped over a flight."""
+    ekf = estimator.ekf
+    return {
+        "flow_fields": estimator.flow_fields,
+        "flow_bad": estimator.flow_bad,
+        "flow_too_late": estimator.flow_too_late,
+        "flow_out_of_order": estimator.flow_out_of_order,
+        "flow_before_init": estimator.flow_before_init,
+        "flow_vectors_used": estimator.flow_vectors_used,
+        "flow_vectors_gated": int(ekf.flow_vectors_gated),
+        "flow_updates": int(ekf.flow_updates),
+        "flow_updates_forced": int(ekf.flow_updates_forced),
+        "imu_rejected": estimator.imu_rejected,
+        "baro_rejected": estimator.baro_rejected,
+        "position_source": estimator.params.position_source,
+    }
+
+
 @dataclass
 class FlightResult:
     """What a flight produced."""
@@ -83,6 +136,9 @@ class Flight:
         out_dir: where to write metrics.json, flight.tlog and the plots (None: nothing written).
         camera_enabled: override the scenario's camera switch (benchmarks of the loop alone).
         sim_config: the simulator's configuration, instead of the one the scenario gives.
+        vision: the vision estimator's settings, instead of the flight software's
+            (:func:`onboard.node.flight_vision_params`; the odometer is still the scenario's
+            ``flight.odometer``).
     """
 
     def __init__(
@@ -91,6 +147,7 @@ class Flight:
         out_dir: Path | None = None,
         camera_enabled: bool | None = None,
         sim_config: SimConfig | None = None,
+        vision: VisionParams | None = None,
     ) -> None:
         self.scenario = scenario
         self.out_dir = Path(out_dir) if out_dir is not None else None
@@ -114,14 +171,22 @@ class Flight:
         stamp = self._signing_timestamp
         config = sim_config if sim_config is not None else sim_config_for(scenario, camera_enabled)
         self.sim = SimNode(config, self.buses, self.clock, self.topics)
-        self.estimator = self._make_estimator()
         onboard_config = OnboardConfig(
             signing_key=key,
             modes=replace(ModeParams(), hover_uses_position=scenario.flight.hover_uses_position),
+            camera=self.sim.config.camera,
+            vision=replace(vision or flight_vision_params(), position_source=scenario.flight.odometer),
+            flow_prediction=scenario.flight.flow_prediction,
         )
         self.onboard = OnboardNode(
-            onboard_config, self.buses, self.clock, self.topics, self.estimator, signing_timestamp=stamp
+            onboard_config,
+            self.buses,
+            self.clock,
+            self.topics,
+            self._make_estimator(),
+            signing_timestamp=stamp,
         )
+        self.estimator = self.onboard.estimator
         ground_config = GroundConfig(signing_key=key, camera=self.sim.config.camera)
         self.ground = GroundNode(ground_config, self.buses, self.clock, self.topics, signing_timestamp=stamp)
         gps_origin = self.sim.config.gps.origin
@@ -130,9 +195,12 @@ class Flight:
         )
         for bus in self.buses.values():
             bus.tap(self.recorder.tap)
-        self.runner = LockstepRunner(
-            self.clock, [self.sim, self.onboard, self.ground], list(self.buses.values())
-        )
+        nodes = [self.sim, self.onboard, self.ground]
+        vision = self.onboard.vision
+        self.probe = OdometerProbe(vision) if vision is not None else None
+        if self.probe is not None:
+            nodes.append(self.probe)
+        self.runner = LockstepRunner(self.clock, nodes, list(self.buses.values()))
         for command in scenario.commands:
             self.runner.at(round(command.at_s * 1e6), lambda now, c=command: self._send(c.do, c.args, now))
         for fault in scenario.faults:
@@ -141,7 +209,11 @@ class Flight:
     def _signing_timestamp(self) -> int:
         return (SIM_EPOCH_UNIX_US // 1_000_000 - SIGNING_EPOCH_UNIX_S) * 100_000 + self.clock.now_us() // 10
 
-    def _make_estimator(self) -> TruthEstimator:
+    def _make_estimator(self) -> TruthEstimator | None:
+        """The scenario's estimator: None for the vision estimator (the onboard node makes its own, fed
+        only by its sensors and the radio), or the TEST ONLY truth estimator."""
+        if self.scenario.estimator == "vision":
+            return None
         if self.scenario.estimator != "truth":
             raise ValueError(f"unknown estimator {self.scenario.estimator!r}")
         estimator = TruthEstimator()
@@ -184,6 +256,8 @@ class Flight:
             self.radio_link.cut()
         elif kind == "radio_restore":
             self.radio_link.restore()
+        elif kind in ("camera_cover", "camera_uncover"):
+            self.sim.camera_covered = kind == "camera_cover"
         else:
             raise ValueError(f"unknown fault {kind!r}")
 
@@ -205,6 +279,8 @@ class Flight:
             self.sim.close()
         wall_s = time.perf_counter() - start
         record = self.recorder.finish()
+        if self.probe is not None:
+            record.odometers = self.probe.series()
         touchdowns = [(td.time_us / 1e6, td.vertical_speed_mps) for td in self.sim.vehicle.touchdowns]
         metrics = {
             "scenario": self.scenario.name,
@@ -222,6 +298,9 @@ class Flight:
                 "radio_emulator": {d: vars(self.radio_link.counters(d)) for d in self.radio_link.directions},
             },
             "tasks": {f"{s.node}.{s.task}": s.runs for s in self.runner.stats},
+            "flow_prediction": self.scenario.flight.flow_prediction,
+            "flow_predictions_sent": self.onboard.predictions_sent,
+            "vision": vision_counters(self.onboard.vision) if self.onboard.vision is not None else None,
         } | compute_metrics(record, self.scenario, touchdowns, self.sim.config.camera)
         files: list[str] = []
         if self.out_dir is not None:

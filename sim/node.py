@@ -36,6 +36,8 @@ SIM_SYSTEM_ID = 1
 SIM_COMPONENT_ID = 200  # a peripheral id: the sensors and motor controllers, not the autopilot
 
 _HIGHRES_IMU_ACCEL_GYRO_MAG = 0x1FF
+#: What a covered camera sees: the sensor's dark level [DN], with its read noise on top.
+COVERED_DARK_DN = 6.0
 
 
 @dataclass(frozen=True)
@@ -146,6 +148,8 @@ class SimNode:
         self._rotor_cmd = np.zeros(4)
         self._last_actuator_us: int | None = None
         self.frames_rendered = 0
+        #: The lens is covered (a fault): the frames are the sensor's dark level and read noise.
+        self.camera_covered = False
         self._wiring.subscribe(topics.actuators, self._on_actuators)
 
     @property
@@ -279,14 +283,23 @@ class SimNode:
         the video receiver ``video_latency_s`` later."""
         st = self.state
         pose = (st.R_WB.copy(), st.position_W.copy(), st.velocity_W.copy(), st.omega_B.copy())
-        if self.render_worker is not None:
-            image: np.ndarray | int = self.render_worker.submit(*pose)
+        if self.camera_covered:
+            image: np.ndarray | int = self._covered_frame()
+        elif self.render_worker is not None:
+            image = self.render_worker.submit(*pose)
         else:
             assert self.renderer is not None
             image = self.renderer.render_moving(*pose, self._camera_rng)
         self._frames_in_flight.append((now_us + self._video_latency_us, now_us, self.frames_rendered, image))
         self.frames_rendered += 1
         self._release_frames(now_us)
+
+    def _covered_frame(self) -> np.ndarray:
+        """A frame of the covered camera: uniform dark level plus the read noise, 8-bit."""
+        c = self.config.camera
+        shape = (c.height_px, c.width_px)
+        noise = self.config.render.noise_sigma_dn * self._camera_rng.standard_normal(shape)
+        return np.clip(np.rint(COVERED_DARK_DN + noise), 0, 255).astype(np.uint8)
 
     def _release_frames(self, now_us: int) -> None:
         while self._frames_in_flight and self._frames_in_flight[0][0] <= now_us:

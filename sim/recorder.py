@@ -34,6 +34,7 @@ _SERIES_MESSAGES = {
     "EXTENDED_SYS_STATE",
     "POSITION_TARGET_LOCAL_NED",
     "OFNAV_FLOW_FIELD",
+    "OFNAV_VISION_STATE",
 }
 
 
@@ -110,6 +111,15 @@ class FlightRecord:
     #: (w, x, y, z) attitude quaternion body to world, from the truth feed.
     truth_q_wxyz: Series | None = None
     flow: FlowRecord | None = None
+    #: OFNAV_VISION_STATE (vehicle time): OFNAV_VISION_HEALTH bits, the flown odometer (2), the
+    #: height's std [m], the flow vectors used in the last update.
+    vision_health: Series | None = None
+    vision_odometer: Series | None = None
+    vision_height_std: Series | None = None
+    vision_vectors_used: Series | None = None
+    #: Both odometers of the vision estimator (north, east) [m] by source ("flow", "ekf"), when the
+    #: lockstep runner sampled them (sim.flight.OdometerProbe).
+    odometers: dict[str, Series] = field(default_factory=dict)
 
 
 def _rpy_from_q(q_wxyz: list[float]) -> tuple[float, float, float]:
@@ -200,6 +210,12 @@ class FlightRecorder:
             self.status_texts.append((t, m.text))
         elif kind == "COMMAND_ACK":
             self.acks.append((t, m.command, m.result))
+        elif kind == "OFNAV_VISION_STATE":
+            t = m.time_usec / 1e6
+            rows["vision_health"].append((t, m.health))
+            rows["vision_odometer"].append((t, m.odometer_ne_m))
+            rows["vision_height_std"].append((t, m.height_std_m))
+            rows["vision_vectors_used"].append((t, m.vectors_used))
         elif kind == "OFNAV_FLOW_FIELD":
             self._flow_rows.append(
                 (
@@ -247,6 +263,10 @@ class FlightRecorder:
             packets_by_type=dict(self.packets_by_type),
             truth_q_wxyz=s("truth_q_wxyz", 4),
             flow=self._flow_record(),
+            vision_health=s("vision_health", 1),
+            vision_odometer=s("vision_odometer", 2),
+            vision_height_std=s("vision_height_std", 1),
+            vision_vectors_used=s("vision_vectors_used", 1),
         )
 
     def _flow_record(self) -> FlowRecord:

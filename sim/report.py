@@ -3,15 +3,25 @@
 Metrics (all against simulator truth unless named otherwise):
 - take-off: time from the take-off command to within 10 cm of the commanded height, 10-90 % rise
   time, overshoot above the commanded height.
-- each hover phase: maximum and RMS horizontal drift from the position at the phase start, height RMSE
-  against the commanded height.
+- each hover phase: maximum and RMS horizontal drift from the position at the phase start, by truth
+  and by the simulated GPS (as the paper measured it), height RMSE against the commanded height.
 - each velocity phase: RMSE of the horizontal velocity against the reference (after a settling time).
 - each position phase: RMS and maximum horizontal distance to the target (after a settling time).
+- each trajectory phase: RMS and maximum horizontal distance to the streamed reference, interpolated
+  in time between its points.
+- each phase, and the whole airborne flight (take-off command to the last touchdown): the estimate the
+  vehicle reported (LOCAL_POSITION_NED) against truth and against the GPS: velocity RMSE (horizontal,
+  vertical), height RMSE, horizontal position error; and, when the run sampled them, both of the
+  vision estimator's odometers against truth.
 - landing: vertical speed at each touchdown after take-off.
-- the estimate the vehicle reported (LOCAL_POSITION_NED) against truth, and the GPS against truth.
+- the GPS against truth.
 - the ground's optic flow (OFNAV_FLOW_FIELD) against the true flow of each region, computed from the
-  truth poses at the two frame times (:mod:`sim.flow_truth`): rate and intervals, end-point error of
-  the displacement over each pair, failures, validity, prediction modes and search radii.
+  truth poses at the two frame times (:mod:`sim.truth_flow`): rate and intervals, end-point error of
+  the displacement over each pair, failures, validity, prediction modes, search radii and areas, and
+  the error by prediction mode.
+- a covered camera (fault ``camera_cover``): when the vision estimate turned unhealthy and the
+  emergency landing began, after the cover and after the middle of the last flow field with a valid
+  vector.
 """
 
 from __future__ import annotations
@@ -158,6 +168,20 @@ def _phase_metrics(record: FlightRecord, scenario: Scenario) -> dict:
             result["max_horizontal_drift_m"] = float(drift.max())
             result["rms_horizontal_drift_m"] = _rms(drift)
             result["horizontal_speed_rms_mps"] = _rms(np.linalg.norm(vel.values[:, :2], axis=1))
+            gps = record.gps_position.window(phase.start_s, phase.end_s)
+            if len(gps):
+                gps_drift = np.linalg.norm(gps.values[:, :2] - gps.values[0, :2], axis=1)
+                result["gps_max_horizontal_drift_m"] = float(gps_drift.max())
+                result["gps_rms_horizontal_drift_m"] = _rms(gps_drift)
+        elif phase.kind == "trajectory":
+            path = _streamed_path(scenario, phase)
+            if path is not None:
+                t_ref, ref = path
+                inside = (pos.t_s >= t_ref[0]) & (pos.t_s <= t_ref[-1])
+                target = np.column_stack([np.interp(pos.t_s[inside], t_ref, ref[:, i]) for i in range(2)])
+                err = np.linalg.norm(pos.values[inside, :2] - target, axis=1)
+                result["tracking_rmse_m"] = _rms(err)
+                result["tracking_max_error_m"] = float(err.max()) if len(err) else float("nan")
         else:
             errors = []
             for t, p, v in zip(pos.t_s, pos.values, record.truth_velocity.at(pos.t_s), strict=True):
@@ -173,24 +197,113 @@ def _phase_metrics(record: FlightRecord, scenario: Scenario) -> dict:
             unit = "mps" if key == "velocity" else "m"
             result[f"{key}_rmse_{unit}"] = _rms(err)
             result[f"{key}_max_error_{unit}"] = float(err.max()) if len(err) else float("nan")
+        result["estimate"] = _estimate_metrics(record, phase.start_s, phase.end_s)
+        odometers = _odometer_metrics(record, phase.start_s, phase.end_s)
+        if odometers:
+            result["odometers"] = odometers
         out[phase.name] = result
     return out
 
 
-def _estimate_metrics(record: FlightRecord) -> dict:
-    est_p, est_v = record.estimate_position, record.estimate_velocity
+def _streamed_path(scenario: Scenario, phase) -> tuple[np.ndarray, np.ndarray] | None:
+    """(times (K,) [s], north/east (K, 2) [m]) of the position commands within a trajectory phase."""
+    points = [
+        (c.at_s, c.args["position_ne_m"])
+        for c in scenario.commands
+        if c.do == "position" and phase.start_s <= c.at_s <= phase.end_s
+    ]
+    if len(points) < 2:
+        return None
+    return np.array([t for t, _ in points]), np.array([p for _, p in points], dtype=float)
+
+
+def airborne_window_s(record: FlightRecord, scenario: Scenario, touchdowns: list[tuple[float, float]]):
+    """(start, end) of the airborne flight [s]: the take-off command to the last touchdown after it
+    (the end of the record without one); None without a take-off."""
+    takeoff_s = _command_time(scenario, "takeoff")
+    if takeoff_s is None:
+        return None
+    later = [t for t, _ in touchdowns if t > takeoff_s + 1.0]
+    if later:
+        return takeoff_s, later[-1]
+    end = float(record.truth_position.t_s[-1]) if len(record.truth_position) else takeoff_s
+    return takeoff_s, end
+
+
+def _estimate_metrics(record: FlightRecord, start_s: float = -math.inf, end_s: float = math.inf) -> dict:
+    """The reported estimate (LOCAL_POSITION_NED) against truth and GPS over [start_s, end_s]."""
+    est_p = record.estimate_position.window(start_s, end_s)
+    est_v = record.estimate_velocity.window(start_s, end_s)
     if not len(est_p) or not len(record.truth_position):
         return {}
     truth_p = record.truth_position.at(est_p.t_s)
     truth_v = record.truth_velocity.at(est_v.t_s)
     finite = np.all(np.isfinite(est_p.values[:, :2]), axis=1)
-    return {
-        "velocity_rmse_mps": _rms(np.linalg.norm(est_v.values - truth_v, axis=1)),
+    v_error = est_v.values - truth_v
+    position_error = np.linalg.norm(est_p.values[finite, :2] - truth_p[finite, :2], axis=1)
+    out = {
+        "velocity_rmse_mps": _rms(np.linalg.norm(v_error, axis=1)),
+        "horizontal_velocity_rmse_mps": _rms(np.linalg.norm(v_error[:, :2], axis=1)),
+        "vertical_velocity_rmse_mps": _rms(v_error[:, 2]),
         "height_rmse_m": _rms(est_p.values[:, 2] - truth_p[:, 2]),
-        "horizontal_position_rmse_m": _rms(
-            np.linalg.norm(est_p.values[finite, :2] - truth_p[finite, :2], axis=1)
-        ),
+        "height_max_error_m": float(np.max(np.abs(est_p.values[:, 2] - truth_p[:, 2]))),
+        "horizontal_position_rmse_m": _rms(position_error),
+        "horizontal_position_max_error_m": float(position_error.max()) if len(position_error) else math.nan,
     }
+    gps_v = record.gps_velocity.window(start_s, end_s)
+    if len(gps_v) and len(est_v) > 1:
+        # The estimate at the GPS times: the GPS's own error (about 0.1 m/s) is in this figure.
+        estimate_at_gps = est_v.at(gps_v.t_s)[:, :2]
+        vs_gps = np.linalg.norm(estimate_at_gps - gps_v.values, axis=1)
+        out["horizontal_velocity_rmse_vs_gps_mps"] = _rms(vs_gps)
+    return out
+
+
+def _odometer_metrics(record: FlightRecord, start_s: float = -math.inf, end_s: float = math.inf) -> dict:
+    """Each sampled odometer's horizontal position error against truth over [start_s, end_s]."""
+    out = {}
+    for source, series in record.odometers.items():
+        window = series.window(start_s, end_s)
+        if not len(window) or not len(record.truth_position):
+            continue
+        error = np.linalg.norm(window.values - record.truth_position.at(window.t_s)[:, :2], axis=1)
+        out[source] = {
+            "rmse_m": _rms(error),
+            "max_error_m": float(error.max()),
+            "final_error_m": float(error[-1]),
+        }
+    return out
+
+
+def _camera_cover_metrics(record: FlightRecord, scenario: Scenario) -> dict:
+    """What followed the first ``camera_cover`` fault: the vision estimate's health and the mode."""
+    cover_s = next((f.at_s for f in scenario.faults if f.kind == "camera_cover"), None)
+    if cover_s is None:
+        return {}
+    out: dict = {"cover_s": cover_s}
+    transitions = mode_transitions(record)
+    emergency_s = next((t for t, name in transitions if name == "EMERGENCY_LAND" and t >= cover_s), None)
+    disarmed_s = next((t for t, name in transitions if name == "DISARMED" and t >= cover_s), None)
+    out["emergency_land_s"] = emergency_s
+    out["disarmed_s"] = disarmed_s
+    health = record.vision_health
+    if health is not None and len(health):
+        unhealthy = (health.values.astype(int) & mavlink.OFNAV_VISION_HEALTH_UNHEALTHY) != 0
+        after = np.flatnonzero(unhealthy & (health.t_s >= cover_s))
+        out["unhealthy_s"] = float(health.t_s[after[0]]) if len(after) else None
+    flow = record.flow
+    if flow is not None and len(flow):
+        valid = np.any((flow.flags & mavlink.OFNAV_FLOW_FLAGS_VALID) != 0, axis=1)
+        mid_s = (flow.time_us + flow.time_prev_us) / 2e6
+        before = np.flatnonzero(valid & (flow.time_us / 1e6 <= (emergency_s if emergency_s else math.inf)))
+        if len(before):
+            last_s = float(mid_s[before[-1]])
+            out["last_valid_flow_field_mid_s"] = last_s
+            if emergency_s is not None:
+                out["emergency_after_last_valid_field_s"] = emergency_s - last_s
+    if emergency_s is not None:
+        out["emergency_after_cover_s"] = emergency_s - cover_s
+    return out
 
 
 def _gps_metrics(record: FlightRecord) -> dict:
@@ -287,6 +400,8 @@ def _flow_metrics(record: FlightRecord, camera: CameraModel) -> dict:
         ),
         "gated_fraction": float(np.mean((flow.flags & mavlink.OFNAV_FLOW_FLAGS_GATED) != 0)),
         "mean_search_radius_px": float(flow.search_radius_px.mean()),
+        # The block-matching search area: (2 r + 1)^2 candidate positions per vector.
+        "mean_search_area_px2": float(np.mean((2 * flow.search_radius_px + 1) ** 2)),
         "mean_quality": float(flow.quality.mean()),
     }
     if errors is not None:
@@ -303,6 +418,20 @@ def _flow_metrics(record: FlightRecord, camera: CameraModel) -> dict:
             "median_true_displacement_px": float(np.nanmedian(true_speed)),
             "p95_true_displacement_px": float(np.nanpercentile(true_speed, 95)),
         }
+        by_mode = {}
+        compared = errors.valid & np.all(np.isfinite(errors.true_px), axis=-1)
+        for value in sorted(set(flow.prediction_mode.tolist())):
+            fields = flow.prediction_mode == value
+            e = errors.error_px[compared & fields[:, None]]
+            by_mode[_prediction_mode_name(value)] = {
+                "fields": int(fields.sum()),
+                "mean_search_area_px2": float(np.mean((2 * flow.search_radius_px[fields] + 1) ** 2)),
+                "valid_fraction": float(np.mean(errors.valid[fields])),
+                "median_error_px": float(np.median(e)) if e.size else float("nan"),
+                "mean_error_px": float(np.mean(e)) if e.size else float("nan"),
+                "p95_error_px": float(np.percentile(e, 95)) if e.size else float("nan"),
+            }
+        out["by_prediction_mode"] = by_mode
     return out
 
 
@@ -344,6 +473,7 @@ def compute_metrics(
         if landings and t - landings[-1][0] < TOUCHDOWN_GROUP_S:
             continue
         landings.append((t, v))
+    window = airborne_window_s(record, scenario, touchdowns)
     metrics = {
         "takeoff": _takeoff_metrics(record, scenario),
         "phases": _phase_metrics(record, scenario),
@@ -353,8 +483,11 @@ def compute_metrics(
             "max_touchdown_vertical_speed_mps": max((v for _, v in landings), default=float("nan")),
             "touchdown_time_s": landings[-1][0] if landings else float("nan"),
         },
-        "estimate_vs_truth": _estimate_metrics(record),
+        "airborne_window_s": window,
+        "estimate_vs_truth": _estimate_metrics(record, *(window or (-math.inf, math.inf))),
+        "odometers": _odometer_metrics(record, *(window or (-math.inf, math.inf))),
         "gps_vs_truth": _gps_metrics(record),
+        "camera_cover": _camera_cover_metrics(record, scenario),
         "flow": _flow_metrics(record, camera),
         "modes": mode_transitions(record),
         "status_texts": [(round(t, 3), text) for t, text in record.status_texts],
@@ -410,6 +543,10 @@ def write_plots(
         ax.plot(
             record.truth_position.values[:, 1], record.truth_position.values[:, 0], label="truth", **truth
         )
+    reference = [c.args["position_ne_m"] for c in scenario.commands if c.do == "position"]
+    if reference:
+        ref = np.array(reference, dtype=float)
+        ax.plot(ref[:, 1], ref[:, 0], "x", markersize=3, color="tab:green", label="position references")
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
     ax.set_aspect("equal", adjustable="datalim")
@@ -417,6 +554,8 @@ def write_plots(
     ax.legend()
     ax.set_title(f"{title}: trajectory, top view")
     names.append(_save(fig, out_dir, "trajectory.png"))
+
+    names.append(_position_plot(record, title, out_dir, truth, est, gps))
 
     fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
     ax = axes[0]
@@ -485,7 +624,52 @@ def write_plots(
     errors = flow_errors(record, camera if camera is not None else CameraModel())
     if errors is not None:
         names.append(_flow_plot(errors, title, out_dir))
+        names.append(_integrated_flow_plot(errors, title, out_dir))
     return names
+
+
+def _position_plot(record: FlightRecord, title: str, out_dir, truth: dict, est: dict, gps: dict) -> str:
+    """North and east over time: the reported estimate, both odometers when sampled, GPS and truth
+    (the paper's Figs. 7 and 8)."""
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    odometer_styles = {
+        "flow": {"color": "tab:purple", "linewidth": 0.8, "linestyle": "--"},
+        "ekf": {"color": "tab:cyan", "linewidth": 0.8, "linestyle": ":"},
+    }
+    for i, axis_name in enumerate(("north", "east")):
+        ax = axes[i]
+        _plot_series(ax, record.gps_position, i, "GPS", **gps)
+        _plot_series(ax, record.truth_position, i, "truth", **truth)
+        _plot_series(ax, record.estimate_position, i, "estimate (flown)", **est)
+        for source, series in record.odometers.items():
+            _plot_series(ax, series, i, f"odometer: {source}", **odometer_styles.get(source, {}))
+        ax.set_ylabel(f"{axis_name} [m]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[0].set_title(f"{title}: horizontal position")
+    axes[-1].set_xlabel("time [s]")
+    return _save(fig, out_dir, "position.png")
+
+
+def _integrated_flow_plot(errors: FlowErrors, title: str, out_dir) -> str:
+    """The image displacement at the image centre, the flow integrated over the flight, measured
+    against truth (the paper's Fig. 9); a pair without a valid centre vector adds nothing to the
+    measured sum."""
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    c = CENTRE_REGION
+    known = np.all(np.isfinite(errors.true_px[:, c]), axis=-1)
+    for i, axis_name in enumerate(("x", "y")):
+        ax = axes[i]
+        true_sum = np.cumsum(np.where(known, errors.true_px[:, c, i], 0.0))
+        measured_sum = np.cumsum(np.nan_to_num(errors.measured_px[:, c, i]))
+        ax.plot(errors.t_s, true_sum, label="truth", color="black", linewidth=1.0)
+        ax.plot(errors.t_s, measured_sum, label="ground optic flow", color="tab:blue", linewidth=1.0)
+        ax.set_ylabel(f"displacement {axis_name} [px]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right")
+    axes[0].set_title(f"{title}: integrated optic flow at the image centre")
+    axes[-1].set_xlabel("time [s]")
+    return _save(fig, out_dir, "integrated_flow.png")
 
 
 def _flow_plot(errors: FlowErrors, title: str, out_dir) -> str:

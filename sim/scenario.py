@@ -10,7 +10,9 @@ Layout (every section but ``commands`` is optional)::
     description = "..."
     seed = 1
     duration_s = 240.0
-    estimator = "truth"            # the state estimator the flight software flies on
+    estimator = "vision"           # the state estimator the flight software flies on: "vision" (the
+                                   # default), or "truth" (TEST ONLY: simulator truth, for the
+                                   # controller alone)
 
     [world]
     ground = "grass"               # see sim.world.make_ground
@@ -31,20 +33,38 @@ Layout (every section but ``commands`` is optional)::
     video_latency_ms = 40.0
 
     [flight]
-    hover_uses_position = true
+    hover_uses_position = true     # false: HOVER holds zero velocity (the paper's 6.2)
+    flow_prediction = true         # false: no OFNAV_FLOW_PREDICTION (the 3NKF loop open)
+    odometer = "ekf"               # the odometer flown: "ekf" (integrated EKF velocity) or "flow"
 
     [[commands]]                   # sent by the ground station over the radio at at_s
     at_s = 1.0
     do = "arm"
 
+    [[commands]]                   # a pre-programmed path, streamed as position references
+    at_s = 20.0
+    do = "trajectory"
+    shape = "circle"               # circle (from its north point, clockwise) | square (from its
+    centre_ne_m = [0.0, 1.5]       # north-west corner, clockwise)
+    size_m = 1.5                   # the circle's radius or the square's side
+    speed_mps = 0.5
+    height_m = 1.5
+    laps = 1                       # default 1
+    rate_hz = 10.0                 # how often the ground sends the next point (default 10)
+
     [[faults]]
     at_s = 100.0
-    kind = "radio_cut"             # radio_cut | radio_restore
+    kind = "radio_cut"             # radio_cut | radio_restore | camera_cover | camera_uncover
     [[phases]]                     # windows the metrics are computed over
     name = "hover"
-    kind = "hover"                 # hover | velocity | position
+    kind = "hover"                 # hover | velocity | position | trajectory
     start_s = 30.0
     end_s = 230.0
+
+A trajectory is what a GCS does with a pre-programmed path: on loading it becomes a position command
+every 1 / rate_hz along the path at the given speed (the vehicle flies each as POSITION: its reference
+moves to the point at the approach speed); a trajectory phase measures the distance to that moving
+reference. The vehicle must be at the path's start (a position command before it) when it begins.
 """
 
 from __future__ import annotations
@@ -56,13 +76,16 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-ESTIMATORS = ("truth",)
+ESTIMATORS = ("vision", "truth")
 GROUNDS = ("grass", "outdoor_low_texture", "indoor_floor")
-FAULT_KINDS = ("radio_cut", "radio_restore")
-PHASE_KINDS = ("hover", "velocity", "position")
+FAULT_KINDS = ("radio_cut", "radio_restore", "camera_cover", "camera_uncover")
+PHASE_KINDS = ("hover", "velocity", "position", "trajectory")
+ODOMETERS = ("ekf", "flow")
+TRAJECTORY_SHAPES = ("circle", "square")
 
 #: Each command and the arguments it takes (name -> kind: "num", "pos" (positive number), "vec2",
-#: "vec3", "bool", "stick" (-1..1), "unit" (0..1)), with defaults where the argument is optional.
+#: "vec3", "bool", "stick" (-1..1), "unit" (0..1), "shape" (one of TRAJECTORY_SHAPES)), with defaults
+#: where the argument is optional.
 COMMANDS: dict[str, dict[str, tuple[str, Any]]] = {
     "arm": {},
     "disarm": {"force": ("bool", False)},
@@ -83,6 +106,16 @@ COMMANDS: dict[str, dict[str, tuple[str, Any]]] = {
         "thrust": ("unit", 0.5),
     },
     "emergency_land": {},
+    # Expanded on loading into position commands (module docstring).
+    "trajectory": {
+        "shape": ("shape", None),
+        "centre_ne_m": ("vec2", None),
+        "size_m": ("pos", None),
+        "speed_mps": ("pos", None),
+        "height_m": ("pos", None),
+        "laps": ("pos", 1.0),
+        "rate_hz": ("pos", 10.0),
+    },
 }
 
 
@@ -120,7 +153,11 @@ class LinkSpec:
 
 @dataclass(frozen=True)
 class FlightSpec:
+    """How the flight software is set up (the module docstring's ``[flight]``)."""
+
     hover_uses_position: bool = True
+    flow_prediction: bool = True
+    odometer: str = "ekf"
 
 
 @dataclass(frozen=True)
@@ -306,8 +343,59 @@ def _command(reader: _Reader, duration_s: float) -> Command:
             if not low <= value <= 1.0:
                 raise reader.fail(name, f"must be in [{low:g}, 1], got {value!r}")
             args[name] = value
+        elif kind == "shape":
+            args[name] = reader.string(name, required=True, choices=TRAJECTORY_SHAPES)
     reader.finish()
+    if do == "trajectory":
+        end_s = at_s + trajectory_duration_s(args)
+        if end_s > duration_s:
+            raise reader.fail("at_s", f"the trajectory ends at {end_s:g} s, after the end ({duration_s} s)")
     return Command(at_s=at_s, do=do, args=args)
+
+
+def trajectory_duration_s(args: dict[str, Any]) -> float:
+    """How long a trajectory command's path takes at its speed [s]."""
+    size = args["size_m"]
+    length = 2.0 * math.pi * size if args["shape"] == "circle" else 4.0 * size
+    return args["laps"] * length / args["speed_mps"]
+
+
+def trajectory_point_ne_m(args: dict[str, Any], elapsed_s: float) -> tuple[float, float]:
+    """Where a trajectory command's path is ``elapsed_s`` after it starts (north, east) [m]: a circle
+    from its north point, a square from its north-west corner, clockwise seen from above."""
+    cn, ce = args["centre_ne_m"]
+    size = args["size_m"]
+    distance = min(max(elapsed_s, 0.0), trajectory_duration_s(args)) * args["speed_mps"]
+    if args["shape"] == "circle":
+        angle = distance / size
+        return cn + size * math.cos(angle), ce + size * math.sin(angle)
+    half = size / 2.0
+    corners = ((half, -half), (half, half), (-half, half), (-half, -half), (half, -half))
+    side, along = divmod(distance / size, 1.0)
+    (n0, e0), (n1, e1) = corners[int(side) % 4], corners[int(side) % 4 + 1]
+    return cn + n0 + (n1 - n0) * along, ce + e0 + (e1 - e0) * along
+
+
+def _expand_trajectory(command: Command) -> list[Command]:
+    """The position commands a trajectory command streams: one every 1 / rate_hz, the last at its end."""
+    args = command.args
+    duration_s = trajectory_duration_s(args)
+    steps = max(1, math.ceil(duration_s * args["rate_hz"] - 1e-9))
+    out = []
+    for k in range(steps + 1):
+        elapsed_s = min(k / args["rate_hz"], duration_s)
+        out.append(
+            Command(
+                at_s=command.at_s + elapsed_s,
+                do="position",
+                args={
+                    "position_ne_m": trajectory_point_ne_m(args, elapsed_s),
+                    "height_m": args["height_m"],
+                    "yaw_deg": None,
+                },
+            )
+        )
+    return out
 
 
 def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
@@ -321,7 +409,7 @@ def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
     description = top.string("description", "")
     seed = top.integer("seed", 0)
     duration_s = top.number("duration_s", required=True, positive=True)
-    estimator = top.string("estimator", "truth", choices=ESTIMATORS)
+    estimator = top.string("estimator", "vision", choices=ESTIMATORS)
 
     world = top.section("world")
     ground = world.string("ground", "grass", choices=GROUNDS)
@@ -362,10 +450,18 @@ def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
     lk.finish()
 
     fl = top.section("flight")
-    flight = FlightSpec(hover_uses_position=fl.boolean("hover_uses_position", True))
+    flight = FlightSpec(
+        hover_uses_position=fl.boolean("hover_uses_position", True),
+        flow_prediction=fl.boolean("flow_prediction", True),
+        odometer=fl.string("odometer", FlightSpec.odometer, choices=ODOMETERS),
+    )
     fl.finish()
 
-    commands = tuple(sorted((_command(r, duration_s) for r in top.tables("commands")), key=lambda c: c.at_s))
+    expanded: list[Command] = []
+    for r in top.tables("commands"):
+        command = _command(r, duration_s)
+        expanded.extend(_expand_trajectory(command) if command.do == "trajectory" else [command])
+    commands = tuple(sorted(expanded, key=lambda c: c.at_s))
     if not commands:
         raise top.fail("commands", "a scenario needs at least one command")
 
