@@ -10,13 +10,21 @@ automatic transitions and the references of the active mode, and says what the c
     HOVER <--SetVelocity / SetPosition / Hover--> VELOCITY, POSITION
     any airborne mode --Land--> LAND --touchdown--> DISARMED
     any airborne mode --SetMode(MANUAL)--> MANUAL --SetMode(HOVER) or an autonomous command--> ...
-    any airborne mode --EmergencyLand, link lost 5 s, estimate lost 1 s--> EMERGENCY_LAND
+    any airborne mode --EmergencyLand, link lost 5 s, estimate lost 5 s--> EMERGENCY_LAND
     EMERGENCY_LAND --touchdown--> DISARMED
     IDLE --Disarm or 10 s without take-off--> DISARMED;   any mode --Disarm(force)--> DISARMED (kill)
 
 The link-loss failsafe (paper 6.1: "if the communication link is lost for more than 5 seconds, then,
 the emergency landing procedure is automatically activated") acts in every airborne mode, take-off and
 manual flight included, and stays in force after the link returns until the operator sends a command.
+
+Losing the state estimate (the vision estimator's flow stops: camera covered, ground without texture, or
+the radio that carries the flow cut) does not land the vehicle at once. The autonomous modes fly blind:
+level attitude, height held on the barometer-inertial filter (TAKEOFF keeps climbing to its height,
+LAND keeps descending), the mode and its references kept, so that the mode resumes where it was when the
+estimate returns. Only when the estimate stays unusable for ``estimator_loss_timeout_s`` (5 s, the same
+grace as the link's: a radio outage the link-loss failsafe rides through does not land the vehicle
+through the flow it carried) does EMERGENCY_LAND follow; LAND simply goes on down.
 """
 
 from __future__ import annotations
@@ -98,8 +106,10 @@ class ModeParams:
         idle_disarm_timeout_s: armed on the ground for this long without a take-off -> disarm [s].
         link_loss_timeout_s: no valid uplink for this long in the air -> EMERGENCY_LAND [s]
             (5.0, paper 6.1).
-        estimator_loss_timeout_s: an unusable state estimate for this long in an autonomous airborne
-            mode -> EMERGENCY_LAND [s] (1.0: ten missed vision updates).
+        estimator_loss_timeout_s: an unusable state estimate for this long in TAKEOFF, HOVER, VELOCITY
+            or POSITION -> EMERGENCY_LAND [s] (5.0, as the link's; meanwhile the mode flies blind: level,
+            height held on the barometer).
+        blind_height_gain_per_s: gain from height error to climb rate while flying blind [1/s].
         approach_speed_mps: speed at which the POSITION reference moves to the target [m/s].
         approach_yaw_rate_radps: rate at which the POSITION heading reference turns [rad/s].
         hover_uses_position: True: HOVER, TAKEOFF and LAND hold the horizontal position captured on
@@ -123,7 +133,8 @@ class ModeParams:
     emergency_descent_mps: float = 0.4
     idle_disarm_timeout_s: float = 10.0
     link_loss_timeout_s: float = 5.0
-    estimator_loss_timeout_s: float = 1.0
+    estimator_loss_timeout_s: float = 5.0
+    blind_height_gain_per_s: float = 1.0
     approach_speed_mps: float = 1.0
     approach_yaw_rate_radps: float = 0.8
     hover_uses_position: bool = True
@@ -182,7 +193,8 @@ class ModeOutput:
         armed: True unless DISARMED.
         control: what the controller flies this period.
         flight_estimate: the estimate the controller must read: "main", or "baro_inertial" for
-            EMERGENCY_LAND, whose vertical channel flies on the barometer-inertial filter.
+            EMERGENCY_LAND and blind flight, whose vertical channel flies on the barometer-inertial
+            filter.
         events: what happened since the last step, in words for STATUSTEXT (mode changes, failsafes).
         reset_controller: True when the controller must forget its integrators and held heading
             (on arming, on take-off and when the kind of control changes).
@@ -228,6 +240,8 @@ class ModeMachine:
         self._pending_events: list[str] = []
         self._pending_reset = False
         self._unflyable_since_us: int | None = None
+        self._blind = False
+        self._blind_height_m = 0.0
         self._link_failsafe_active = False
         # References of the active mode (which of them are used depends on the mode).
         self._hold_position_ne: np.ndarray | None = None
@@ -321,8 +335,7 @@ class ModeMachine:
             return CommandResult(False, "land refused: on the ground")
         if self.mode == FlightMode.LAND:
             return CommandResult(True, "already landing")
-        if not _estimate_flyable(inputs.estimate):
-            return CommandResult(False, "land refused: no usable state estimate, use emergency landing")
+        # Without a usable estimate LAND still works: it descends level on the barometer (blind flight).
         self._hold_position_ne = self._position_to_hold(inputs.estimate)
         self._enter(FlightMode.LAND, inputs, "commanded")
         return CommandResult(True, "landing")
@@ -432,6 +445,7 @@ class ModeMachine:
             self._pending_events.append("link restored: continuing emergency landing until commanded")
         if (
             self.mode in _AUTONOMOUS_AIRBORNE
+            and self.mode != FlightMode.LAND
             and self._unflyable_since_us is not None
             and us_to_seconds(inputs.now_us - self._unflyable_since_us) >= p.estimator_loss_timeout_s
         ):
@@ -447,12 +461,15 @@ class ModeMachine:
         ):
             self._enter(FlightMode.DISARMED, inputs, f"no take-off within {p.idle_disarm_timeout_s:.0f} s")
 
+        self._update_blind(inputs)
         control = self._control(inputs, dt_s)
         output = ModeOutput(
             mode=self.mode,
             armed=self.armed,
             control=control,
-            flight_estimate="baro_inertial" if self.mode == FlightMode.EMERGENCY_LAND else "main",
+            flight_estimate="baro_inertial"
+            if self.mode == FlightMode.EMERGENCY_LAND or self._blind
+            else "main",
             events=self._pending_events,
             reset_controller=self._pending_reset,
         )
@@ -460,10 +477,49 @@ class ModeMachine:
         self._pending_reset = False
         return output
 
+    def _update_blind(self, inputs: VehicleInputs) -> None:
+        """Start or end blind flight on the estimate's loss and return, saying so."""
+        blind = self.mode in _AUTONOMOUS_AIRBORNE and self._unflyable_since_us is not None
+        if blind == self._blind:
+            return
+        self._blind = blind
+        self._pending_reset = True
+        if blind:
+            self._blind_height_m = inputs.baro_height_m if math.isfinite(inputs.baro_height_m) else 0.0
+            if self.mode == FlightMode.LAND:
+                self._pending_events.append("estimate lost: landing level on baro")
+            else:
+                timeout_s = self.params.estimator_loss_timeout_s
+                self._pending_events.append(f"estimate lost: level on baro, lands in {timeout_s:.1f} s")
+        elif self._unflyable_since_us is None:  # not when the blind mode was left for another
+            self._pending_events.append(f"estimate back: {self.mode.name} resumed")
+
+    def _blind_control(self, inputs: VehicleInputs) -> AttitudeSetpoint:
+        """Level attitude and a climb rate from the barometer-inertial height: TAKEOFF climbs on to its
+        height, LAND descends at its rates, the others hold the height the estimate was lost at."""
+        p = self.params
+        height_m = inputs.baro_height_m
+        if self.mode == FlightMode.LAND:
+            fast = math.isfinite(height_m) and height_m > p.land_slow_below_m
+            climb = -(p.land_fast_descent_mps if fast else p.land_slow_descent_mps)
+            return AttitudeSetpoint(0.0, 0.0, 0.0, thrust_n=None, climb_rate_mps=climb)
+        target_m = self._takeoff_height_m if self.mode == FlightMode.TAKEOFF else self._blind_height_m
+        climb = 0.0
+        if math.isfinite(height_m):
+            climb = p.blind_height_gain_per_s * (target_m - height_m)
+            climb = min(max(climb, -p.land_slow_descent_mps), p.takeoff_climb_rate_mps)
+            if self.mode == FlightMode.TAKEOFF:
+                # The take-off profile resumes from the height reached, not from where it was lost.
+                self._height_ref_m = min(self._takeoff_height_m, max(self._height_ref_m, height_m))
+                self._takeoff_climb_mps = 0.0
+        return AttitudeSetpoint(0.0, 0.0, 0.0, thrust_n=None, climb_rate_mps=climb)
+
     def _control(self, inputs: VehicleInputs, dt_s: float) -> ControlCommand:
         """The active mode's setpoint, moving its references on by ``dt_s``."""
         p = self.params
         estimate = inputs.estimate
+        if self._blind:
+            return self._blind_control(inputs)
         if self.mode == FlightMode.TAKEOFF:
             setpoint = self._takeoff_control(inputs, dt_s)
             if setpoint is not None:

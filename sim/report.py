@@ -19,9 +19,9 @@ Metrics (all against simulator truth unless named otherwise):
   truth poses at the two frame times (:mod:`sim.truth_flow`): rate and intervals, end-point error of
   the displacement over each pair, failures, validity, prediction modes, search radii and areas, and
   the error by prediction mode.
-- a covered camera (fault ``camera_cover``): when the vision estimate turned unhealthy and the
-  emergency landing began, after the cover and after the middle of the last flow field with a valid
-  vector.
+- a covered camera (faults ``camera_cover`` / ``camera_uncover``): for each cover, when the vision
+  estimate turned unhealthy and came back, how far the vehicle drifted flying blind meanwhile, and when
+  the emergency landing began, after the cover and after the middle of the last valid flow field.
 """
 
 from __future__ import annotations
@@ -276,34 +276,66 @@ def _odometer_metrics(record: FlightRecord, start_s: float = -math.inf, end_s: f
 
 
 def _camera_cover_metrics(record: FlightRecord, scenario: Scenario) -> dict:
-    """What followed the first ``camera_cover`` fault: the vision estimate's health and the mode."""
-    cover_s = next((f.at_s for f in scenario.faults if f.kind == "camera_cover"), None)
-    if cover_s is None:
+    """What followed each ``camera_cover`` fault: the vision estimate's loss and return, the blind
+    flight's drift (truth), and the emergency landing if the cover lasted too long.
+
+    Returns ``{"covers": [...]}`` (empty dict without a cover), one dict per cover with the times [s]
+    ``cover_s``, ``uncover_s``, ``unhealthy_s`` (first unhealthy vision state after the cover),
+    ``healthy_again_s``, ``emergency_land_s``, ``disarmed_s`` (None where it did not happen before the
+    next cover), ``last_valid_flow_field_mid_s`` (the middle of the last flow field with a valid vector
+    before the estimate's loss), ``emergency_after_last_valid_field_s``, ``emergency_after_cover_s``, and
+    ``blind_drift_m``: the truth's horizontal displacement while the estimate was unusable [m].
+    """
+    covers = [f.at_s for f in scenario.faults if f.kind == "camera_cover"]
+    if not covers:
         return {}
-    out: dict = {"cover_s": cover_s}
+    uncovers = [f.at_s for f in scenario.faults if f.kind == "camera_uncover"]
     transitions = mode_transitions(record)
-    emergency_s = next((t for t, name in transitions if name == "EMERGENCY_LAND" and t >= cover_s), None)
-    disarmed_s = next((t for t, name in transitions if name == "DISARMED" and t >= cover_s), None)
-    out["emergency_land_s"] = emergency_s
-    out["disarmed_s"] = disarmed_s
     health = record.vision_health
-    if health is not None and len(health):
-        unhealthy = (health.values.astype(int) & mavlink.OFNAV_VISION_HEALTH_UNHEALTHY) != 0
-        after = np.flatnonzero(unhealthy & (health.t_s >= cover_s))
-        out["unhealthy_s"] = float(health.t_s[after[0]]) if len(after) else None
+    unhealthy = (
+        (health.values.astype(int) & mavlink.OFNAV_VISION_HEALTH_UNHEALTHY) != 0
+        if health is not None and len(health)
+        else None
+    )
     flow = record.flow
-    if flow is not None and len(flow):
-        valid = np.any((flow.flags & mavlink.OFNAV_FLOW_FLAGS_VALID) != 0, axis=1)
-        mid_s = (flow.time_us + flow.time_prev_us) / 2e6
-        before = np.flatnonzero(valid & (flow.time_us / 1e6 <= (emergency_s if emergency_s else math.inf)))
-        if len(before):
-            last_s = float(mid_s[before[-1]])
-            out["last_valid_flow_field_mid_s"] = last_s
-            if emergency_s is not None:
-                out["emergency_after_last_valid_field_s"] = emergency_s - last_s
-    if emergency_s is not None:
-        out["emergency_after_cover_s"] = emergency_s - cover_s
-    return out
+    out = []
+    for i, cover_s in enumerate(covers):
+        end_s = covers[i + 1] if i + 1 < len(covers) else math.inf
+        uncover_s = next((t for t in uncovers if cover_s < t < end_s), None)
+
+        def first_mode(name: str, start_s: float = cover_s, stop_s: float = end_s) -> float | None:
+            return next((t for t, mode in transitions if mode == name and start_s <= t < stop_s), None)
+
+        item: dict = {"cover_s": cover_s, "uncover_s": uncover_s}
+        item["emergency_land_s"] = first_mode("EMERGENCY_LAND")
+        item["disarmed_s"] = first_mode("DISARMED")
+        lost_s = back_s = None
+        if unhealthy is not None:
+            window = (health.t_s >= cover_s) & (health.t_s < end_s)
+            lost = np.flatnonzero(unhealthy & window)
+            if len(lost):
+                lost_s = float(health.t_s[lost[0]])
+                back = np.flatnonzero(~unhealthy & window & (health.t_s > lost_s))
+                back_s = float(health.t_s[back[0]]) if len(back) else None
+        item["unhealthy_s"] = lost_s
+        item["healthy_again_s"] = back_s
+        if flow is not None and len(flow) and lost_s is not None:
+            valid = np.any((flow.flags & mavlink.OFNAV_FLOW_FLAGS_VALID) != 0, axis=1)
+            before = np.flatnonzero(valid & (flow.time_us / 1e6 <= lost_s))
+            if len(before):
+                last_s = float((flow.time_us[before[-1]] + flow.time_prev_us[before[-1]]) / 2e6)
+                item["last_valid_flow_field_mid_s"] = last_s
+                if item["emergency_land_s"] is not None:
+                    item["emergency_after_last_valid_field_s"] = item["emergency_land_s"] - last_s
+        if item["emergency_land_s"] is not None:
+            item["emergency_after_cover_s"] = item["emergency_land_s"] - cover_s
+        if lost_s is not None and len(record.truth_position):
+            stop = [t for t in (back_s, item["emergency_land_s"]) if t is not None]
+            stop_s = min(stop) if stop else float(record.truth_position.t_s[-1])
+            ends = record.truth_position.at(np.array([lost_s, stop_s]))
+            item["blind_drift_m"] = float(np.linalg.norm(ends[1, :2] - ends[0, :2]))
+        out.append(item)
+    return {"covers": out}
 
 
 def _gps_metrics(record: FlightRecord) -> dict:

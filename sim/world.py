@@ -16,8 +16,8 @@ Grounds (:func:`make_ground`, source images in ``sim/textures``, see its README.
 
 - ``"grass"``: an outdoor field about 20 m x 20 m at 5 mm per texel, a seamless mosaic of randomly
   flipped and rotated crops of a grass photograph with patches of gravel (bare soil).
-- ``"outdoor_low_texture"``: the same kind of field at a fifth of the contrast, smoothed: the paper's
-  poorly textured play-ground (section 6.3).
+- ``"outdoor_low_texture"``: the same kind of field at under a third of the contrast, smoothed: the
+  paper's poorly textured play-ground (section 6.3).
 - ``"indoor_floor"``: a nearly uniform exhibition-hall floor with a few textured objects (posters,
   patches of brick and gravel) laid within 3 m of the take-off point, as in the paper's indoor flight
   (section 6.4, Fig. 11).
@@ -262,9 +262,12 @@ class OutdoorFieldParams:
             raise ValueError(f"smoothing_sigma_texels must be >= 0, got {self.smoothing_sigma_texels}")
 
 
-#: The paper's play-ground (section 6.3): a fifth of the contrast, and smoothed over about 1.5 texels
-#: (7 mm), so the image at hover height is faint and soft but still carries measurable texture.
-LOW_TEXTURE_FIELD = OutdoorFieldParams(contrast=0.2, smoothing_sigma_texels=1.5, shading_sigma=0.05)
+#: The paper's play-ground (section 6.3): under a third of the contrast, and smoothed over about a texel
+#: (5 mm), so the image at hover height is faint and soft but still carries measurable texture; close to
+#: the ground (the camera magnifies it) the regions are too smooth to measure, and the take-off climbs
+#: blind through it (onboard/modes.py). At a fifth of the contrast and 1.5 texels of smoothing the flow
+#: is too sparse to hold position (about 1.5 m of drift in a half-minute hover).
+LOW_TEXTURE_FIELD = OutdoorFieldParams(contrast=0.3, smoothing_sigma_texels=1.0, shading_sigma=0.05)
 
 
 def _crossfade_window(tile: int, overlap: int) -> np.ndarray:

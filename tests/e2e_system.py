@@ -55,6 +55,9 @@ class System:
         env: extra ``OFNAV_*`` settings (they override the defaults of the test system).
         hosts: link hosts other than 127.0.0.1 (see :func:`local_endpoints`).
         prefixes: command prefixes per process (``ip netns exec ...``).
+        truth_estimator: TEST ONLY: fly on the simulator's truth (``onboard.test_truth_estimator``)
+            instead of the vision estimator, for a test that needs the flight independent of the
+            camera and the ground's flow.
     """
 
     def __init__(
@@ -63,8 +66,10 @@ class System:
         env: Mapping[str, str] | None = None,
         hosts: Mapping[str, str] | None = None,
         prefixes: Mapping[str, Sequence[str]] | None = None,
+        truth_estimator: bool = False,
     ) -> None:
         self.out_dir = Path(out_dir)
+        self.truth_estimator = truth_estimator
         self.out_dir.mkdir(parents=True, exist_ok=True)
         key_path = self.out_dir / "radio.key"
         write_signing_key(key_path, os.urandom(SIGNING_KEY_BYTES))
@@ -72,7 +77,7 @@ class System:
         self.env = {
             **local_endpoints(free_udp_ports(len(_LINK_KEYS)), hosts),
             "OFNAV_RADIO_KEY_FILE": str(key_path),
-            "OFNAV_ONBOARD_TEST_TRUTH_ESTIMATOR": "true",
+            "OFNAV_ONBOARD_TEST_TRUTH_ESTIMATOR": "true" if truth_estimator else "false",
             **(env or {}),
         }
         self.config: OfnavConfig = load_config(environ={**os.environ, **self.env})
@@ -88,10 +93,11 @@ class System:
             ("ground", "radio"),
             ("onboard", "radio"),
             ("onboard", "wiring"),
-            ("onboard", "truth_feed"),
             ("ground", "video"),
             ("ground", "truth"),
         ]
+        if self.config.onboard.test_truth_estimator:
+            wanted.append(("onboard", "truth_feed"))
         states = self.launcher.wait_links(wanted, LINK_TIMEOUT_S)
         down = [f"{p} {link}" for (p, link), up in states.items() if not up]
         assert not down, f"links not up after {LINK_TIMEOUT_S:.0f} s: {', '.join(down)}"
@@ -100,10 +106,12 @@ class System:
         return self
 
     def wait_flyable(self, timeout_s: float = 60.0) -> None:
-        """Until the onboard has its attitude and a translation estimate and the ground hears it."""
-        self.wait_status(
-            "onboard", lambda e: e.get("ahrs_initialised") and e.get("height_m") is not None, timeout_s
-        )
+        """Until the onboard has its attitude and a healthy translation estimate and the ground hears it."""
+
+        def flyable(e: dict) -> bool:
+            return bool(e.get("ahrs_initialised") and e.get("height_m") is not None and e["estimate_healthy"])
+
+        self.wait_status("onboard", flyable, timeout_s)
         deadline = time.monotonic() + timeout_s
         while self.ctl.ground_status()["vehicle"]["mode"] is None:
             assert time.monotonic() < deadline, "the ground never heard the vehicle's heartbeat"

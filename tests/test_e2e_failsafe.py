@@ -1,7 +1,11 @@
 """End to end: the radio cut at random times in flight (take-off, hover, manual). The onboard enters
 EMERGENCY_LAND 5.0 s +- 0.1 s after its last valid uplink (its own log times), the vehicle lands and
 disarms (simulator truth), and no uplink got through while the radio was cut. One system flies the
-cases one after another."""
+cases one after another.
+
+The vehicle flies on vision: the optic flow, which reaches it over the radio, stops with the cut, and the
+autonomous modes fly blind (level, height on the barometer) until the link-loss failsafe's 5 s, which
+come before the 5 s the estimate's own loss would allow (it starts 0.7 s after the last flow field)."""
 
 from __future__ import annotations
 

@@ -3,7 +3,8 @@ pairs, one for the radio (to the link emulator) and one for the on-vehicle wirin
 ``ip link set <radio veth> down`` cuts the radio as a dead radio would, below every process: the
 failsafe timing is the same; link up, the sessions come back by themselves.
 
-Needs root (``ip netns``); when the namespace cannot be made the test fails and says why."""
+Needs root (``ip netns``); when the namespace cannot be made the test fails and says why. The vehicle
+flies on vision, as in tests/test_e2e_failsafe.py."""
 
 from __future__ import annotations
 

@@ -1,5 +1,9 @@
 """End to end: radio outages and loss the failsafe must ride through: a 4 s outage, and 30 % random loss
-each way for 60 s, in a hover. No EMERGENCY_LAND, the session kept, traffic back after the outage."""
+each way for 60 s, in a hover. No EMERGENCY_LAND, the session kept, traffic back after the outage.
+
+On the vision estimator: its flow comes over the radio, so the outage takes the flow away too, and the
+hover flies blind (level, height on the barometer) until the flow returns; under 5 s of that is ridden
+through as the link's loss is."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
-"""End to end: the ground process restarted in flight, back within 5 s: no failsafe; the flow (here the
-benchmark's stand-in, ``ground.synthetic_flow``: the optic flow is not built yet) and the telemetry
-resume."""
+"""End to end: the ground process restarted in flight, back within 5 s: no failsafe; the optic flow and
+the telemetry resume. The vehicle flies on vision: while the ground is away it has no flow and flies
+blind (level, height on the barometer), and the hover resumes when the flow is back."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ def flows_at_onboard(system: System, after_mono_ns: int = 0) -> int:
 
 
 def test_ground_restart_in_flight_within_5_s(tmp_path: Path) -> None:
-    with System(tmp_path, env={"OFNAV_GROUND_SYNTHETIC_FLOW": "true"}) as system:
+    with System(tmp_path) as system:
         system.take_off(1.5)
         time.sleep(2.0)
         flows_before = flows_at_onboard(system, time.monotonic_ns())

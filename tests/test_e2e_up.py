@@ -48,7 +48,6 @@ class Up:
                 "up",
                 "--out",
                 str(tmp_path / "logs"),
-                "--test-truth-estimator",
             ],
             cwd=ROOT,
             env=self.env,
@@ -123,7 +122,7 @@ def test_up_brings_the_system_up_and_ctrl_c_stops_it(tmp_path: Path) -> None:
         for link in ("wiring", "video", "truth"):
             assert re.search(rf"^  {link} .*: up$", text, re.MULTILINE), text
         assert "GCS: the web panel is not built yet" in text and ":8080" in text
-        assert "vehicle flies on: truth (test only)" in text
+        assert "vehicle flies on: vision" in text and "TEST ONLY" not in text
         pids = up.pids()
         assert set(pids) == {"sim", "linkemu", "onboard", "ground"}
 

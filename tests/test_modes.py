@@ -649,47 +649,109 @@ def test_link_never_heard_on_the_ground_changes_nothing():
     assert flight.run(20.0).mode == FlightMode.DISARMED
 
 
+def is_blind(output: ModeOutput) -> bool:
+    """Level attitude on a climb rate, flown on the barometer-inertial filter."""
+    control = output.control
+    return (
+        output.flight_estimate == "baro_inertial"
+        and isinstance(control, AttitudeSetpoint)
+        and (control.roll_rad, control.pitch_rad, control.yaw_rate_radps) == (0.0, 0.0, 0.0)
+        and control.climb_rate_mps is not None
+    )
+
+
 @pytest.mark.parametrize(
-    "mode", [FlightMode.TAKEOFF, FlightMode.HOVER, FlightMode.VELOCITY, FlightMode.POSITION, FlightMode.LAND]
+    "mode", [FlightMode.TAKEOFF, FlightMode.HOVER, FlightMode.VELOCITY, FlightMode.POSITION]
 )
-def test_estimator_loss_for_1_s_starts_an_emergency_landing(mode):
+def test_estimator_loss_flies_blind_then_lands_after_5_s(mode):
     flight = flight_in(mode)
     # The estimator flags its output unusable (say the ground lost its texture)...
     flight.estimate.healthy = False
-    flight.step()
-    # ...for 0.98 s the vehicle carries on, hoping it comes back...
-    assert flight.run(0.98).mode == mode
-    # ...and after 1.0 s it lands on the barometer and the IMU.
+    output = flight.step()
+    # ...the vehicle levels at once and holds its height on the barometer, in the same mode...
+    assert output.mode == mode and is_blind(output) and output.reset_controller
+    assert flight.events[-1] == "estimate lost: level on baro, lands in 5.0 s"
+    output = flight.run(4.98)
+    assert output.mode == mode and is_blind(output)
+    # ...and after 5.0 s it lands on the barometer and the IMU.
     output = flight.step()
     assert output.mode == FlightMode.EMERGENCY_LAND
-    assert flight.events == ["EMERGENCY_LAND: state estimate unusable for 1.0 s"]
+    assert flight.events[-1] == "EMERGENCY_LAND: state estimate unusable for 5.0 s"
 
 
-def test_a_short_estimator_dropout_is_ridden_through():
+def test_blind_hover_holds_the_height_it_was_lost_at():
     flight = flight_in(FlightMode.HOVER)
     flight.estimate.healthy = False
-    flight.run(0.8)
-    flight.estimate.healthy = True
     flight.step()
+    flight.set_height(1.3)  # sinking below the 1.5 m it was lost at
+    assert flight.step().control.climb_rate_mps == pytest.approx(0.2)
+    flight.set_height(1.6)
+    assert flight.step().control.climb_rate_mps == pytest.approx(-0.1)
+
+
+def test_blind_take_off_climbs_on_and_resumes_from_the_height_reached():
+    flight = flight_in(FlightMode.TAKEOFF)  # to 3.0 m, at 0.5 m
     flight.estimate.healthy = False
-    assert flight.run(0.8).mode == FlightMode.HOVER
+    output = flight.step()
+    assert is_blind(output) and output.control.climb_rate_mps == pytest.approx(0.5)
+    flight.run(2.0)
+    flight.set_height(1.5)  # climbed blind
+    flight.step()
+    flight.estimate.healthy = True
+    output = flight.step()
+    assert output.mode == FlightMode.TAKEOFF and output.flight_estimate == "main" and output.reset_controller
+    assert flight.events[-1] == "estimate back: TAKEOFF resumed"
+    # The take-off reference goes on from where the vehicle is, not from 0.5 m.
+    assert isinstance(output.control, TranslationSetpoint)
+    assert output.control.height_m == pytest.approx(1.5, abs=0.02)
+
+
+def test_land_without_an_estimate_goes_on_down_level():
+    flight = flight_in(FlightMode.LAND)
+    flight.estimate.healthy = False
+    output = flight.step()
+    assert is_blind(output) and output.control.climb_rate_mps == pytest.approx(-0.5)
+    assert flight.events[-1] == "estimate lost: landing level on baro"
+    flight.set_height(0.5)
+    output = flight.run(10.0)
+    assert output.mode == FlightMode.LAND and output.control.climb_rate_mps == pytest.approx(-0.25)
+    flight.landed = True
+    assert flight.step().mode == FlightMode.DISARMED
+
+
+def test_a_short_estimator_dropout_is_ridden_through_and_the_mode_resumes():
+    flight = flight_in(FlightMode.VELOCITY)
+    flight.estimate.healthy = False
+    flight.run(4.0)
+    flight.estimate.healthy = True
+    output = flight.step()
+    assert output.mode == FlightMode.VELOCITY and output.flight_estimate == "main"
+    assert isinstance(output.control, TranslationSetpoint)
+    np.testing.assert_allclose(output.control.velocity_ne_mps, [1.0, 0.0])
+    assert flight.events[-1] == "estimate back: VELOCITY resumed"
+    flight.estimate.healthy = False
+    assert flight.run(4.0).mode == FlightMode.VELOCITY
 
 
 def test_manual_flight_does_not_need_the_estimate():
     flight = flight_in(FlightMode.MANUAL)
     flight.estimate.velocity_ned_mps = np.full(3, np.nan)
     flight.estimate.healthy = False
-    assert flight.run(3.0).mode == FlightMode.MANUAL
+    output = flight.run(8.0)
+    assert output.mode == FlightMode.MANUAL and output.flight_estimate == "main"
+    assert not any("estimate" in event for event in flight.events)
 
 
-def test_land_refused_on_an_unusable_estimate_during_an_emergency_landing():
+def test_land_accepted_on_an_unusable_estimate_during_an_emergency_landing():
     flight = flight_in(FlightMode.HOVER)
     flight.estimate.healthy = False
-    flight.run(1.02)
+    flight.run(5.02)
     assert flight.mode == FlightMode.EMERGENCY_LAND
-    result = flight.send(Land())
-    assert not result.accepted
-    assert result.reason == "land refused: no usable state estimate, use emergency landing"
+    assert flight.send(Land()).accepted
+    assert is_blind(flight.step()) and flight.mode == FlightMode.LAND
+    # The autonomous modes that need the estimate stay refused.
+    result = flight.send(Hover())
+    assert not result.accepted and result.reason == "hover refused: no usable state estimate"
 
 
 # --- time --------------------------------------------------------------------------------------------------

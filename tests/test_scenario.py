@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from sim.scenario import ScenarioError, load_scenario, parse_scenario, shipped_scenarios
@@ -24,6 +26,49 @@ def test_all_shipped_scenarios_load() -> None:
         assert scenario.commands and scenario.description
 
 
+#: The foundation's flights of the controller alone (camera off in tests/test_closed_loop.py and in the
+#: shadow flights of bench/vision.py): they keep the TEST ONLY truth estimator, and say why.
+TRUTH_SCENARIOS = {"hover", "velocity_square", "position_hold_gusts", "link_loss"}
+
+
+def test_every_other_shipped_scenario_flies_on_vision() -> None:
+    for name in shipped_scenarios():
+        scenario = load_scenario(name)
+        if name in TRUTH_SCENARIOS:
+            assert scenario.estimator == "truth"
+            assert "TEST ONLY" in _text(name), name
+        else:
+            assert scenario.estimator == "vision", name
+
+
+def _text(name: str) -> str:
+    from importlib import resources
+
+    return (resources.files("sim") / "scenarios" / f"{name}.toml").read_text()
+
+
+def test_the_issue_4_scenarios_are_shipped() -> None:
+    velocity = load_scenario("velocity_hover")
+    assert not velocity.flight.hover_uses_position
+    hover = next(p for p in velocity.phases if p.name == "hover_200s")
+    assert hover.end_s - hover.start_s == 200.0
+    assert [c.args["velocity_ne_mps"] for c in velocity.commands if c.do == "velocity"] == [
+        (0.5, 0.0),
+        (-0.5, 0.0),
+        (0.0, 0.5),
+        (0.0, -0.5),
+    ]
+    assert load_scenario("position_hover").ground == "outdoor_low_texture"
+    assert load_scenario("position_hover").flight.hover_uses_position
+    indoor = load_scenario("indoor_low_texture")
+    assert indoor.ground == "indoor_floor" and "manual_mode" in [c.do for c in indoor.commands]
+    trajectories = load_scenario("trajectories_gusts")
+    assert {p.kind for p in trajectories.phases} == {"trajectory", "velocity"}
+    assert trajectories.wind.gusts
+    covered = load_scenario("camera_covered")
+    assert [f.kind for f in covered.faults] == ["camera_cover", "camera_uncover", "camera_cover"]
+
+
 def test_the_200_s_hover_scenario_is_what_it_says() -> None:
     scenario = load_scenario("hover")
     assert [c.do for c in scenario.commands] == ["arm", "takeoff", "land"]
@@ -33,7 +78,69 @@ def test_the_200_s_hover_scenario_is_what_it_says() -> None:
 
 def test_minimal_scenario_gets_defaults() -> None:
     scenario = parse_scenario(MINIMAL)
-    assert scenario.estimator == "truth" and scenario.ground == "grass" and scenario.camera.enabled
+    assert scenario.estimator == "vision" and scenario.ground == "grass" and scenario.camera.enabled
+    assert scenario.flight.hover_uses_position and scenario.flight.flow_prediction
+    assert scenario.flight.odometer == "ekf"
+
+
+TRAJECTORY = (
+    MINIMAL.replace("duration_s = 10.0", "duration_s = 40.0")
+    + """
+[[commands]]
+at_s = 2.0
+do = "trajectory"
+shape = "{shape}"
+centre_ne_m = [1.0, 2.0]
+size_m = 2.0
+speed_mps = 0.5
+height_m = 1.5
+"""
+)
+
+
+def test_a_circle_becomes_position_references_along_it_at_the_speed() -> None:
+    scenario = parse_scenario(TRAJECTORY.format(shape="circle"))
+    points = [c for c in scenario.commands if c.do == "position"]
+    duration = 2 * math.pi * 2.0 / 0.5
+    assert len(points) == math.ceil(duration * 10) + 1
+    assert points[0].at_s == 2.0 and points[-1].at_s == pytest.approx(2.0 + duration)
+    assert points[0].args["position_ne_m"] == pytest.approx((3.0, 2.0))  # the north point
+    quarter = next(c for c in points if c.at_s == pytest.approx(2.0 + duration / 4, abs=0.05))
+    assert quarter.args["position_ne_m"] == pytest.approx((1.0, 4.0), abs=0.05)  # clockwise: then east
+    assert points[-1].args["position_ne_m"] == pytest.approx((3.0, 2.0))
+    assert all(c.args["height_m"] == 1.5 and c.args["yaw_deg"] is None for c in points)
+
+
+def test_a_square_starts_at_its_north_west_corner_and_turns_clockwise() -> None:
+    scenario = parse_scenario(TRAJECTORY.format(shape="square"))
+    points = {round(c.at_s, 3): c.args["position_ne_m"] for c in scenario.commands if c.do == "position"}
+    assert points[2.0] == pytest.approx((2.0, 1.0))
+    assert points[6.0] == pytest.approx((2.0, 3.0))  # 2 m east at 0.5 m/s
+    assert points[10.0] == pytest.approx((0.0, 3.0))
+    assert points[14.0] == pytest.approx((0.0, 1.0))
+    assert points[18.0] == pytest.approx((2.0, 1.0))
+
+
+def test_flight_switches_and_camera_faults_parse() -> None:
+    text = (
+        MINIMAL
+        + """
+[flight]
+hover_uses_position = false
+flow_prediction = false
+odometer = "flow"
+[[faults]]
+at_s = 3
+kind = "camera_cover"
+[[faults]]
+at_s = 5
+kind = "camera_uncover"
+"""
+    )
+    scenario = parse_scenario(text)
+    assert (scenario.flight.hover_uses_position, scenario.flight.flow_prediction) == (False, False)
+    assert scenario.flight.odometer == "flow"
+    assert [f.kind for f in scenario.faults] == ["camera_cover", "camera_uncover"]
 
 
 @pytest.mark.parametrize(
@@ -70,6 +177,20 @@ def test_minimal_scenario_gets_defaults() -> None:
             r"phases\[0\].end_s: must be after start_s",
         ),
         (MINIMAL + '[[faults]]\nat_s = 2\nkind = "meteor"\n', r"faults\[0\].kind: must be one of"),
+        ('estimator = "oracle"\n' + MINIMAL, r"estimator: must be one of vision, truth"),
+        (MINIMAL + '[flight]\nodometer = "gps"\n', r"flight.odometer: must be one of ekf, flow"),
+        (
+            TRAJECTORY.format(shape="triangle"),
+            r"commands\[1\].shape: must be one of circle, square",
+        ),
+        (
+            TRAJECTORY.format(shape="circle").replace("duration_s = 40.0", "duration_s = 20.0"),
+            r"commands\[1\].at_s: the trajectory ends at 27.1327 s, after the end \(20.0 s\)",
+        ),
+        (
+            TRAJECTORY.format(shape="square").replace("speed_mps = 0.5", "speed_mps = 0"),
+            r"commands\[1\].speed_mps: must be a positive number",
+        ),
         ("name = [", r"not valid TOML"),
     ],
 )
