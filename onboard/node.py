@@ -215,6 +215,11 @@ class OnboardNode:
         self.vision: VisionEstimator | None = estimator if isinstance(estimator, VisionEstimator) else None
         self.predictions_sent = 0
         self._gear_on_ground = False
+        # The sensors' time stamps minus the node's clock at the latest IMU sample [us]. The estimators
+        # run on the sensors' time (the IMU, the barometer and the camera frames share it); the node's
+        # tasks on its own clock. In lockstep the two are one; in real time the simulator's clock
+        # started elsewhere, as a separate sensor board's would on a vehicle.
+        self._sensor_offset_us = 0
         self._radio_bus = buses[Link.RADIO]
         self._wiring_bus = buses[Link.WIRING]
         self.radio = MavlinkCodec(
@@ -257,6 +262,7 @@ class OnboardNode:
             return
         kind = message.get_type()
         if kind == "HIGHRES_IMU":
+            self._sensor_offset_us = int(message.time_usec) - self.clock.now_us()
             gyro = np.array([message.xgyro, message.ygyro, message.zgyro])
             accel = np.array([message.xacc, message.yacc, message.zacc])
             mag = np.array([message.xmag, message.ymag, message.zmag])
@@ -314,8 +320,12 @@ class OnboardNode:
         estimate = StateEstimate(
             time_us=now_us, R_WB=self.ahrs.R_WB_matrix, rates_frd_radps=self.ahrs.rates_frd_radps.copy()
         )
-        self.estimator.fill(estimate, now_us)
+        self.estimator.fill(estimate, self.sensor_time_us(now_us))
         return estimate
+
+    def sensor_time_us(self, now_us: int) -> int:
+        """The node's time ``now_us`` on the sensors' clock, which the estimators run on [us]."""
+        return now_us + self._sensor_offset_us
 
     def _baro_inertial_estimate(self, estimate: StateEstimate) -> StateEstimate:
         """The estimate EMERGENCY_LAND flies on: attitude, barometer-inertial height, nothing horizontal."""
@@ -571,6 +581,6 @@ class OnboardNode:
                 )
             )
         if self.vision is not None:
-            state = self.vision.vision_state(now_us)
+            state = self.vision.vision_state(self.sensor_time_us(now_us))
             if state is not None:
                 self._send_radio(state.to_message())

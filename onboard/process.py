@@ -167,17 +167,18 @@ class OnboardLog:
             "height_m": round(estimate.height_m, 3) if estimate is not None and estimate.has_height else None,
             "estimate_healthy": estimate.healthy if estimate is not None else False,
             "baro_height_m": round(node.baro.height_m, 3) if math.isfinite(node.baro.height_m) else None,
-            "vision": self._vision_status(now),
+            "vision": self._vision_status(node.sensor_time_us(now)),
         }
 
-    def _vision_status(self, now_us: int) -> dict | None:
+    def _vision_status(self, sensor_now_us: int) -> dict | None:
+        """The vision estimator's figures at ``sensor_now_us`` (the sensors' clock, as it runs on)."""
         vision = self.node.vision
         if vision is None:
             return None
         return {
             "initialised": vision.initialised,
-            "healthy": vision.healthy(now_us),
-            "coasting_s": round(vision.ekf.coasting_s(now_us), 3) if vision.initialised else None,
+            "healthy": vision.healthy(sensor_now_us),
+            "coasting_s": round(vision.ekf.coasting_s(sensor_now_us), 3) if vision.initialised else None,
             "flow_fields": vision.flow_fields,
             "flow_too_late": vision.flow_too_late,
             "flow_bad": vision.flow_bad,
