@@ -381,7 +381,7 @@ def shadow_flight(
     from sim.flight import Flight
     from sim.scenario import load_scenario
 
-    scenario = load_scenario(scenario_name)
+    scenario = _replace(load_scenario(scenario_name), estimator="truth")  # TEST ONLY, in the loop
     if duration_s is not None:
         scenario = scenario.with_duration(duration_s)
     if seed is not None:

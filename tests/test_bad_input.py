@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from protocol.codec import MavlinkCodec
@@ -21,7 +23,9 @@ do = "disarm"
 
 
 def short_flight(duration_s: float = 12.0) -> Flight:
-    return Flight(load_scenario("hover").with_duration(duration_s), camera_enabled=False)
+    # TEST ONLY truth estimator, camera off: the bad input's handling, not the vision, is under test.
+    scenario = replace(load_scenario("hover"), estimator="truth")
+    return Flight(scenario.with_duration(duration_s), camera_enabled=False)
 
 
 def test_garbage_on_every_topic_is_counted_and_the_flight_goes_on() -> None:
@@ -64,7 +68,7 @@ def test_garbage_on_every_topic_is_counted_and_the_flight_goes_on() -> None:
 
 
 def test_malformed_video_frames_are_counted() -> None:
-    flight = Flight(load_scenario("hover").with_duration(2.0))
+    flight = Flight(replace(load_scenario("hover"), estimator="truth").with_duration(2.0))
     flight.runner.at(
         1_000_000, lambda now: flight.buses[Link.VIDEO].publish(flight.topics.video, b"OFVF junk")
     )

@@ -12,6 +12,8 @@ Stated figures (each met with margin by every seed tried):
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
 from protocol.flight_modes import FlightMode
@@ -20,7 +22,9 @@ from sim.scenario import load_scenario
 
 
 def fly(name: str, duration_s: float | None = None) -> tuple[Flight, FlightResult]:
-    scenario = load_scenario(name)
+    """A shipped scenario flown on the TEST ONLY truth estimator with the camera off: the controller,
+    the flight modes and the simulator alone (tests/test_vision_flight.py flies the vision)."""
+    scenario = replace(load_scenario(name), estimator="truth")
     if duration_s is not None:
         scenario = scenario.with_duration(duration_s)
     flight = Flight(scenario, out_dir=None, camera_enabled=False)
@@ -136,7 +140,7 @@ def test_link_loss_lands_the_vehicle_five_seconds_after_the_last_uplink() -> Non
 
 
 def test_lockstep_runs_are_deterministic(tmp_path) -> None:
-    scenario = load_scenario("velocity_square").with_duration(20.0)
+    scenario = replace(load_scenario("velocity_square"), estimator="truth").with_duration(20.0)
     Flight(scenario, tmp_path / "a").run()
     Flight(scenario, tmp_path / "b").run()
     first = (tmp_path / "a" / "flight.tlog").read_bytes()

@@ -31,11 +31,14 @@ def test_run_writes_metrics_log_and_plots(run_dir: Path) -> None:
         "velocity.png",
         "attitude.png",
         "modes.png",
+        "position.png",
+        "integrated_flow.png",
+        "flow.png",
     } <= names
     for png in run_dir.glob("*.png"):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     metrics = json.loads((run_dir / "metrics.json").read_text())
-    assert metrics["estimator"] == "truth (test only)"
+    assert metrics["estimator"] == "vision"
     assert metrics["real_time_factor"] > 1.0 and metrics["wall_time_s"] > 0
     assert metrics["frames_rendered"] == 25 * 25 + 1  # at 0, 40 ms, ..., 25 s inclusive
     assert metrics["takeoff"]["overshoot_m"] is not None

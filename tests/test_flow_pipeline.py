@@ -12,6 +12,7 @@ Stated figures:
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -192,7 +193,9 @@ def flown():
     from sim.flight import Flight
     from sim.scenario import load_scenario
 
-    flight = Flight(load_scenario("velocity_square").with_duration(14.0), out_dir=None)
+    # TEST ONLY truth estimator: the same flight whatever the flow measures.
+    scenario = replace(load_scenario("velocity_square"), estimator="truth").with_duration(14.0)
+    flight = Flight(scenario, out_dir=None)
     return flight, flight.run()
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ast
 from collections import Counter
+from dataclasses import replace
 from pathlib import Path
 
 from onboard.node import OnboardConfig, OnboardNode
@@ -125,8 +126,8 @@ def test_in_a_lockstep_vision_flight_only_sensors_and_ground_messages_reach_the_
 
 
 def test_the_truth_estimator_gets_the_truth_feed_only_when_a_scenario_names_it() -> None:
-    scenario = load_scenario("hover").with_duration(1.0)
-    assert scenario.estimator == "truth"
+    assert load_scenario("hover").estimator == "vision"
+    scenario = replace(load_scenario("hover"), estimator="truth").with_duration(1.0)
     flight = Flight(scenario, camera_enabled=False)
     assert isinstance(flight.onboard.estimator, TruthEstimator) and flight.onboard.vision is None
 

@@ -26,25 +26,9 @@ def test_all_shipped_scenarios_load() -> None:
         assert scenario.commands and scenario.description
 
 
-#: The foundation's flights of the controller alone (camera off in tests/test_closed_loop.py and in the
-#: shadow flights of bench/vision.py): they keep the TEST ONLY truth estimator, and say why.
-TRUTH_SCENARIOS = {"hover", "velocity_square", "position_hold_gusts", "link_loss"}
-
-
-def test_every_other_shipped_scenario_flies_on_vision() -> None:
+def test_every_shipped_scenario_flies_on_vision() -> None:
     for name in shipped_scenarios():
-        scenario = load_scenario(name)
-        if name in TRUTH_SCENARIOS:
-            assert scenario.estimator == "truth"
-            assert "TEST ONLY" in _text(name), name
-        else:
-            assert scenario.estimator == "vision", name
-
-
-def _text(name: str) -> str:
-    from importlib import resources
-
-    return (resources.files("sim") / "scenarios" / f"{name}.toml").read_text()
+        assert load_scenario(name).estimator == "vision", name
 
 
 def test_the_issue_4_scenarios_are_shipped() -> None:
