@@ -1,7 +1,7 @@
 # ofnav in containers: the four processes of `ofnav up`, one container each, from one image.
 #
-#   scripts/docker/setup.sh     once: Docker engine, base image, dependency wheels (see the script)
-#   scripts/docker/build.sh     the image, from this checkout
+#   scripts/docker/setup.sh     once: Docker engine, base image, wheels, the image (see the script)
+#   scripts/docker/build.sh     the image again, after a change of the code
 #   .venv/bin/ofnav keygen      the radio signing key in config/radio.key (once; never committed)
 #   docker-compose up           (OFNAV_ONBOARD_TEST_TRUTH_ESTIMATOR=true to fly on simulator truth, TEST ONLY)
 #

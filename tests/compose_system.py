@@ -101,8 +101,11 @@ def _docker_problem() -> str | None:
     status, output = _run(["docker", "info", "--format", "{{.ServerVersion}}"], 30)
     if status != 0:
         return f"the Docker daemon does not answer: {_tail(output, 2)}"
-    if not list((ROOT / "build" / "wheels" / "deps").glob("*.whl")):
+    stamp = ROOT / "build" / "wheels" / "deps.built"
+    if not stamp.exists():
         return "no dependency wheels in build/wheels/deps"
+    if stamp.stat().st_mtime < (ROOT / "pyproject.toml").stat().st_mtime:
+        return "the dependency wheels in build/wheels/deps are older than pyproject.toml"
     return None
 
 

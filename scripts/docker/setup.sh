@@ -7,8 +7,9 @@
 #      and scripts/docker/teardown.sh stops it (and only it);
 #   3. a local base image, ofnav-base:bookworm, made with debootstrap (Debian bookworm: Python 3.11);
 #   4. the wheels of ofnav's dependencies, built on the host into build/wheels/deps at the versions
-#      installed in .venv (the versions the tests run), which the Dockerfile installs with --no-index.
-#      scripts/docker/build.sh adds ofnav's own wheel and builds the image.
+#      installed in .venv (the versions the tests run), which the Dockerfile installs with --no-index;
+#   5. the image, ofnav:latest (scripts/docker/build.sh: ofnav's own wheel on top of the dependencies'
+#      layer, which later builds reuse).
 # Idempotent: each step is skipped when already done.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -54,12 +55,12 @@ fi
 
 scripts/bootstrap.sh
 deps=build/wheels/deps
-stamp=$deps/.built
+stamp=build/wheels/deps.built  # outside $deps: the image's layer depends on the wheels alone
 if [ -f "$stamp" ] && [ "$stamp" -nt pyproject.toml ] && [ "$stamp" -nt .venv/.installed ]; then
   echo "dependency wheels up to date in $deps"
 else
   echo "building the dependency wheels into $deps"
-  rm -rf "$deps" build/lib build/bdist.*
+  rm -rf "$deps" "$stamp" build/lib build/bdist.*
   mkdir -p "$deps"
   .venv/bin/python -m pip freeze --exclude-editable > build/wheels/constraints.txt
   .venv/bin/python -m pip wheel -q --wheel-dir "$deps" --constraint build/wheels/constraints.txt . \
@@ -67,5 +68,6 @@ else
   rm -f "$deps"/ofnav-*.whl  # ofnav's own wheel is build.sh's, made fresh for each image
   touch "$stamp"
 fi
+scripts/docker/build.sh
 echo "docker ready in $(( $(date +%s) - started )) s: base image ofnav-base:bookworm," \
-  "$(ls "$deps"/*.whl | wc -l) dependency wheels in $deps"
+  "$(ls "$deps"/*.whl | wc -l) dependency wheels in $deps, image ${OFNAV_IMAGE:-ofnav:latest}"
