@@ -127,7 +127,9 @@ class Docker:
             return
         daemon_was_up = _run(["docker", "info"], 30)[0] == 0
         start = time.monotonic()
-        status, output = _run(["bash", str(SETUP)], 1800)
+        # The wheels follow the environment the tests run in.
+        env = {**os.environ, "PYTHON": sys.executable}
+        status, output = _run(["bash", str(SETUP)], 1800, env)
         self.setup_s = time.monotonic() - start
         self.started_daemon = not daemon_was_up and _run(["docker", "info"], 30)[0] == 0
         if status != 0:
@@ -435,13 +437,14 @@ class ComposeSystem:
             time.sleep(0.1)
 
     def down(self) -> float:
-        """``docker-compose down`` (containers, networks, volumes); returns how long it took [s]."""
+        """``docker-compose down``, as an operator types it (docker-compose.yml declares no volumes:
+        its containers and networks are all the project has); returns how long it took [s]."""
         if self.controls is not None:
             self.controls.close()
             self.controls = None
         start = time.monotonic()
         try:
-            self.run_compose("down", "--volumes", "--remove-orphans", "--timeout", "20")
+            self.run_compose("down")
         finally:
             for log in self.logs.values():
                 log.close()

@@ -32,6 +32,9 @@ pytestmark = [pytest.mark.e2e, pytest.mark.compose]
 LINK_LOSS_TIMEOUT_S = 5.0
 #: The issue's tolerance on the failsafe's timing, from the onboard's own log times.
 TOLERANCE_S = 0.1
+#: The longest the ground leaves the radio silent while it is up: its heartbeat period (2 Hz,
+#: config/ofnav.toml rates.gcs_heartbeat) and a margin for a loaded machine.
+UPLINK_GAP_NS = 700_000_000
 RNG = np.random.default_rng(20240611)
 
 
@@ -159,9 +162,15 @@ def test_onboard_off_the_radio_network_lands_5_s_after_the_last_uplink(system: C
     assert abs(delay_s - LINK_LOSS_TIMEOUT_S) <= TOLERANCE_S, (
         f"failsafe {delay_s:.3f} s after the last uplink"
     )
-    # The last valid uplink came before the disconnection was done (the machine's monotonic clock).
+    # The last valid uplink is the last one before the disconnection (the machine's monotonic clock):
+    # it came before the disconnection was done, and not more than the ground's longest gap between
+    # uplinks (its heartbeat period) before it began, so the 5 s are counted from the disconnection.
     origin_ns = system.logs["onboard"].last("ready")["clock_origin_mono_ns"]
-    assert origin_ns + failsafe["last_uplink_us"] * 1000 <= cut_done_ns
+    last_uplink_ns = origin_ns + failsafe["last_uplink_us"] * 1000
+    assert last_uplink_ns <= cut_done_ns
+    assert cut_ns - last_uplink_ns <= UPLINK_GAP_NS, (
+        f"the last uplink came {(cut_ns - last_uplink_ns) / 1e9:.3f} s before the disconnection"
+    )
     disarmed = system.wait_mode("DISARMED", 30.0, cut_ns)
     assert disarmed["previous"] == "EMERGENCY_LAND"
     # Nothing from the ground reached the vehicle by another path while it was off the radio network.
@@ -178,6 +187,8 @@ def test_onboard_off_the_radio_network_lands_5_s_after_the_last_uplink(system: C
         "compose_failsafe",
         failsafe_after_last_uplink_s=delay_s,
         failsafe_after_disconnect_s=round((failsafe["mono_ns"] - cut_ns) / 1e9, 3),
+        disconnect_command_s=round((cut_done_ns - cut_ns) / 1e9, 3),
+        last_uplink_before_disconnect_s=round((cut_ns - last_uplink_ns) / 1e9, 3),
         descent_s=(disarmed["t_us"] - failsafe["t_us"]) / 1e6,
         touchdown_vertical_speed_mps=touchdown["vertical_speed_mps"],
         uplink_back_after_connect_s=round((back["mono_ns"] - back_ns) / 1e9, 3),
