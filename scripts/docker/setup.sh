@@ -36,8 +36,10 @@ if ! docker info >/dev/null 2>&1; then
     exit 1
   fi
   echo "starting dockerd (log: $STATE/dockerd.log)"
-  $SUDO sh -c "nohup dockerd --iptables=false --ip6tables=false --bridge=none --pidfile '$STATE/dockerd.pid' \
-    > '$STATE/dockerd.log' 2>&1 &"
+  # In a session of its own: the daemon outlives the shell, terminal or CI job that ran this script
+  # (signals to their process group do not reach it); teardown.sh stops it by its pid.
+  $SUDO setsid sh -c "exec dockerd --iptables=false --ip6tables=false --bridge=none --pidfile '$STATE/dockerd.pid' \
+    < /dev/null > '$STATE/dockerd.log' 2>&1" &
   for _ in $(seq 60); do docker info >/dev/null 2>&1 && break; sleep 1; done
   docker info >/dev/null 2>&1 || {
     tail -n 20 "$STATE/dockerd.log" >&2
