@@ -423,11 +423,14 @@ class ComposeSystem:
         return states
 
     def wait_flyable(self, timeout_s: float = 60.0) -> None:
-        """Until the onboard has its attitude and height and the ground hears its heartbeat."""
+        """Until the onboard has its attitude and a healthy translation estimate and the ground hears its
+        heartbeat."""
         self.wait_event(
             "onboard",
             "status",
-            lambda e: e.get("ahrs_initialised") and e.get("height_m") is not None,
+            lambda e: bool(
+                e.get("ahrs_initialised") and e.get("height_m") is not None and e["estimate_healthy"]
+            ),
             timeout_s,
         )
         deadline = time.monotonic() + timeout_s

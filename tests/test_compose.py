@@ -8,9 +8,8 @@ Docker is made to work by scripts/docker/setup.sh when it does not yet (CI runs 
 when it cannot be, every test here fails with the reason. The image is built once per run from this
 checkout (scripts/docker/build.sh) under a tag of its own, removed at the end.
 
-The flight software flies on the test-only truth estimator (OFNAV_ONBOARD_TEST_TRUTH_ESTIMATOR=true,
-which docker-compose.yml passes on when set, as `ofnav up --test-truth-estimator` does): the
-configuration is otherwise config/ofnav.toml as it stands."""
+The configuration is config/ofnav.toml as it stands: the vehicle flies on the vision estimator, the
+ground's optic flow computed from the simulator's video, all in their containers."""
 
 from __future__ import annotations
 
@@ -66,7 +65,6 @@ def system(image: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Com
         tmp_path_factory.mktemp("compose"),
         image,
         f"ofnavtest{os.getpid()}",
-        env={"OFNAV_ONBOARD_TEST_TRUTH_ESTIMATOR": "true"},
     )
     with compose:
         yield compose
@@ -92,7 +90,7 @@ def test_up_runs_each_process_in_its_container_on_its_links_networks(
     clients = system.ctl.link("status")["clients"]
     assert clients and all(address.split(":")[0] == radio_ip for address in clients), clients
     onboard_ready = system.logs["onboard"].last("ready")
-    assert onboard_ready["estimator"] == "truth (test only)"
+    assert onboard_ready["estimator"] == "vision"
     record("compose_up", up_to_ready_s=round(system.up_s, 1), gcs_host_port=system.gcs_port)
 
 
