@@ -1,8 +1,10 @@
 """The ground station node: the operator's side of the radio link.
 
 It sends the GCS heartbeat and the operator's commands over the signed radio uplink, and keeps what
-the vehicle reports (mode, armed, landed state, attitude, position, acknowledgements, status texts), the
-simulator's truth and GPS (truth link, evaluation only) and the video frames (video link). Its flow
+the vehicle reports (mode, armed, landed state, attitude, position, the barometer's height in ALTITUDE,
+the vision estimator's state, its flow prediction, acknowledgements, status texts, the downlink's
+packet loss), the simulator's truth, GPS and ground map (truth link, evaluation and display only) and
+the video frames (video link). Its flow
 stage (:mod:`ground.flow_stage`) computes the optic flow from the frames at 10 Hz, centred on the
 vehicle's OFNAV_FLOW_PREDICTION, and sends OFNAV_FLOW_FIELD over the radio uplink.
 """
@@ -14,12 +16,14 @@ from dataclasses import dataclass, field
 
 from ground.commander import Acknowledgement, Commander
 from ground.flow_stage import FlowStage, FlowStageConfig
+from ground.link_quality import SequenceLoss
 from protocol.bus import Bus
 from protocol.camera import CameraModel
 from protocol.clock import Clock
 from protocol.codec import MavlinkCodec, wall_signing_timestamp
 from protocol.conventions import period_us
 from protocol.flight_modes import FlightMode
+from protocol.ground_map import GroundMap, GroundMapError, decode_ground_map
 from protocol.mavlink import ofnav as mavlink
 from protocol.node import PeriodicTask
 from protocol.topics import Link, Topics
@@ -54,9 +58,20 @@ class GroundConfig:
 
 @dataclass
 class VehicleView:
-    """The latest of what the vehicle said, as the ground sees it."""
+    """The latest of what the vehicle said, as the ground sees it (times on the ground's clock).
+
+    Attributes:
+        downlink_us: when the last valid downlink message of the vehicle arrived.
+        altitude: the vehicle's ALTITUDE (``altitude_relative``: its barometer's height above the
+            take-off point).
+        vision_state, flow_prediction: the vision estimator's OFNAV_VISION_STATE and
+            OFNAV_FLOW_PREDICTION, when it sends them.
+        status_texts: (arrival time [us], severity, text).
+        downlink_loss: packet loss of the downlink, from the MAVLink sequence numbers.
+    """
 
     heartbeat_us: int | None = None
+    downlink_us: int | None = None
     mode: FlightMode | None = None
     armed: bool = False
     system_status: int = 0
@@ -64,7 +79,12 @@ class VehicleView:
     attitude: mavlink.MAVLink_attitude_message | None = None
     local_position: mavlink.MAVLink_local_position_ned_message | None = None
     position_target: mavlink.MAVLink_position_target_local_ned_message | None = None
+    altitude: mavlink.MAVLink_altitude_message | None = None
+    vision_state: mavlink.MAVLink_ofnav_vision_state_message | None = None
+    flow_prediction: mavlink.MAVLink_ofnav_flow_prediction_message | None = None
+    flow_prediction_us: int | None = None
     status_texts: list[tuple[int, int, str]] = field(default_factory=list)
+    downlink_loss: SequenceLoss = field(default_factory=SequenceLoss)
 
 
 class GroundNode:
@@ -104,6 +124,9 @@ class GroundNode:
         self.vehicle = VehicleView()
         self.truth: mavlink.MAVLink_ofnav_sim_truth_message | None = None
         self.gps: mavlink.MAVLink_gps_raw_int_message | None = None
+        #: The simulator's ground, for display only (:mod:`protocol.ground_map`).
+        self.ground_map: GroundMap | None = None
+        self.ground_maps_malformed = 0
         self.latest_frame: VideoFrame | None = None
         self.frames_received = 0
         self.frames_malformed = 0
@@ -117,6 +140,7 @@ class GroundNode:
         self._radio.subscribe(topics.downlink, self._on_downlink)
         if Link.TRUTH in buses:
             buses[Link.TRUTH].subscribe(topics.truth, self._on_truth)
+            buses[Link.TRUTH].subscribe(topics.ground_map, self._on_ground_map)
         if Link.VIDEO in buses:
             buses[Link.VIDEO].subscribe(topics.video, self._on_video)
 
@@ -150,6 +174,8 @@ class GroundNode:
         now = self.clock.now_us()
         kind = message.get_type()
         view = self.vehicle
+        view.downlink_us = now
+        view.downlink_loss.on_packet(message.get_seq())
         if kind == "HEARTBEAT":
             view.heartbeat_us = now
             view.armed = bool(message.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -166,9 +192,14 @@ class GroundNode:
             view.local_position = message
         elif kind == "POSITION_TARGET_LOCAL_NED":
             view.position_target = message
+        elif kind == "ALTITUDE":
+            view.altitude = message
+        elif kind == "OFNAV_VISION_STATE":
+            view.vision_state = message
         elif kind == "STATUSTEXT":
             view.status_texts.append((now, message.severity, message.text))
         elif kind == "OFNAV_FLOW_PREDICTION":
+            view.flow_prediction, view.flow_prediction_us = message, now
             if self.flow is not None:
                 self.flow.on_prediction(message)
         elif kind == "COMMAND_ACK":
@@ -185,6 +216,12 @@ class GroundNode:
             self.truth = message
         elif message.get_type() == "GPS_RAW_INT":
             self.gps = message
+
+    def _on_ground_map(self, payload: bytes) -> None:
+        try:
+            self.ground_map = decode_ground_map(payload)
+        except GroundMapError:
+            self.ground_maps_malformed += 1
 
     def _on_video(self, payload: bytes) -> None:
         try:

@@ -449,6 +449,13 @@ class OnboardNode:
                 boot_ms, p[0], p[1], -estimate.height_m, v[0], v[1], v[2]
             )
         )
+        # The barometer's own height beside the estimate's, for the ground to compare.
+        nan = math.nan
+        self._send_radio(
+            mavlink.MAVLink_altitude_message(
+                now_us, nan, nan, estimate.height_m, self.baro.height_m, nan, nan
+            )
+        )
         control = self._last_output.control if self._last_output is not None else None
         if isinstance(control, TranslationSetpoint):
             position = control.position_ne_m if control.position_ne_m is not None else np.full(2, np.nan)

@@ -216,7 +216,9 @@ class OnboardSection:
 @dataclass(frozen=True)
 class GroundSection:
     """Attributes:
-    gcs_host, gcs_port: where the GCS web panel is to be served.
+    gcs_enabled: serve the GCS web panel (off: the ground station runs without it).
+    gcs_host, gcs_port: where the GCS web panel is served (when the port is taken, the next free
+        one is used and the ground logs the address it really serves).
     command_retries: times an unacknowledged command is sent again (the radio is UDP: best effort).
     command_retry_s: wait for the COMMAND_ACK before sending again [s].
     synthetic_flow: BENCHMARK ONLY. Send an OFNAV_FLOW_FIELD with every vector flagged invalid on
@@ -224,6 +226,7 @@ class GroundSection:
         optic flow exists.
     """
 
+    gcs_enabled: bool = True
     gcs_host: str = _check(_not_empty, "127.0.0.1")
     gcs_port: int = _check(_port, 8080)
     command_retries: int = _check(_at_least(0), 2)

@@ -10,7 +10,9 @@ RADIO     uplink, downlink            signed MAVLink: flow, commands, heartbeats
                                       telemetry, acks, flow prediction, vision state (down)
 WIRING    sensors, actuators          on-vehicle: IMU and barometer (up), thrust and torques
 VIDEO     video                       camera frames (sim -> ground), see :mod:`protocol.video`
-TRUTH     truth                       simulator truth and GPS (sim -> ground, evaluation only)
+TRUTH     truth, ground_map           simulator truth and GPS (sim -> ground, evaluation only);
+                                      a map of the simulated ground (display only), see
+                                      :mod:`protocol.ground_map`
 ========  ==========================  ========================================================
 """
 
@@ -78,6 +80,11 @@ class Topics:
         return self._key("truth")
 
     @cached_property
+    def ground_map(self) -> str:
+        """A downsampled map of the simulated ground, simulator -> ground (GCS display only)."""
+        return self._key("truth", "ground_map")
+
+    @cached_property
     def _links(self) -> dict[str, Link]:
         return {
             self.uplink: Link.RADIO,
@@ -86,6 +93,7 @@ class Topics:
             self.actuators: Link.WIRING,
             self.video: Link.VIDEO,
             self.truth: Link.TRUTH,
+            self.ground_map: Link.TRUTH,
         }
 
     def link_of(self, topic: str) -> Link:

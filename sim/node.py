@@ -19,6 +19,7 @@ from protocol.camera import CameraModel
 from protocol.clock import Clock
 from protocol.codec import MavlinkCodec
 from protocol.conventions import period_us
+from protocol.ground_map import MAX_SIDE_TEXELS, GroundMap, encode_ground_map
 from protocol.mavlink import ofnav as mavlink
 from protocol.node import PeriodicTask
 from protocol.rotations import quat_wxyz_from_matrix
@@ -30,7 +31,7 @@ from sim.sensors import Barometer, BaroParams, Gps, GpsParams, Imu, ImuParams
 from sim.state import VehicleState
 from sim.vehicle import MotorMixer, Quadrotor, QuadrotorParams, resting_state
 from sim.wind import WindModel, WindParams
-from sim.world import make_ground
+from sim.world import GroundTexture, make_ground
 
 SIM_SYSTEM_ID = 1
 SIM_COMPONENT_ID = 200  # a peripheral id: the sensors and motor controllers, not the autopilot
@@ -58,6 +59,11 @@ class SimConfig:
             the analogue camera, its transmitter and the ground's frame grabber [s] (rounded up to the
             physics period). The network's own latency comes on top.
         ground: the ground texture (see :func:`sim.world.make_ground`).
+        ground_map_period_s: publish a downsampled map of the ground on the truth link this often,
+            for the GCS's 3D scene (display only, :mod:`protocol.ground_map`); 0: never (lockstep
+            runs, whose recorders log every truth-link payload).
+        ground_map_max_side_px: the map's longer side at most [texels] (512 of the 20 m field: 4 cm
+            per texel, a 256 KB message).
     """
 
     seed: int = 0
@@ -73,6 +79,8 @@ class SimConfig:
     camera_in_child_process: bool = False
     video_latency_s: float = 0.040
     ground: str = "grass"
+    ground_map_period_s: float = 0.0
+    ground_map_max_side_px: int = 512
     vehicle: QuadrotorParams = field(default_factory=QuadrotorParams)
     wind: WindParams = field(default_factory=WindParams.calm)
     imu: ImuParams = field(default_factory=ImuParams)
@@ -86,6 +94,12 @@ class SimConfig:
             raise ValueError(f"physics_rate_hz must be >= 500 Hz, got {self.physics_rate_hz}")
         if self.video_latency_s < 0:
             raise ValueError(f"video_latency_s must be >= 0, got {self.video_latency_s}")
+        if not self.ground_map_period_s >= 0:
+            raise ValueError(f"ground_map_period_s must be >= 0, got {self.ground_map_period_s}")
+        if not 1 <= self.ground_map_max_side_px <= MAX_SIDE_TEXELS:
+            raise ValueError(
+                f"ground_map_max_side_px must be in [1, {MAX_SIDE_TEXELS}], got {self.ground_map_max_side_px}"
+            )
 
 
 class SimNode:
@@ -138,6 +152,14 @@ class SimNode:
         elif config.camera_enabled:
             ground = make_ground(config.ground, np.random.default_rng(ground_seed))
             self.renderer = CameraRenderer(config.camera, ground, config.render)
+        self._ground_map_payload: bytes | None = None
+        if config.ground_map_period_s > 0 and self._truth is not None:
+            texture = self.renderer.ground if self.renderer is not None else None
+            if texture is None:
+                texture = make_ground(config.ground, np.random.default_rng(ground_seed))
+            self._ground_map_payload = encode_ground_map(
+                ground_map_of(texture, config.ground_map_max_side_px)
+            )
         self.codec = MavlinkCodec(SIM_SYSTEM_ID, SIM_COMPONENT_ID)
         self._physics_dt_us = period_us(config.physics_rate_hz)
         self._wind_period_us = period_us(config.wind_rate_hz)
@@ -162,6 +184,10 @@ class SimNode:
         ]
         if self.config.camera_enabled:
             tasks.append(PeriodicTask("camera", period_us(c.camera_rate_hz), self._publish_frame))
+        if self._ground_map_payload is not None:
+            tasks.append(
+                PeriodicTask("ground_map", round(c.ground_map_period_s * 1e6), self._publish_ground_map)
+            )
         # Last, so that the outputs at time t describe the state at t before it is advanced.
         tasks.append(PeriodicTask("physics", self._physics_dt_us, self._step_physics))
         return tasks
@@ -274,6 +300,10 @@ class SimNode:
             ),
         )
 
+    def _publish_ground_map(self, now_us: int) -> None:
+        if self._truth is not None and self._ground_map_payload is not None:
+            self._truth.publish(self.topics.ground_map, self._ground_map_payload)
+
     def _publish_frame(self, now_us: int) -> None:
         """Expose a frame now (the middle of the exposure; motion blur spreads poses over it); it leaves
         the video receiver ``video_latency_s`` later."""
@@ -303,3 +333,14 @@ class SimNode:
             self.render_worker.close()
             self.render_worker = None
         self._frames_in_flight.clear()
+
+
+def ground_map_of(ground: GroundTexture, max_side_px: int) -> GroundMap:
+    """The finest level of the ground's pyramid whose longer side fits ``max_side_px`` (the coarsest
+    when none does), as a map: each level shares the texture's origin (see
+    :class:`sim.world.GroundTexture`)."""
+    for level, image in enumerate(ground.pyramid):
+        if max(image.shape) <= max_side_px or level == len(ground.pyramid) - 1:
+            origin = (float(ground.origin_ne_m[0]), float(ground.origin_ne_m[1]))
+            return GroundMap(np.ascontiguousarray(image), ground.level_metres_per_texel(level), origin, seq=1)
+    raise AssertionError("a pyramid has at least one level")

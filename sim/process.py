@@ -3,8 +3,9 @@
 The same :class:`sim.node.SimNode` as in lockstep, on the wall clock: physics at 500 Hz (run for every
 step, catching up after a stall, so that simulated time keeps to the wall clock), IMU and barometer on
 the wiring link (the onboard connects), camera frames on the video link and truth and GPS on the truth
-link (the ground connects). With ``onboard.test_truth_estimator`` (TEST ONLY) it also offers its truth
-on the truth-feed link, for the onboard's stand-in estimator.
+link (the ground connects), with a downsampled map of the ground every few seconds for the GCS's 3D
+scene (display only, :mod:`protocol.ground_map`). With ``onboard.test_truth_estimator`` (TEST ONLY)
+it also offers its truth on the truth-feed link, for the onboard's stand-in estimator.
 
 Besides the node's own output it logs, as simulator truth: ``motors`` (the armed flag the motor
 controllers obey changed), ``liftoff`` and ``touchdown`` (with the vertical speed at contact).
@@ -24,6 +25,10 @@ from protocol.realtime import RunnerHooks
 from protocol.topics import Link
 from sim.node import SimConfig, SimNode
 
+#: How often the map of the ground is sent on the truth link [s]: a ground station that starts (or
+#: restarts) later has it within seconds, and 256 KB every 5 s is nothing on a local link.
+GROUND_MAP_PERIOD_S = 5.0
+
 
 def sim_config_from(config: OfnavConfig) -> SimConfig:
     """The simulated world the configuration asks for (calm air)."""
@@ -40,6 +45,7 @@ def sim_config_from(config: OfnavConfig) -> SimConfig:
         camera_enabled=s.camera,
         video_latency_s=s.video_latency_ms / 1000.0,
         ground=s.ground,
+        ground_map_period_s=GROUND_MAP_PERIOD_S,
     )
 
 

@@ -1,0 +1,103 @@
+"""The panel's link faults: cut, restore, loss and added latency of the radio, through the link
+emulator's control link (:mod:`sim.linkemu`; a simulation tool, absent with a real radio).
+
+Requests go over their own Zenoh session (``links.linkemu_control``), never the radio, from the
+panel's threads; the emulator's status is read once a second so that every tab shows the state the
+emulator is really in.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+from ground.gcs.status import LinkEmulatorView
+from protocol.config import ZenohSection
+from protocol.control import ControlClient, ControlError, linkemu_control_key
+from protocol.topics import Topics
+
+#: The emulator's status is asked for this often [s].
+POLL_PERIOD_S = 1.0
+#: A request that gets no answer in this long fails [s].
+REQUEST_TIMEOUT_S = 2.0
+DIRECTIONS = ("uplink", "downlink", "both")
+
+
+class LinkFaults:
+    """The link emulator, as the panel drives it.
+
+    Args:
+        endpoint: the emulator's control endpoint.
+        topics: the vehicle's topics.
+        zenoh: session settings.
+        clock_us: the ground's clock (thread-safe), to time the uplink's silence from the cut.
+    """
+
+    def __init__(
+        self, endpoint: str, topics: Topics, zenoh: ZenohSection, clock_us: Callable[[], int]
+    ) -> None:
+        self._endpoint = endpoint
+        self._key = linkemu_control_key(topics)
+        self._zenoh = zenoh
+        self._clock_us = clock_us
+        self._client: ControlClient | None = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        #: The latest view (replaced whole: readers on other threads see one or the other).
+        self.view = LinkEmulatorView()
+        self._thread = threading.Thread(target=self._poll, name="gcs-linkemu", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=REQUEST_TIMEOUT_S + 1.0)
+        with self._lock:
+            if self._client is not None:
+                with contextlib.suppress(Exception):
+                    self._client.close()
+                self._client = None
+
+    def request(self, op: str, direction: str = "both", **args: Any) -> None:
+        """One request (``cut``, ``restore``, ``loss`` with ``pct``, ``delay`` with ``ms``); the view
+        takes the emulator's answer, or the error."""
+        if direction not in DIRECTIONS:
+            raise ValueError(f"direction must be one of {DIRECTIONS}, got {direction!r}")
+        body: dict[str, Any] = {"op": op, **args}
+        if direction != "both":
+            body["direction"] = direction
+        self._ask(body)
+
+    def _ask(self, body: dict[str, Any]) -> None:
+        with self._lock:
+            try:
+                if self._client is None:
+                    self._client = ControlClient(self._endpoint, self._zenoh)
+                status = self._client.request(self._key, body, REQUEST_TIMEOUT_S)
+            except (ControlError, OSError, RuntimeError) as error:
+                error_text = str(error)
+                if body.get("op") == "status":
+                    self.view = LinkEmulatorView(None, self.view.uplink_cut_since_us, error_text)
+                else:
+                    self.view = replace(self.view, error=f"{body.get('op')}: {error_text}")
+                return
+            self._take(status, "" if body.get("op") == "status" else f"{body.get('op')}: done")
+
+    def _take(self, status: dict[str, Any], note: str) -> None:
+        cut = bool(status["directions"]["uplink"]["settings"]["cut"])
+        since = self.view.uplink_cut_since_us
+        if cut and since is None:
+            since = self._clock_us()
+        elif not cut:
+            since = None
+        self.view = LinkEmulatorView(status, since, note or self.view.error)
+
+    def _poll(self) -> None:
+        while not self._stop.is_set():
+            self._ask({"op": "status"})
+            self._stop.wait(POLL_PERIOD_S)

@@ -1,0 +1,496 @@
+"""The GCS web panel: a viser server in the ground process, with its own thread and rate.
+
+Layout (every element is the server's, so every browser tab sees and drives the same state):
+
+- right, the control panel: tab *Fly* (status; commands; jog; go to; trajectories; manual), tab
+  *Link* (link faults through the link emulator, and their state), tab *View* (what the 3D scene
+  shows, the region of the flow plot);
+- left, a panel with the camera view (the frame with the flow vectors, :mod:`ground.gcs.overlay`) and
+  the live plots (:mod:`ground.gcs.plots`);
+- the 3D scene behind them (:mod:`ground.gcs.scene`).
+
+Threads. The panel's loop (:meth:`GcsPanel._run`, ``rate_hz``) drains the feed's copies and updates
+the viser handles; clicks run on viser's worker threads and become requests posted to the ground
+node's thread (:meth:`ground.gcs.feed.PanelFeed.post`), each a standard MAVLink command over the
+signed radio, whose acknowledgement the status shows. Nothing here calls node code.
+
+Rates (``PanelConfig``): camera view at the flow rate (each new field, at most ``rate_hz``), 3D poses
+at ``rate_hz``, status and the controls' enabled state at ``status_rate_hz``, plots at
+``plot_rate_hz``, trails at ``trail_rate_hz``.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rich
+import viser
+
+from ground.gcs.feed import CameraView, PanelFeed, Snapshot
+from ground.gcs.link_faults import DIRECTIONS, LinkFaults
+from ground.gcs.overlay import OverlayStyle, draw_camera_view, predicted_flow_pxps
+from ground.gcs.plots import PlotView
+from ground.gcs.scene import SceneView
+from ground.gcs.status import LinkEmulatorView, enabled_controls, link_markdown, status_markdown
+from ground.gcs.trajectories import TRAJECTORY_NAMES
+from protocol.camera import N_REGIONS, CameraModel
+
+#: A jog button whose hold messages stopped this long ago without a click (the pointer left the
+#: page, the tab died) counts as released [s].
+JOG_RELEASE_TIMEOUT_S = 0.6
+#: Hold messages per second of a jog button: the velocity reference is sent again at this rate.
+JOG_HOLD_HZ = 5.0
+#: How long a click waits for the ground node to take its command [s].
+POST_TIMEOUT_S = 3.0
+_LEGEND = (
+    "<span style='color:#28dc28'>&#9632;</span> measured flow (width: quality) &nbsp; "
+    "<span style='color:#3c8cff'>&#9632;</span> predicted from the vehicle &nbsp; "
+    "<span style='color:#ff2828'>&#10006;</span> invalid"
+)
+
+
+@dataclass(frozen=True)
+class PanelConfig:
+    """Where and how fast the panel runs.
+
+    Attributes:
+        host, port: where it is served (``ground.gcs_host``, ``ground.gcs_port``).
+        rate_hz: the panel loop's rate, the camera view's and the 3D poses' (the flow's 10 Hz).
+        status_rate_hz: status text and which buttons are enabled.
+        plot_rate_hz: plots (2 Hz: a minute's window moves 0.8 % per update).
+        trail_rate_hz: trails in the 3D scene.
+        window_s: the plots' and trails' window [s].
+        jpeg_quality: of the camera view.
+    """
+
+    host: str = "127.0.0.1"
+    port: int = 8080
+    rate_hz: float = 10.0
+    status_rate_hz: float = 5.0
+    plot_rate_hz: float = 2.0
+    trail_rate_hz: float = 1.0
+    window_s: float = 60.0
+    jpeg_quality: int = 80
+
+    def __post_init__(self) -> None:
+        for name in ("rate_hz", "status_rate_hz", "plot_rate_hz", "trail_rate_hz", "window_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive, got {value}")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality must be 1-100, got {self.jpeg_quality}")
+
+
+class _Every:
+    """True once per ``period_s`` of monotonic time."""
+
+    def __init__(self, rate_hz: float) -> None:
+        self.period_s = 1.0 / rate_hz
+        self._next = 0.0
+
+    def due(self, now_s: float) -> bool:
+        if now_s < self._next:
+            return False
+        self._next = max(self._next + self.period_s, now_s)
+        return True
+
+
+class GcsPanel:
+    """The panel. :meth:`start` serves it and starts its thread; :meth:`stop` ends both.
+
+    Args:
+        config: address and rates.
+        feed: the hand-off with the ground node.
+        camera: the vehicle's camera.
+        link_faults: the link emulator's client (None: no link fault controls).
+        on_event: logs an event (name, fields) in the process's log (thread-safe).
+    """
+
+    def __init__(
+        self,
+        config: PanelConfig,
+        feed: PanelFeed,
+        camera: CameraModel,
+        link_faults: LinkFaults | None = None,
+        on_event: Callable[..., None] | None = None,
+    ) -> None:
+        self.config = config
+        self.feed = feed
+        self.camera = camera
+        self.link_faults = link_faults
+        self._log = on_event or (lambda event, **fields: None)
+        self.server: viser.ViserServer | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.snapshot: Snapshot | None = None
+        self._flow_view: dict[str, Any] = {}
+        self._controls: dict[str, list[Any]] = {}
+        self._enabled: dict[str, bool] = {}
+        self._jog_active: str | None = None
+        self._jog_last_hold_s = 0.0
+        self._panel_message = ""
+        self._style = OverlayStyle()
+        #: Counts and CPU time of the panel's own thread, replaced whole once a second.
+        self.figures: dict[str, Any] = {}
+        self._counts = {"loops": 0, "camera": 0, "poses": 0, "status": 0, "plots": 0, "trails": 0}
+
+    # --- life ----------------------------------------------------------------------------------------
+
+    @property
+    def address(self) -> str:
+        """``http://host:port`` where the panel is served (the port viser really bound)."""
+        port = self.server.get_port() if self.server is not None else self.config.port
+        return f"http://{self.config.host}:{port}"
+
+    def start(self) -> str:
+        """Serve the panel and start its loop; returns its address."""
+        # viser prints its banner with rich: to stderr, the process's stdout is its event log.
+        rich.reconfigure(stderr=True)
+        self.server = viser.ViserServer(self.config.host, self.config.port, label="ofnav GCS", verbose=False)
+        self._build()
+        if self.link_faults is not None:
+            self.link_faults.start()
+        self._thread = threading.Thread(target=self._run, name="gcs-panel", daemon=True)
+        self._thread.start()
+        return self.address
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        if self.link_faults is not None:
+            self.link_faults.close()
+        if self.server is not None:
+            self.server.stop()
+
+    # --- layout ------------------------------------------------------------------------------------
+
+    def _control(self, name: str, handle: Any) -> Any:
+        self._controls.setdefault(name, []).append(handle)
+        handle.disabled = True
+        self._enabled[name] = False
+        return handle
+
+    def _build(self) -> None:
+        assert self.server is not None
+        server, gui = self.server, self.server.gui
+        gui.configure_theme(control_width="large", show_share_button=False)
+        self.scene = SceneView(server, self.config.window_s)
+        left = gui.add_panel()
+        with left.add_tab("Camera and plots"):
+            self.camera_image = gui.add_image(
+                np.zeros((self.camera.height_px * 2, self.camera.width_px * 2, 3), np.uint8),
+                label="camera (320x240, shown x2)",
+                format="jpeg",
+                jpeg_quality=self.config.jpeg_quality,
+            )
+            gui.add_html(f"<div style='font-size:0.8em;padding:0 0.5em'>{_LEGEND}</div>")
+            self.plots = PlotView(server, self.camera, self.config.window_s)
+        left.dock_left()
+        left.set_width(520)
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Fly"):
+            self.status = gui.add_markdown("waiting for the ground station...")
+            self._build_commands(gui)
+            self.commands_md = gui.add_markdown("")
+        with tabs.add_tab("Link"):
+            self.link_md = gui.add_markdown("link emulator: not asked yet")
+            self._build_link(gui)
+        with tabs.add_tab("View"):
+            self._build_view(gui)
+
+    def _button(
+        self, gui: Any, name: str, label: str, body: dict[str, Any] | Callable[[], dict], **kw: Any
+    ) -> Any:
+        button = self._control(name, gui.add_button(label, **kw))
+
+        @button.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self._send(body() if callable(body) else body, event)
+
+        return button
+
+    def _build_commands(self, gui: Any) -> None:
+        with gui.add_folder("Commands"):
+            self._button(gui, "arm", "Arm", {"do": "arm"})
+            self._button(gui, "disarm", "Disarm", {"do": "disarm"})
+            self.takeoff_height = gui.add_number("take-off height [m]", 1.5, min=0.3, max=5.0, step=0.1)
+            self._button(
+                gui,
+                "takeoff",
+                "Take off",
+                lambda: {"do": "takeoff", "height_m": float(self.takeoff_height.value)},
+            )
+            self._button(gui, "land", "Land", {"do": "land"})
+            self._button(gui, "hover", "Hover here", {"do": "hover"})
+            self._button(gui, "emergency_land", "Emergency land", {"do": "emergency_land"}, color="orange")
+            kill = self._control("kill", gui.add_button("Kill motors", color="red"))
+            kill.on_click(self._confirm_kill)
+        with gui.add_folder("Jog (hold; release: hover)"):
+            self.jog_speed = gui.add_slider("jog speed [m/s]", min=0.1, max=1.0, step=0.05, initial_value=0.3)
+            for direction in ("forward", "back", "left", "right", "up", "down"):
+                button = self._control("jog", gui.add_button(f"Jog {direction}"))
+                button.on_hold(self._jog_handler(direction), callback_hz=JOG_HOLD_HZ)
+                button.on_click(self._jog_release)
+        with gui.add_folder("Go to position", expand_by_default=False):
+            self.goto_ne_h = gui.add_vector3("north, east, height [m]", (0.0, 0.0, 1.5), step=0.1)
+            self.goto_yaw = gui.add_number("yaw [deg]", 0.0, min=-180.0, max=180.0, step=5.0)
+            self._button(gui, "goto", "Go to position", self._goto_body)
+        with gui.add_folder("Trajectories (from the ground, every 0.1 s)", expand_by_default=False):
+            self.trajectory_name = gui.add_dropdown("trajectory", TRAJECTORY_NAMES, initial_value="square")
+            self._button(
+                gui,
+                "trajectory",
+                "Start trajectory",
+                lambda: {"do": "trajectory", "name": self.trajectory_name.value},
+            )
+            self._button(gui, "stop_trajectory", "Stop trajectory (hover)", {"do": "hover"})
+        with gui.add_folder("Manual", expand_by_default=False):
+            takeover = self._control("manual_takeover", gui.add_button("Manual takeover", color="yellow"))
+            takeover.on_click(self._manual_takeover)
+            self.sticks = {
+                "roll": gui.add_slider("roll", min=-1.0, max=1.0, step=0.05, initial_value=0.0),
+                "pitch": gui.add_slider("pitch (forward +)", min=-1.0, max=1.0, step=0.05, initial_value=0.0),
+                "yaw": gui.add_slider("yaw rate", min=-1.0, max=1.0, step=0.05, initial_value=0.0),
+                "thrust": gui.add_slider(
+                    "thrust (0.5: hover)", min=0.0, max=1.0, step=0.02, initial_value=0.5
+                ),
+            }
+            for slider in self.sticks.values():
+                self._control("manual_sticks", slider)
+                slider.on_update(self._on_stick)
+            centre = self._control("manual_sticks", gui.add_button("Centre sticks"))
+            centre.on_click(lambda event: self._centre_sticks())
+            self._button(
+                gui, "back_to_autonomous", "Back to autonomous (hover)", {"do": "hover"}, color="green"
+            )
+
+    def _build_link(self, gui: Any) -> None:
+        if self.link_faults is None:
+            gui.add_markdown("no link emulator configured")
+            return
+        self.link_direction = gui.add_dropdown(
+            "direction", DIRECTIONS, initial_value="uplink", hint="uplink: the telemetry keeps coming"
+        )
+        gui.add_button("Cut link", color="red").on_click(lambda e: self._link("cut"))
+        gui.add_button("Restore link", color="green").on_click(lambda e: self._link("restore"))
+        self.loss = gui.add_slider("loss [%]", min=0.0, max=100.0, step=1.0, initial_value=0.0)
+        gui.add_button("Set loss").on_click(lambda e: self._link("loss", pct=float(self.loss.value)))
+        self.latency = gui.add_number("added latency [ms]", 0.0, min=0.0, max=2000.0, step=10.0)
+        gui.add_button("Set latency").on_click(lambda e: self._link("delay", ms=float(self.latency.value)))
+
+    def _build_view(self, gui: Any) -> None:
+        for what, label in (
+            ("truth", "show truth"),
+            ("gps", "show GPS"),
+            ("trails", "show trails"),
+            ("ground", "show ground"),
+        ):
+            box = gui.add_checkbox(label, True)
+            box.on_update(lambda event, what=what: self.scene.set_visible(what, bool(event.target.value)))
+        region = gui.add_dropdown(
+            "flow plot region", tuple(str(i) for i in range(N_REGIONS)), initial_value=str(N_REGIONS // 2)
+        )
+        region.on_update(lambda event: self.plots.set_region(int(event.target.value)))
+
+    # --- clicks (viser's worker threads) -------------------------------------------------------------
+
+    def _send(self, body: dict[str, Any], event: viser.GuiEvent | None = None) -> dict[str, Any] | None:
+        """Post ``body`` to the ground node and wait until it is sent; a refusal is shown."""
+        try:
+            reply = self.feed.post(body).result(POST_TIMEOUT_S)
+        except Exception as error:
+            self._panel_message = f"{body.get('do')}: {error}"
+            self._log("gcs_refused", do=body.get("do"), reason=str(error))
+            if event is not None and event.client is not None:
+                event.client.add_notification("Not sent", str(error), color="red", auto_close_seconds=6.0)
+            return None
+        self._panel_message = ""
+        self._log("gcs_click", do=body.get("do"), sent=reply.get("sent"))
+        return reply
+
+    def _goto_body(self) -> dict[str, Any]:
+        north, east, height = self.goto_ne_h.value
+        return {
+            "do": "position",
+            "position_ne_m": [north, east],
+            "height_m": height,
+            "yaw_deg": float(self.goto_yaw.value),
+        }
+
+    def _jog_handler(self, direction: str) -> Callable[[viser.GuiEvent], None]:
+        def hold(event: viser.GuiEvent) -> None:
+            self._jog_active, self._jog_last_hold_s = direction, time.monotonic()
+            speed = float(self.jog_speed.value)
+            yaw = 0.0
+            if self.snapshot is not None and self.snapshot.attitude_rpy_rad is not None:
+                yaw = self.snapshot.attitude_rpy_rad[2]
+            forward = np.array([math.cos(yaw), math.sin(yaw)])
+            right = np.array([-math.sin(yaw), math.cos(yaw)])
+            horizontal = {"forward": forward, "back": -forward, "right": right, "left": -right}
+            v = horizontal.get(direction, np.zeros(2)) * speed
+            climb = {"up": speed, "down": -speed}.get(direction, 0.0)
+            self._send(
+                {"do": "velocity", "velocity_ne_mps": [float(v[0]), float(v[1])], "climb_rate_mps": climb},
+                event,
+            )
+
+        return hold
+
+    def _jog_release(self, event: viser.GuiEvent | None) -> None:
+        if self._jog_active is not None:
+            self._jog_active = None
+            self._send({"do": "hover"}, event)
+
+    def _manual_takeover(self, event: viser.GuiEvent) -> None:
+        """MANUAL, then the sticks streamed once the vehicle is in it (sticks before are refused)."""
+        if self._send({"do": "manual_mode"}, event) is None:
+            return
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline:
+            if self.snapshot is not None and self.snapshot.mode == "MANUAL":
+                self._send({"do": "manual", **{name: float(s.value) for name, s in self.sticks.items()}})
+                return
+            time.sleep(0.05)
+
+    def _on_stick(self, event: viser.GuiEvent) -> None:
+        if self._enabled.get("manual_sticks"):
+            self._send({"do": "manual", **{name: float(s.value) for name, s in self.sticks.items()}})
+
+    def _centre_sticks(self) -> None:
+        for name, slider in self.sticks.items():
+            slider.value = 0.5 if name == "thrust" else 0.0
+
+    def _confirm_kill(self, event: viser.GuiEvent) -> None:
+        client = event.client
+        if client is None:
+            return
+        with client.gui.add_modal("Kill the motors?") as modal:
+            client.gui.add_markdown("The rotors stop at once, **in the air too**: the vehicle falls.")
+            kill = client.gui.add_button("Kill now", color="red")
+            cancel = client.gui.add_button("Cancel")
+
+        @kill.on_click
+        def _(e: viser.GuiEvent) -> None:
+            modal.close()
+            self._send({"do": "disarm", "force": True}, e)
+
+        cancel.on_click(lambda e: modal.close())
+
+    def _link(self, op: str, **args: Any) -> None:
+        assert self.link_faults is not None
+        direction = str(self.link_direction.value)
+        self._log("gcs_link", op=op, direction=direction, **args)
+        self.link_faults.request(op, direction, **args)
+
+    # --- the loop (the panel's thread) ---------------------------------------------------------------
+
+    def _run(self) -> None:
+        c = self.config
+        poses, status, plots, trails = (
+            _Every(r) for r in (c.rate_hz, c.status_rate_hz, c.plot_rate_hz, c.trail_rate_hz)
+        )
+        figures = _Every(1.0)
+        period_s = 1.0 / c.rate_hz
+        cpu_start, wall_start = time.thread_time(), time.monotonic()
+        while not self._stop.is_set():
+            started = time.monotonic()
+            try:
+                self._step(started, poses, status, plots, trails)
+            except Exception as error:  # a display bug must not end the panel
+                self._log("gcs_error", error=f"{type(error).__name__}: {error}")
+            self._counts["loops"] += 1
+            if figures.due(started):
+                elapsed = max(time.monotonic() - wall_start, 1e-9)
+                clients = len(self.server.get_clients()) if self.server is not None else 0
+                self.figures = {
+                    "clients": clients,
+                    "thread_cpu_pct": round(100.0 * (time.thread_time() - cpu_start) / elapsed, 2),
+                    **{f"{name}_updates": n for name, n in self._counts.items()},
+                    "uptime_s": round(elapsed, 1),
+                }
+            self._stop.wait(max(0.0, period_s - (time.monotonic() - started)))
+
+    def _step(self, now_s: float, poses: _Every, status: _Every, plots: _Every, trails: _Every) -> None:
+        while self.feed.snapshots:
+            s = self.feed.snapshots.popleft()
+            self.scene.take(s)
+            self.plots.take(s)
+            self.snapshot = s
+        view: CameraView | None = None
+        while self.feed.camera_views:
+            view = self.feed.camera_views.popleft()
+            received_us = self.snapshot.time_us if self.snapshot is not None else 0
+            self.plots.take_flow(view, received_us)
+        if view is not None:
+            self._draw_camera(view)
+        s = self.snapshot
+        if s is None:
+            return
+        if self._jog_active is not None and now_s - self._jog_last_hold_s > JOG_RELEASE_TIMEOUT_S:
+            threading.Thread(target=self._jog_release, args=(None,), daemon=True).start()
+        if poses.due(now_s):
+            self.scene.update_poses(s)
+            self._counts["poses"] += 1
+        if status.due(now_s):
+            self._update_status(s)
+            self._counts["status"] += 1
+        if plots.due(now_s):
+            self.plots.update()
+            self._counts["plots"] += 1
+        if trails.due(now_s):
+            self.scene.update_trails()
+            self._counts["trails"] += 1
+
+    def _draw_camera(self, view: CameraView) -> None:
+        predicted = None
+        if view.prediction is not None and view.positions_px is not None:
+            predicted = predicted_flow_pxps(self.camera, view.positions_px, view.prediction)
+        image = draw_camera_view(
+            view.pixels,
+            self.camera,
+            view.positions_px,
+            view.flow_pxps,
+            view.valid,
+            view.quality,
+            predicted,
+            self._style,
+        )
+        self.camera_image.image = image
+        self._counts["camera"] += 1
+        if view.valid is not None and view.quality is not None:
+            valid = view.valid
+            self._flow_view = {
+                "valid": int(valid.sum()),
+                "quality": float(view.quality[valid].mean()) if valid.any() else None,
+                "mode": view.prediction_mode,
+            }
+        else:
+            self._flow_view = {"valid": 0, "quality": None, "mode": "no flow"}
+
+    def _update_status(self, s: Snapshot) -> None:
+        link = self.link_faults.view if self.link_faults is not None else LinkEmulatorView()
+        text = status_markdown(s, link, self._flow_view)
+        if text != self.status.content:
+            self.status.content = text
+        recent = [c.text for c in s.commands[-5:]][::-1]
+        if self._panel_message:
+            recent.insert(0, f"not sent: {self._panel_message}")
+        commands = "**commands** (newest first)\n\n" + "\n\n".join(f"- {t}" for t in recent) if recent else ""
+        if commands != self.commands_md.content:
+            self.commands_md.content = commands
+        if self.link_faults is not None:
+            link_text = link_markdown(link)
+            if link_text != self.link_md.content:
+                self.link_md.content = link_text
+        for name, enabled in enabled_controls(s.mode, s.trajectory is not None).items():
+            if self._enabled.get(name) != enabled:
+                self._enabled[name] = enabled
+                for handle in self._controls.get(name, []):
+                    handle.disabled = not enabled

@@ -1,0 +1,172 @@
+"""The 3D scene: the simulator's ground, the vehicle's estimated pose, the truth and the GPS (each can
+be hidden), trails of the last minute and the commanded target.
+
+The scene is world NED (x north, y east, z down, from the take-off point), with the viewer's up set
+to -z, so positions go in as the vehicle reports them. The ground map is a viser image node: viser
+lays an image in its node's x-y plane, columns along +x and rows along +y (the top row at -y); the
+map's columns run east and its rows south, so the node is turned +90 deg about z (local x -> east,
+local y -> south).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import viser
+
+from ground.gcs.feed import Snapshot
+from ground.gcs.series import SlidingWindow, trail_segments
+from protocol.ground_map import GroundMap
+from protocol.rotations import matrix_from_euler_321, quat_wxyz_from_matrix
+
+#: Node orientation that lays a ground map's image on the NED ground plane (see the module docstring).
+GROUND_MAP_WXYZ = (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))
+#: The map lies this far below the ground plane [m], so that trails at z = 0 stay on top of it.
+_MAP_DEPTH_M = 0.005
+_ESTIMATE_RGB = (30, 90, 230)
+_TRUTH_RGB = (20, 170, 60)
+_GPS_RGB = (240, 140, 20)
+_TARGET_RGB = (220, 30, 30)
+#: Rotor hubs of the "+" quadrotor, body FRD [m] (0.53 m tip to tip with 0.1 m rotors).
+_ARM_M = 0.215
+
+
+def ground_map_pose(
+    ground_map: GroundMap,
+) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+    """(position, wxyz) of the image node that lays ``ground_map`` on the ground."""
+    n, e = ground_map.centre_ne_m
+    return (n, e, _MAP_DEPTH_M), GROUND_MAP_WXYZ
+
+
+def map_local_to_world(ground_map: GroundMap, local_xy: np.ndarray) -> np.ndarray:
+    """Where points of the image node's plane (N, 2) [m] land on the ground: (N, 2) (north, east)."""
+    position, wxyz = ground_map_pose(ground_map)
+    w, _, _, z = wxyz
+    angle = 2.0 * math.atan2(z, w)
+    c, s = math.cos(angle), math.sin(angle)
+    R = np.array([[c, -s], [s, c]])
+    return np.atleast_2d(local_xy) @ R.T + np.array(position[:2])
+
+
+def attitude_wxyz(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """Body FRD to world NED as a (w, x, y, z) quaternion, from ZYX Euler angles [rad]."""
+    q = quat_wxyz_from_matrix(matrix_from_euler_321(roll, pitch, yaw))
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+def _finite(p: tuple[float, ...] | None) -> bool:
+    return p is not None and all(math.isfinite(v) for v in p)
+
+
+class SceneView:
+    """Owns the scene's nodes and keeps them up to date from the snapshots (on the panel's thread).
+
+    Args:
+        server: the viser server (its scene is shared by every tab).
+        window_s: how long the trails are [s].
+    """
+
+    def __init__(self, server: viser.ViserServer, window_s: float = 60.0) -> None:
+        scene = server.scene
+        self.scene = scene
+        scene.set_up_direction("-z")
+        server.initial_camera.position = (-6.0, -4.0, -4.5)
+        server.initial_camera.look_at = (0.0, 0.0, -1.0)
+        self.grid = scene.add_grid("/grid", width=20.0, height=20.0, plane="xy", cell_size=1.0)
+        self.ground_node: viser.ImageHandle | None = None
+        self._map_seq: int | None = None
+        self.estimate = scene.add_frame("/estimate", axes_length=0.3, axes_radius=0.012, origin_radius=0.03)
+        arms = np.array(
+            [[[0, 0, 0], [_ARM_M, 0, 0]], [[0, 0, 0], [-_ARM_M, 0, 0]], [[0, -_ARM_M, 0], [0, _ARM_M, 0]]],
+            dtype=float,
+        )
+        colours = np.array([[[230, 40, 40]] * 2, [_ESTIMATE_RGB] * 2, [_ESTIMATE_RGB] * 2], dtype=np.uint8)
+        scene.add_line_segments("/estimate/arms", arms, colours, thickness=0.025)
+        self.truth = scene.add_frame("/truth", axes_length=0.2, axes_radius=0.006, origin_radius=0.02)
+        self.gps = scene.add_icosphere("/gps", radius=0.12, color=_GPS_RGB, opacity=0.8)
+        self.target = scene.add_icosphere("/target", radius=0.07, color=_TARGET_RGB, visible=False)
+        self.trail_nodes: dict[str, viser.LineSegmentsHandle] = {}
+        self.trails = {name: SlidingWindow(3, window_s) for name in ("estimate", "truth", "gps")}
+        self.show = {"truth": True, "gps": True, "trails": True, "ground": True}
+        self.updates = 0
+
+    def set_visible(self, what: str, visible: bool) -> None:
+        """Show or hide ``truth``, ``gps``, ``trails`` or ``ground``."""
+        self.show[what] = visible
+        if what == "truth":
+            self.truth.visible = visible
+        elif what == "gps":
+            self.gps.visible = visible
+        elif what == "ground" and self.ground_node is not None:
+            self.ground_node.visible = visible
+        for name, node in self.trail_nodes.items():
+            node.visible = self.show["trails"] and self.show.get(name, True)
+
+    def take(self, s: Snapshot) -> None:
+        """Record a snapshot's positions for the trails."""
+        p = s.position_ned_m
+        if _finite(p):
+            self.trails["estimate"].append(s.time_us, p)  # type: ignore[arg-type]
+        if _finite(s.truth_position_ned_m):
+            self.trails["truth"].append(s.time_us, s.truth_position_ned_m)  # type: ignore[arg-type]
+        if _finite(s.gps_ned_m):
+            self.trails["gps"].append(s.time_us, s.gps_ned_m)  # type: ignore[arg-type]
+
+    def update_poses(self, s: Snapshot) -> None:
+        """The vehicle, the truth, the GPS and the target where the latest snapshot has them."""
+        self.updates += 1
+        p = s.position_ned_m
+        if p is not None:
+            # No horizontal estimate (velocity-only flight): shown over the take-off point.
+            n, e, d = (v if math.isfinite(v) else 0.0 for v in p)
+            self.estimate.position = (n, e, d)
+        if s.attitude_rpy_rad is not None:
+            self.estimate.wxyz = attitude_wxyz(*s.attitude_rpy_rad)
+        if _finite(s.truth_position_ned_m) and s.truth_q_wxyz is not None:
+            self.truth.position = s.truth_position_ned_m  # type: ignore[assignment]
+            self.truth.wxyz = s.truth_q_wxyz
+        if s.gps_ned_m is not None:
+            # The GPS is shown on the ground plane's height scale of the estimate: its +-5 m vertical
+            # error would put it under the ground half the time.
+            height = p[2] if p is not None and math.isfinite(p[2]) else 0.0
+            self.gps.position = (s.gps_ned_m[0], s.gps_ned_m[1], height)
+        target = s.target_ned_m
+        self.target.visible = target is not None and all(math.isfinite(v) for v in target)
+        if self.target.visible:
+            self.target.position = target  # type: ignore[assignment]
+        if s.ground_map is not None and s.ground_map.seq != self._map_seq:
+            self._set_ground(s.ground_map)
+
+    def _set_ground(self, ground_map: GroundMap) -> None:
+        self._map_seq = ground_map.seq
+        position, wxyz = ground_map_pose(ground_map)
+        rgb = np.repeat(ground_map.pixels[:, :, None], 3, axis=2)
+        height_m, width_m = ground_map.size_ne_m
+        self.ground_node = self.scene.add_image(
+            "/ground",
+            rgb,
+            render_width=width_m,
+            render_height=height_m,
+            format="jpeg",
+            jpeg_quality=85,
+            position=position,
+            wxyz=wxyz,
+            visible=self.show["ground"],
+        )
+        self.grid.visible = False
+
+    def update_trails(self) -> None:
+        colours = {"estimate": _ESTIMATE_RGB, "truth": _TRUTH_RGB, "gps": _GPS_RGB}
+        for name, window in self.trails.items():
+            if len(window) < 2:
+                continue
+            _, points = window.arrays(0)
+            segments = trail_segments(points)
+            if len(segments) == 0:
+                continue
+            visible = self.show["trails"] and self.show.get(name, True)
+            self.trail_nodes[name] = self.scene.add_line_segments(
+                f"/trails/{name}", segments, colours[name], thickness=0.02, visible=visible
+            )
