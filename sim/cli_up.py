@@ -3,10 +3,10 @@
 ofnav up [--config FILE] [--out DIR] [--test-truth-estimator]
 
 Starts the four processes (:mod:`sim.launch`), waits until each reports ready and its links are up,
-prints where the GCS is and the state of each link, then watches them: Ctrl-C (or SIGTERM) stops them
-all; if one dies, it says which and why and stops the others. Creates the radio signing key first if
-there is none (as ``ofnav keygen`` does). The processes' event logs are in ``--out`` (default
-``out/up``).
+prints the address of the GCS web panel and the state of each link, then watches them: Ctrl-C (or
+SIGTERM) stops them all; if one dies, it says which and why and stops the others. Creates the radio
+signing key first if there is none (as ``ofnav keygen`` does). The processes' event logs are in
+``--out`` (default ``out/up``).
 """
 
 from __future__ import annotations
@@ -128,10 +128,16 @@ def _summary(config: OfnavConfig, launcher: Launcher, links: dict) -> list[str]:
         lines.append(
             "  take-off is refused until the vision estimator exists (test flights: --test-truth-estimator)"
         )
+    ground = launcher.children["ground"].last("ready") or {}
+    panel = ground.get("gcs_panel")
+    if panel:
+        lines.append(f"GCS web panel: {panel}   (open it in a browser: fly, watch, cut the link)")
+        if panel != ground.get("gcs_panel_configured"):
+            lines.append(f"     ({ground.get('gcs_panel_configured')} was taken: the next free port is used)")
+    else:
+        lines.append("GCS web panel: off (ground.gcs_enabled = false)")
     lines += [
-        f"GCS: the web panel is not built yet; the ground process will serve it at "
-        f"http://{config.ground.gcs_host}:{config.ground.gcs_port}",
-        f"     operator commands meanwhile: JSON requests on ofnav/{config.vehicle.id}/gcs/command at "
+        f"     operator commands also as JSON requests on ofnav/{config.vehicle.id}/gcs/command at "
         f"{links_cfg.gcs_control.connect}; the radio: `ofnav link cut|restore|loss PCT|delay MS|status`",
         f"logs: {launcher.out_dir}/<process>.jsonl      Ctrl-C stops everything",
     ]

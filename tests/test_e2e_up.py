@@ -122,7 +122,7 @@ def test_up_brings_the_system_up_and_ctrl_c_stops_it(tmp_path: Path) -> None:
         assert re.search(r"radio .* ground up, onboard up", text)
         for link in ("wiring", "video", "truth"):
             assert re.search(rf"^  {link} .*: up$", text, re.MULTILINE), text
-        assert "GCS: the web panel is not built yet" in text and ":8080" in text
+        assert re.search(r"^GCS web panel: http://127\.0\.0\.1:\d+ ", text, re.MULTILINE), text
         assert "vehicle flies on: truth (test only)" in text
         pids = up.pids()
         assert set(pids) == {"sim", "linkemu", "onboard", "ground"}

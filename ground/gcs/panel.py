@@ -2,7 +2,7 @@
 
 Layout (every element is the server's, so every browser tab sees and drives the same state):
 
-- right, the control panel: tab *Fly* (status; commands; jog; go to; trajectories; manual), tab
+- right, the control panel: the status, then tab *Fly* (commands; jog; go to; trajectories; manual), tab
   *Link* (link faults through the link emulator, and their state), tab *View* (what the 3D scene
   shows, the region of the flow plot);
 - left, a panel with the camera view (the frame with the flow vectors, :mod:`ground.gcs.overlay`) and
@@ -194,9 +194,10 @@ class GcsPanel:
             self.plots = PlotView(server, self.camera, self.config.window_s)
         left.dock_left()
         left.set_width(520)
+        # The status above the tabs: the mode and the failsafe's countdown stay in sight on every tab.
+        self.status = gui.add_markdown("waiting for the ground station...")
         tabs = gui.add_tab_group()
         with tabs.add_tab("Fly"):
-            self.status = gui.add_markdown("waiting for the ground station...")
             self._build_commands(gui)
             self.commands_md = gui.add_markdown("")
         with tabs.add_tab("Link"):

@@ -37,17 +37,19 @@ def _time_axis() -> uplot.Series:
 def plottable(values: np.ndarray) -> np.ndarray | None:
     """The columns (N, K) made safe for uPlot, or None when none has a finite value.
 
-    uPlot bridges NaN samples, but a series with no finite value at all spoils its chart's scale
-    (nothing is drawn): such a series gets one finite point (the median of the others), which draws
-    no line and keeps the scale the others set.
+    uPlot bridges NaN samples within a series, but a series whose first sample is NaN spoils its
+    chart's scale (nothing is drawn). So each series starts with a finite value: its first finite
+    one (bridged to it like any gap), or, for a series with none at all, the median of the others
+    (a single point: no line, and the scale the others set).
     """
     finite = np.isfinite(values)
     if not finite.any():
         return None
     out = np.array(values, dtype=float, copy=True)
-    empty = ~finite.any(axis=0)
-    if empty.any():
-        out[0, empty] = float(np.median(values[finite]))
+    fallback = float(np.median(values[finite]))
+    for column in np.flatnonzero(~finite[0]):
+        rows = np.flatnonzero(finite[:, column])
+        out[0, column] = out[rows[0], column] if len(rows) else fallback
     return out
 
 

@@ -1,0 +1,99 @@
+"""Headless Chromium for the GCS browser tests: the recipe that works on this machine.
+
+Chromium comes from Debian (``apt-get install chromium``; ``.ci/run`` installs it when missing):
+Playwright's own browser download is not used. Each browser gets a fresh profile folder.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import socket
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+#: Generous: a loaded 2-core machine renders the panel in software.
+UI_TIMEOUT_MS = 30_000
+
+
+def chromium_available() -> bool:
+    if not CHROMIUM.exists():
+        return False
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+@contextmanager
+def chromium() -> Iterator[object]:
+    """A headless Chromium (a Playwright ``BrowserContext``) with a fresh profile."""
+    from playwright.sync_api import sync_playwright
+
+    profile = Path(tempfile.mkdtemp(prefix="ofnav-chromium-"))
+    try:
+        with sync_playwright() as p:
+            context = p.chromium.launch_persistent_context(
+                str(profile),
+                executable_path=str(CHROMIUM),
+                args=CHROMIUM_ARGS,
+                headless=True,
+                viewport={"width": 1600, "height": 1000},
+            )
+            context.set_default_timeout(UI_TIMEOUT_MS)
+            try:
+                yield context
+            finally:
+                context.close()
+    finally:
+        shutil.rmtree(profile, ignore_errors=True)
+
+
+def mode_heading(page: object, mode: str) -> object:
+    """The status's heading when it shows ``mode`` (with or without a note after it)."""
+    return page.get_by_role("heading", name=re.compile(rf"^{re.escape(mode)}\b"))  # type: ignore[attr-defined]
+
+
+def wait_until(predicate: Callable[[], bool], timeout_s: float, what: str, poll_s: float = 0.25) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"not within {timeout_s:.0f} s: {what}")
+        time.sleep(poll_s)
+
+
+def decode_png(data: bytes) -> np.ndarray:
+    """An element screenshot as RGB (H, W, 3) uint8."""
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def colour_mask(image: np.ndarray, rgb: tuple[int, int, int], tolerance: int = 70) -> np.ndarray:
+    """Pixels within ``tolerance`` of ``rgb`` in every channel, and saturated (not grey)."""
+    close = np.all(np.abs(image.astype(int) - np.array(rgb)) < tolerance, axis=-1)
+    saturated = (image.max(axis=-1).astype(int) - image.min(axis=-1).astype(int)) > 60
+    return close & saturated
