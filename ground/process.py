@@ -119,6 +119,8 @@ class GroundStation:
         self.trajectory_references_sent = 0
         #: Ground clock times of the last flow fields published, for the flow's rate.
         self.flow_times_us: deque[int] = deque(maxlen=FLOW_TIMES_KEPT)
+        #: (ground time [us], the newer frame's publication to its flow field's [ms]).
+        self.frame_to_flow_ms: deque[tuple[int, float]] = deque(maxlen=FLOW_TIMES_KEPT)
         #: The panel's own figures (set by the process when it serves one; read, never called into).
         self.panel_figures: Callable[[], dict[str, Any] | None] = lambda: None
         node.ack_listeners.append(self._on_ack)
@@ -252,19 +254,30 @@ class GroundStation:
         self._send_reference(now_us)
 
     def _on_flow_field(self, flow_field: object) -> None:
-        self.flow_times_us.append(self.process.clock.now_us())
+        now = self.process.clock.now_us()
+        self.flow_times_us.append(now)
+        # Called while the runner handles the frame: its publication time is the delivery's origin.
+        origin = self.process.inbox.current_origin
+        if origin is not None:
+            self.frame_to_flow_ms.append((now, (time.monotonic_ns() - origin[0]) / 1e6))
 
-    def flow_rate(self, now_us: int, window_s: float = 10.0) -> dict[str, float | None]:
-        """The rate of the flow fields sent over the last ``window_s`` [Hz] and the longest gap
-        between two of them [ms] (None without two fields in the window)."""
+    def flow_rate(self, now_us: int, window_s: float = 10.0) -> dict[str, float | int | None]:
+        """The flow fields sent over the last ``window_s``: their rate [Hz], the longest gap between
+        two [ms], how many gaps exceeded 150 ms (the 120 ms pair plus a frame period's margin), and
+        the time from the newer frame's publication to the field's, the ground's share of the flow's
+        latency (queueing behind other work, then the flow itself), p99 and max [ms]."""
         start = now_us - round(window_s * 1e6)
         times = [t for t in self.flow_times_us if t >= start]
         if len(times) < 2:
-            return {"rate_hz": None, "max_gap_ms": None}
+            return {"rate_hz": None, "max_gap_ms": None, "gaps_over_150ms": None}
         gaps = np.diff(times)
+        delays = [d for t, d in self.frame_to_flow_ms if t >= start]
         return {
             "rate_hz": round(len(times) / window_s, 2),
             "max_gap_ms": round(float(gaps.max()) / 1000.0, 1),
+            "gaps_over_150ms": int(np.sum(gaps > 150_000)),
+            "frame_to_flow_p99_ms": round(float(np.percentile(delays, 99)), 1) if delays else None,
+            "frame_to_flow_max_ms": round(max(delays), 1) if delays else None,
         }
 
     def retry(self, now_us: int) -> None:
