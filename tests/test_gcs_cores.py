@@ -22,9 +22,17 @@ from ground.gcs.overlay import (
     predicted_flow_pxps,
 )
 from ground.gcs.plots import plottable
-from ground.gcs.scene import map_local_to_world
+from ground.gcs.scene import gps_display_position, map_local_to_world
 from ground.gcs.series import SlidingWindow, trail_segments
-from ground.gcs.status import LinkEmulatorView, enabled_controls, failsafe_line, last_text, status_markdown
+from ground.gcs.status import (
+    STATUS_BOX_EM,
+    LinkEmulatorView,
+    enabled_controls,
+    failsafe_line,
+    last_text,
+    status_html,
+    status_markdown,
+)
 from ground.gcs.trajectories import Anchor, circle, make_trajectory, square, velocity_profile
 from ground.link_quality import SequenceLoss
 from protocol.camera import CameraModel
@@ -114,6 +122,20 @@ def test_overlay_draws_measured_and_predicted_arrows_and_marks_invalid_vectors()
     assert np.all(plain == 128)
 
 
+def test_a_fast_flow_s_arrow_is_capped_and_keeps_its_tip_inside_the_frame() -> None:
+    frame = np.full((240, 320), 128, np.uint8)
+    points = CAMERA.region_centres_xy()
+    flow = np.tile([0.0, 1000.0], (9, 1))  # 500 px at 0.5 s: far past the frame's bottom
+    style = OverlayStyle(scale=2, max_arrow_px=20.0)
+    view = draw_camera_view(frame, CAMERA, points, flow, np.ones(9, bool), np.full(9, 200), None, style)
+    cx, cy = CAMERA.principal_point_px
+    base = (points[7] + [cx, cy]) * 2 + 0.5  # the bottom row's middle point
+    assert _pixels_near(view, base + np.array([0.0, 30.0]), MEASURED_RGB) > 0  # the capped arrow: 40 px
+    assert _pixels_near(view, base + np.array([0.0, 55.0]), MEASURED_RGB) == 0  # and no further
+    with pytest.raises(ValueError, match="max_arrow_px"):
+        OverlayStyle(max_arrow_px=0.0)
+
+
 def test_predicted_flow_is_eq_14_of_the_vehicle_s_prediction() -> None:
     points = CAMERA.region_centres_xy()
     descending = VehiclePrediction(0, np.zeros(3), np.array([0.0, 0.0, 0.5]), np.full(9, 2.0), True)
@@ -200,6 +222,20 @@ def test_command_log_reports_acks_refusals_with_the_vehicle_s_reason_and_silence
     assert setpoint.refused and "no horizontal position" in setpoint.describe()
 
 
+def test_repeated_setpoints_are_one_record_and_keep_the_history() -> None:
+    log = CommandLog(capacity=3)
+    log.sent("take-off", 1_000_000, mavlink.MAV_CMD_NAV_TAKEOFF)
+    for k in range(25):  # a jog held for 5 s
+        jog = log.sent("velocity (SET_POSITION_TARGET_LOCAL_NED)", 2_000_000 + k * 200_000, None)
+    assert len(log.records) == 2 and log.records[0].label == "take-off"
+    assert jog.repeats == 25 and jog.sent_us == 2_000_000 and jog.last_sent_us == 6_800_000
+    assert jog.describe() == "velocity (SET_POSITION_TARGET_LOCAL_NED): sent (25 times)"
+    log.status_text("velocity command refused: not flying", 7_000_000)  # within 1 s of the last one
+    assert jog.refused
+    again = log.sent("velocity (SET_POSITION_TARGET_LOCAL_NED)", 8_000_000, None)
+    assert again is not jog and again.repeats == 1  # after a refusal: a new record
+
+
 # --- status and controls ----------------------------------------------------------------------------
 
 
@@ -262,6 +298,14 @@ def test_status_shows_the_mode_and_a_refusal_in_words() -> None:
     assert "REFUSED take-off: DENIED: take-off refused: disarmed, arm first" in text
 
 
+def test_status_html_is_a_fixed_box_with_the_heading_and_escaped_texts() -> None:
+    html = status_html("### HOVER\n\n**armed** yes &nbsp; x\n\n**vehicle says** a <b> & c")
+    assert html.startswith(f"<div style='height:{STATUS_BOX_EM}em;overflow-y:auto")
+    assert "<h3 style='margin:0 0 0.3em 0;font-size:1.5em'>HOVER</h3>" in html
+    assert "<p style='margin:0 0 0.35em 0'><b>armed</b> yes &nbsp; x</p>" in html
+    assert "a &lt;b&gt; &amp; c" in html  # the vehicle's text is text
+
+
 def test_chunked_status_texts_are_joined_again() -> None:
     first = "TEST ONLY: flying on simulator truth (onboard.test"
     assert len(first) == 50
@@ -279,11 +323,20 @@ def test_sliding_window_keeps_the_last_window_and_plots_stay_drawable() -> None:
     t, values = window.arrays(origin_us=2_000_000)
     assert len(t) == 11 and t[0] == pytest.approx(-0.1) and t[-1] == pytest.approx(0.9)
     assert np.all(np.isnan(values[:, 1]))
-    safe = plottable(values)
-    assert safe is not None and np.isfinite(safe[0, 1]) and np.all(np.isnan(safe[1:, 1]))
-    leading = plottable(np.array([[np.nan, 1.0], [np.nan, 2.0], [5.0, 3.0], [np.nan, 4.0]]))
-    np.testing.assert_array_equal(leading[:, 0], [5.0, np.nan, 5.0, np.nan])
-    assert plottable(np.full((3, 2), np.nan)) is None
+    safe = plottable(t, values)
+    assert safe is not None and len(safe[0]) == 11  # a series without data: one point, no trimming
+    assert np.isfinite(safe[1][0, 1]) and np.all(np.isnan(safe[1][1:, 1]))
+    # The plot starts at the latest first sample of the series with data: no flat line drawn
+    # from the window's start to a series' first sample.
+    t4 = np.arange(4.0)
+    starts_late = plottable(t4, np.array([[np.nan, 1.0], [np.nan, 2.0], [5.0, 3.0], [np.nan, 4.0]]))
+    assert starts_late is not None
+    np.testing.assert_array_equal(starts_late[0], [2.0, 3.0])
+    np.testing.assert_array_equal(starts_late[1], [[5.0, 3.0], [np.nan, 4.0]])
+    last_only = plottable(t4, np.array([[np.nan], [np.nan], [np.nan], [7.0]]))
+    assert last_only is not None and len(last_only[0]) == 2 and last_only[1][0, 0] == 7.0
+    assert plottable(t4, np.full((4, 2), np.nan)) is None
+    assert plottable(t4[:1], np.ones((1, 2))) is None
     with pytest.raises(ValueError, match="values"):
         window.append(5_000_000, (1.0,))
 
@@ -293,6 +346,14 @@ def test_trails_join_steps_larger_than_the_threshold() -> None:
     segments = trail_segments(points, min_step_m=0.02)
     np.testing.assert_allclose(segments, [[[0, 0, 0], [1, 0, 0]], [[1, 0, 0], [1, 1, 0]]])
     assert trail_segments(points[:1]).shape == (0, 2, 3)
+
+
+def test_the_gps_is_shown_at_the_estimate_s_height() -> None:
+    fix = _snapshot(gps_ned_m=(1.0, 2.0, -7.0), position_ned_m=(0.9, 2.1, -1.5))
+    assert gps_display_position(fix) == (1.0, 2.0, -1.5)
+    no_height = _snapshot(gps_ned_m=(1.0, 2.0, 4.0), position_ned_m=(0.0, 0.0, math.nan))
+    assert gps_display_position(no_height) == (1.0, 2.0, 0.0)
+    assert gps_display_position(_snapshot()) is None
 
 
 def test_gps_home_follows_the_fixes_on_the_ground_and_freezes_when_armed() -> None:

@@ -36,6 +36,9 @@ class CommandRecord:
         attempts: times sent (the ground sends again when no acknowledgement comes).
         reason: the vehicle's words about a refusal ("" when none).
         command: the MAV_CMD id (None for setpoints).
+        repeats: setpoints of the same kind sent one after the other (a held jog button sends its
+            velocity 5 times a second) are one record, counted here.
+        last_sent_us: when the last of them was sent.
     """
 
     number: int
@@ -46,6 +49,11 @@ class CommandRecord:
     attempts: int = 1
     reason: str = ""
     command: int | None = None
+    repeats: int = 1
+    last_sent_us: int = 0
+
+    def __post_init__(self) -> None:
+        self.last_sent_us = max(self.last_sent_us, self.sent_us)
 
     @property
     def refused(self) -> bool:
@@ -65,7 +73,7 @@ class CommandRecord:
         if self.state == UNANSWERED:
             return f"{self.label}: no answer after {self.attempts} tries"
         if self.state == SETPOINT:
-            return f"{self.label}: sent"
+            return f"{self.label}: sent" + (f" ({self.repeats} times)" if self.repeats > 1 else "")
         if self.state == "MAV_RESULT_ACCEPTED":
             return f"{self.label}: accepted ({self.round_trip_ms:.0f} ms)"
         result = self.state.removeprefix("MAV_RESULT_")
@@ -84,7 +92,13 @@ class CommandLog:
         self._count = 0
 
     def sent(self, label: str, now_us: int, command: int | None) -> CommandRecord:
-        """A command just sent (``command`` None for a setpoint)."""
+        """A command just sent (``command`` None for a setpoint). A setpoint like the last record,
+        still unanswered, is counted in it (so a held jog does not push the history out)."""
+        last = self.records[-1] if self.records else None
+        if command is None and last is not None and last.state == SETPOINT and last.label == label:
+            last.repeats += 1
+            last.last_sent_us = now_us
+            return last
         self._count += 1
         state = WAITING if command is not None else SETPOINT
         record = CommandRecord(self._count, label, now_us, state, command=command)
@@ -122,9 +136,11 @@ class CommandLog:
                     record.reason = text
                     return
             elif (
-                record.state == SETPOINT and "refused" in text and now_us - record.sent_us <= REASON_WINDOW_US
+                record.state == SETPOINT
+                and "refused" in text
+                and now_us - record.last_sent_us <= REASON_WINDOW_US
             ):
                 record.state, record.reason, record.answered_us = "refused", text, now_us
                 return
-            if now_us - record.sent_us > REASON_WINDOW_US + 5_000_000:
+            if now_us - record.last_sent_us > REASON_WINDOW_US + 5_000_000:
                 return

@@ -7,8 +7,10 @@
   blue arrows;
 - invalid vectors: a red cross at the point.
 
-An arrow shows where the point is going: the flow [px/s] times :attr:`OverlayStyle.arrow_time_s`. A
-dot marks each point, so that a still vehicle's zero flow still shows where the regions are.
+An arrow shows where the point is going: the flow [px/s] times :attr:`OverlayStyle.arrow_time_s`,
+at most :attr:`OverlayStyle.max_arrow_px` long (a fast flow, when the vehicle pitches into a move,
+keeps its direction and its tip inside the frame). A dot marks each point, so that a still vehicle's
+zero flow still shows where the regions are.
 Pure image drawing with OpenCV (which releases the GIL: it costs the flow's thread nothing).
 """
 
@@ -37,12 +39,16 @@ class OverlayStyle:
             drawn at a finer resolution than the frame's.
         arrow_time_s: arrow length = flow x this [s] (0.5 s: a 20 px/s flow, a slow drift at 1.5 m,
             is a 10 px arrow in the frame).
+        max_arrow_px: the longest arrow, in frame pixels (32: the points lie 53 px from the frame's
+            sides and 40 px from its top and bottom, so the tip stays in; 128 px/s at 0.5 s, a
+            0.6 m/s move at 1.5 m).
         dot_radius_px: radius of the dot at each point, in view pixels.
         cross_px: half-size of the cross marking an invalid vector, in view pixels.
     """
 
     scale: int = 2
     arrow_time_s: float = 0.5
+    max_arrow_px: float = 32.0
     dot_radius_px: int = 4
     cross_px: int = 7
 
@@ -51,6 +57,8 @@ class OverlayStyle:
             raise ValueError(f"scale must be 1-4, got {self.scale}")
         if not self.arrow_time_s > 0:
             raise ValueError(f"arrow_time_s must be positive, got {self.arrow_time_s}")
+        if not self.max_arrow_px > 0:
+            raise ValueError(f"max_arrow_px must be positive, got {self.max_arrow_px}")
 
 
 def quality_width_px(quality: int) -> int:
@@ -112,8 +120,11 @@ def draw_camera_view(
         return (round(point[0] * scale_fixed), round(point[1] * scale_fixed))
 
     def arrow(start: np.ndarray, vector_pxps: np.ndarray, colour: tuple[int, int, int], width: int) -> None:
-        end = start + vector_pxps * style.arrow_time_s * k
-        length = float(np.hypot(*(end - start)))
+        step = vector_pxps * style.arrow_time_s * k
+        length = float(np.hypot(*step))
+        if length > style.max_arrow_px * k:
+            step, length = step * (style.max_arrow_px * k / length), style.max_arrow_px * k
+        end = start + step
         if length >= 1.0:
             tip = min(0.35, 6.0 * k / length)
             cv2.arrowedLine(view, fixed(start), fixed(end), colour, width, cv2.LINE_AA, shift, tip)

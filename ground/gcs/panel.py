@@ -16,7 +16,9 @@ signed radio, whose acknowledgement the status shows. Nothing here calls node co
 
 Rates (``PanelConfig``): camera view at the flow rate (each new field, at most ``rate_hz``), 3D poses
 at ``rate_hz``, status and the controls' enabled state at ``status_rate_hz``, plots at
-``plot_rate_hz``, trails at ``trail_rate_hz``.
+``plot_rate_hz``, trails at ``trail_rate_hz``. With no tab open the camera view, the plots and the
+trails are not drawn (their samples are still kept). ``bench/gcs.py`` measures the cost and the rates
+a tab receives.
 """
 
 from __future__ import annotations
@@ -37,13 +39,20 @@ from ground.gcs.link_faults import DIRECTIONS, LinkFaults
 from ground.gcs.overlay import OverlayStyle, draw_camera_view, predicted_flow_pxps
 from ground.gcs.plots import PlotView
 from ground.gcs.scene import SceneView
-from ground.gcs.status import LinkEmulatorView, enabled_controls, link_markdown, status_markdown
+from ground.gcs.status import (
+    LinkEmulatorView,
+    enabled_controls,
+    link_markdown,
+    status_html,
+    status_markdown,
+)
 from ground.gcs.trajectories import TRAJECTORY_NAMES
 from protocol.camera import N_REGIONS, CameraModel
 
 #: A jog button whose hold messages stopped this long ago without a click (the pointer left the
-#: page, the tab died) counts as released [s].
-JOG_RELEASE_TIMEOUT_S = 0.6
+#: page, the tab died) counts as released [s]. The browser's hold timer runs late on a busy machine
+#: (gaps of 0.6 s seen at 5 Hz): shorter, a held button flaps between VELOCITY and HOVER.
+JOG_RELEASE_TIMEOUT_S = 1.5
 #: Hold messages per second of a jog button: the velocity reference is sent again at this rate.
 JOG_HOLD_HZ = 5.0
 #: How long a click waits for the ground node to take its command [s].
@@ -130,6 +139,7 @@ class GcsPanel:
         self._stop = threading.Event()
         self.snapshot: Snapshot | None = None
         self._flow_view: dict[str, Any] = {}
+        self._undrawn_view: CameraView | None = None
         self._controls: dict[str, list[Any]] = {}
         self._enabled: dict[str, bool] = {}
         self._jog_active: str | None = None
@@ -195,14 +205,16 @@ class GcsPanel:
         left.dock_left()
         left.set_width(520)
         # The status above the tabs: the mode and the failsafe's countdown stay in sight on every tab.
-        self.status = gui.add_markdown("waiting for the ground station...")
+        self.status = gui.add_html(status_html("waiting for the ground station..."))
+        self._status_text = ""
         tabs = gui.add_tab_group()
         with tabs.add_tab("Fly"):
             self._build_commands(gui)
             self.commands_md = gui.add_markdown("")
         with tabs.add_tab("Link"):
-            self.link_md = gui.add_markdown("link emulator: not asked yet")
+            # The controls first: the state under them changes length as its counts grow.
             self._build_link(gui)
+            self.link_md = gui.add_markdown("link emulator: not asked yet")
         with tabs.add_tab("View"):
             self._build_view(gui)
 
@@ -412,6 +424,7 @@ class GcsPanel:
                 clients = len(self.server.get_clients()) if self.server is not None else 0
                 self.figures = {
                     "clients": clients,
+                    "thread_cpu_s": round(time.thread_time() - cpu_start, 3),
                     "thread_cpu_pct": round(100.0 * (time.thread_time() - cpu_start) / elapsed, 2),
                     **{f"{name}_updates": n for name, n in self._counts.items()},
                     "uptime_s": round(elapsed, 1),
@@ -424,13 +437,18 @@ class GcsPanel:
             self.scene.take(s)
             self.plots.take(s)
             self.snapshot = s
-        view: CameraView | None = None
         while self.feed.camera_views:
             view = self.feed.camera_views.popleft()
             received_us = self.snapshot.time_us if self.snapshot is not None else 0
             self.plots.take_flow(view, received_us)
-        if view is not None:
-            self._draw_camera(view)
+            self._take_view(view)
+            self._undrawn_view = view
+        # Nobody watching: the samples are kept, but the camera view (its drawing and JPEG), the plots
+        # and the trails wait for a tab (a tab that opens gets them within one period).
+        watched = self.server is not None and len(self.server.get_clients()) > 0
+        if watched and self._undrawn_view is not None:
+            self._draw_camera(self._undrawn_view)
+            self._undrawn_view = None
         s = self.snapshot
         if s is None:
             return
@@ -442,10 +460,10 @@ class GcsPanel:
         if status.due(now_s):
             self._update_status(s)
             self._counts["status"] += 1
-        if plots.due(now_s):
+        if plots.due(now_s) and watched:
             self.plots.update()
             self._counts["plots"] += 1
-        if trails.due(now_s):
+        if trails.due(now_s) and watched:
             self.scene.update_trails()
             self._counts["trails"] += 1
 
@@ -465,6 +483,9 @@ class GcsPanel:
         )
         self.camera_image.image = image
         self._counts["camera"] += 1
+
+    def _take_view(self, view: CameraView) -> None:
+        """The latest field's figures for the status."""
         if view.valid is not None and view.quality is not None:
             valid = view.valid
             self._flow_view = {
@@ -478,8 +499,9 @@ class GcsPanel:
     def _update_status(self, s: Snapshot) -> None:
         link = self.link_faults.view if self.link_faults is not None else LinkEmulatorView()
         text = status_markdown(s, link, self._flow_view)
-        if text != self.status.content:
-            self.status.content = text
+        if text != self._status_text:
+            self._status_text = text
+            self.status.content = status_html(text)
         recent = [c.text for c in s.commands[-5:]][::-1]
         if self._panel_message:
             recent.insert(0, f"not sent: {self._panel_message}")

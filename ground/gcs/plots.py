@@ -19,38 +19,71 @@ from ground.gcs.overlay import predicted_flow_pxps
 from ground.gcs.series import SlidingWindow
 from protocol.camera import N_REGIONS, CameraModel
 
-_EST, _GPS, _TRUTH, _BARO, _PRED = "#1f5fe0", "#f08c14", "#14aa3c", "#9b30c0", "#3c8cff"
+_EST, _GPS, _TRUTH, _BARO = "#1f5fe0", "#f08c14", "rgba(20, 170, 60, 0.6)", "#9b30c0"
+#: The flow plot's colours are the camera view's: measured green, predicted blue.
+_MEASURED, _PRED = "#1e9e1e", "#3c8cff"
 _GPS_MAX_AGE_US = 1_000_000
+#: Width over height of each plot (the left panel's width: about 250 px high).
+PLOT_ASPECT = 2.0
+#: Line widths [px]. The truth is drawn wide and pale under the others, the estimate last on top: a
+#: vehicle flying on a good estimate would otherwise show one line of the two.
+_WIDTH = {"estimate": 1.5, "sensor": 1.0, "truth": 3.5}
 
 
-def _series(label: str, colour: str, dash: bool = False) -> uplot.Series:
-    series: uplot.Series = {"label": label, "stroke": colour, "width": 1.5}
+def _series(label: str, colour: str, kind: str, dash: bool = False) -> uplot.Series:
+    series: uplot.Series = {"label": label, "stroke": colour, "width": _WIDTH[kind]}
     if dash:
         series["dash"] = [6, 4]
     return series
+
+
+def _dots(label: str, colour: str, hollow: bool = False) -> uplot.Series:
+    """A series drawn as dots, no line: uPlot joins the samples on either side of a NaN, so a line
+    would hide the flow's gaps (invalid vectors, no prediction); hollow dots for a second component."""
+    return {
+        "label": label,
+        "stroke": colour,
+        "width": 0,
+        "points": {
+            "show": True,
+            "size": 4,
+            "width": 1,
+            "stroke": colour,
+            "fill": "#ffffff" if hollow else colour,
+        },
+    }
 
 
 def _time_axis() -> uplot.Series:
     return {"label": "flight time [s]"}
 
 
-def plottable(values: np.ndarray) -> np.ndarray | None:
-    """The columns (N, K) made safe for uPlot, or None when none has a finite value.
+def _north_east(what: str, colour: str, kind: str) -> tuple[uplot.Series, uplot.Series]:
+    return _series(f"north {what}", colour, kind), _series(f"east {what}", colour, kind, True)
+
+
+def plottable(t: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The samples (t (N,), values (N, K)) made safe for uPlot, or None when there is nothing to draw.
 
     uPlot bridges NaN samples within a series, but a series whose first sample is NaN spoils its
-    chart's scale (nothing is drawn). So each series starts with a finite value: its first finite
-    one (bridged to it like any gap), or, for a series with none at all, the median of the others
-    (a single point: no line, and the scale the others set).
+    chart's scale (nothing is drawn). So the plot starts where the last of the series that have data
+    in the window has its first sample (bridging a series from the window's start to its first sample
+    would draw a flat line where it had none: the flow before take-off, invalid on the ground); a
+    series without any gets the median of the others as its first value (a single point: no line,
+    and the scale the others set). At least 2 samples are left, or None.
     """
     finite = np.isfinite(values)
-    if not finite.any():
+    if len(t) < 2 or not finite.any():
         return None
-    out = np.array(values, dtype=float, copy=True)
+    with_data = finite.any(axis=0)
+    start = int(max(np.argmax(finite[:, column]) for column in np.flatnonzero(with_data)))
+    start = min(start, len(t) - 2)
+    out = np.array(values[start:], dtype=float, copy=True)
     fallback = float(np.median(values[finite]))
-    for column in np.flatnonzero(~finite[0]):
-        rows = np.flatnonzero(finite[:, column])
+    for column in np.flatnonzero(~np.isfinite(out[0])):
+        rows = np.flatnonzero(np.isfinite(out[:, column]))
         out[0, column] = out[rows[0], column] if len(rows) else fallback
-    return out
+    return t[start:], out
 
 
 class PlotView:
@@ -73,57 +106,41 @@ class PlotView:
         self.flow = SlidingWindow(4 * N_REGIONS, window_s)
         self.origin_us = 0
         self.updates = 0
-        empty = (np.zeros(1), np.zeros(1))
         x_scale: dict[str, uplot.Scale] = {"x": {"time": False}}
-        self.velocity_plot = gui.add_uplot(
-            empty + (np.zeros(1),) * 5,
-            (
-                _time_axis(),
-                _series("north est", _EST),
-                _series("east est", _EST, True),
-                _series("north GPS", _GPS),
-                _series("east GPS", _GPS, True),
-                _series("north truth", _TRUTH),
-                _series("east truth", _TRUTH, True),
-            ),
-            title="velocity [m/s]",
-            scales=x_scale,
-            aspect=1.6,
+        # Values at the cursor would take a second legend line; the legend names the lines.
+        legend: uplot.Legend = {"live": False}
+
+        def add(title: str, *series: uplot.Series) -> viser.GuiUplotHandle:
+            empty = (np.zeros(1),) * (len(series) + 1)
+            return gui.add_uplot(
+                empty, (_time_axis(), *series), title=title, scales=x_scale, legend=legend, aspect=PLOT_ASPECT
+            )
+
+        # Columns in drawing order: sensors first, then the truth, the estimate on top.
+        self.velocity_plot = add(
+            "velocity [m/s]",
+            *_north_east("GPS", _GPS, "sensor"),
+            *_north_east("truth", _TRUTH, "truth"),
+            *_north_east("estimate", _EST, "estimate"),
         )
-        self.height_plot = gui.add_uplot(
-            empty + (np.zeros(1),) * 2,
-            (_time_axis(), _series("estimate", _EST), _series("barometer", _BARO), _series("truth", _TRUTH)),
-            title="height [m]",
-            scales=x_scale,
-            aspect=1.6,
+        self.height_plot = add(
+            "height [m]",
+            _series("barometer", _BARO, "sensor"),
+            _series("truth", _TRUTH, "truth"),
+            _series("estimate", _EST, "estimate"),
         )
-        self.position_plot = gui.add_uplot(
-            empty + (np.zeros(1),) * 5,
-            (
-                _time_axis(),
-                _series("north est", _EST),
-                _series("east est", _EST, True),
-                _series("north GPS", _GPS),
-                _series("east GPS", _GPS, True),
-                _series("north truth", _TRUTH),
-                _series("east truth", _TRUTH, True),
-            ),
-            title="horizontal position [m]",
-            scales=x_scale,
-            aspect=1.6,
+        self.position_plot = add(
+            "horizontal position [m]",
+            *_north_east("GPS", _GPS, "sensor"),
+            *_north_east("truth", _TRUTH, "truth"),
+            *_north_east("estimate", _EST, "estimate"),
         )
-        self.flow_plot = gui.add_uplot(
-            empty + (np.zeros(1),) * 3,
-            (
-                _time_axis(),
-                _series("x measured", _EST),
-                _series("y measured", _EST, True),
-                _series("x predicted", _PRED),
-                _series("y predicted", _PRED, True),
-            ),
-            title=self._flow_title(),
-            scales=x_scale,
-            aspect=1.6,
+        self.flow_plot = add(
+            self._flow_title(),
+            _dots("x predicted", _PRED),
+            _dots("y predicted", _PRED, hollow=True),
+            _dots("x measured", _MEASURED),
+            _dots("y measured", _MEASURED, hollow=True),
         )
 
     def _flow_title(self) -> str:
@@ -147,9 +164,9 @@ class PlotView:
         gp = s.gps_ned_m if fresh_gps and s.gps_ned_m else (math.nan,) * 3
         p = s.position_ned_m or (math.nan,) * 3
         tp = s.truth_position_ned_m or (math.nan,) * 3
-        self.velocity.append(s.time_us, (v[0], v[1], gv[0], gv[1], tv[0], tv[1]))
-        self.height.append(s.time_us, (-p[2], s.baro_height_m, -tp[2]))
-        self.position.append(s.time_us, (p[0], p[1], gp[0], gp[1], tp[0], tp[1]))
+        self.velocity.append(s.time_us, (gv[0], gv[1], tv[0], tv[1], v[0], v[1]))
+        self.height.append(s.time_us, (s.baro_height_m, -tp[2], -p[2]))
+        self.position.append(s.time_us, (gp[0], gp[1], tp[0], tp[1], p[0], p[1]))
 
     def take_flow(self, view: CameraView, received_us: int) -> None:
         """Sample one flow field (measured, and predicted from the vehicle's prediction)."""
@@ -164,7 +181,7 @@ class PlotView:
             predicted = predicted_flow_pxps(self.camera, view.positions_px, view.prediction)
         else:
             predicted = np.full((N_REGIONS, 2), np.nan)
-        row = np.concatenate([measured, predicted], axis=1).reshape(-1)
+        row = np.concatenate([predicted, measured], axis=1).reshape(-1)
         self.flow.append(received_us, row.tolist())
 
     def update(self) -> None:
@@ -175,12 +192,11 @@ class PlotView:
             (self.height, self.height_plot),
             (self.position, self.position_plot),
         ):
-            t, values = window.arrays(self.origin_us)
-            safe = plottable(values) if len(t) >= 2 else None
+            safe = plottable(*window.arrays(self.origin_us))
             if safe is not None:
-                plot.data = (t, *safe.T)
+                plot.data = (safe[0], *safe[1].T)
         t, values = self.flow.arrays(self.origin_us)
-        r = 4 * self.region
-        safe = plottable(values[:, r : r + 4]) if len(t) >= 2 else None
+        r = 4 * self.region  # the region's predicted x, y and measured x, y
+        safe = plottable(t, values[:, r : r + 4])
         if safe is not None:
-            self.flow_plot.data = (t, *safe.T)
+            self.flow_plot.data = (safe[0], *safe[1].T)

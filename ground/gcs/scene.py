@@ -1,5 +1,6 @@
 """The 3D scene: the simulator's ground, the vehicle's estimated pose, the truth and the GPS (each can
-be hidden), trails of the last minute and the commanded target.
+be hidden), trails of the last minute and the commanded target. The GPS is shown at the estimate's
+height (:func:`gps_display_position`).
 
 The scene is world NED (x north, y east, z down, from the take-off point), with the viewer's up set
 to -z, so positions go in as the vehicle reports them. The ground map is a viser image node: viser
@@ -54,6 +55,17 @@ def attitude_wxyz(roll: float, pitch: float, yaw: float) -> tuple[float, float, 
     """Body FRD to world NED as a (w, x, y, z) quaternion, from ZYX Euler angles [rad]."""
     q = quat_wxyz_from_matrix(matrix_from_euler_321(roll, pitch, yaw))
     return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+def gps_display_position(s: Snapshot) -> tuple[float, float, float] | None:
+    """Where the GPS fix is shown (marker and trail): its north and east at the estimate's height
+    (0 without one). Its +-5 m vertical error would put it under the ground half the time, and turn
+    its trail into a vertical zigzag."""
+    if s.gps_ned_m is None:
+        return None
+    p = s.position_ned_m
+    down = p[2] if p is not None and math.isfinite(p[2]) else 0.0
+    return (s.gps_ned_m[0], s.gps_ned_m[1], down)
 
 
 def _finite(p: tuple[float, ...] | None) -> bool:
@@ -111,8 +123,9 @@ class SceneView:
             self.trails["estimate"].append(s.time_us, p)  # type: ignore[arg-type]
         if _finite(s.truth_position_ned_m):
             self.trails["truth"].append(s.time_us, s.truth_position_ned_m)  # type: ignore[arg-type]
-        if _finite(s.gps_ned_m):
-            self.trails["gps"].append(s.time_us, s.gps_ned_m)  # type: ignore[arg-type]
+        gps = gps_display_position(s)
+        if gps is not None and _finite(gps):
+            self.trails["gps"].append(s.time_us, gps)
 
     def update_poses(self, s: Snapshot) -> None:
         """The vehicle, the truth, the GPS and the target where the latest snapshot has them."""
@@ -127,11 +140,9 @@ class SceneView:
         if _finite(s.truth_position_ned_m) and s.truth_q_wxyz is not None:
             self.truth.position = s.truth_position_ned_m  # type: ignore[assignment]
             self.truth.wxyz = s.truth_q_wxyz
-        if s.gps_ned_m is not None:
-            # The GPS is shown on the ground plane's height scale of the estimate: its +-5 m vertical
-            # error would put it under the ground half the time.
-            height = p[2] if p is not None and math.isfinite(p[2]) else 0.0
-            self.gps.position = (s.gps_ned_m[0], s.gps_ned_m[1], height)
+        gps = gps_display_position(s)
+        if gps is not None:
+            self.gps.position = gps
         target = s.target_ned_m
         self.target.visible = target is not None and all(math.isfinite(v) for v in target)
         if self.target.visible:

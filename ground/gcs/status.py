@@ -3,7 +3,9 @@
 
 from __future__ import annotations
 
+import html
 import math
+import re
 from dataclasses import dataclass
 from typing import Any
 
@@ -232,3 +234,27 @@ def link_markdown(link: LinkEmulatorView) -> str:
     if link.error:
         lines.append(f"last request: {link.error}")
     return "\n\n".join(lines)
+
+
+#: The status box's height [em of the panel's text]: the usual status (10 lines, a few wrapped) fits,
+#: and a longer one scrolls inside the box instead of pushing the controls below it down.
+STATUS_BOX_EM = 21.0
+_BOLD = re.compile(r"\*\*(.+?)\*\*")
+
+
+def status_html(markdown: str, height_em: float = STATUS_BOX_EM) -> str:
+    """The status's text (:func:`status_markdown`: paragraphs, a ``###`` heading, ``**bold**`` and
+    ``&nbsp;``) as HTML in a box of fixed height, so that the controls under it stay where they are
+    while its lines change (a button that moves as the operator aims at it is missed)."""
+    paragraphs = []
+    for block in markdown.split("\n\n"):
+        text = html.escape(block.strip(), quote=False).replace("&amp;nbsp;", "&nbsp;")
+        text = _BOLD.sub(r"<b>\1</b>", text)
+        if text.startswith("### "):
+            paragraphs.append(f"<h3 style='margin:0 0 0.3em 0;font-size:1.5em'>{text[4:]}</h3>")
+        elif text:
+            paragraphs.append(f"<p style='margin:0 0 0.35em 0'>{text}</p>")
+    return (
+        f"<div style='height:{height_em}em;overflow-y:auto;font-size:0.875em;line-height:1.35;"
+        f"padding:0 0.5em'>{''.join(paragraphs)}</div>"
+    )
