@@ -50,11 +50,12 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
 
 
 @contextmanager
-def chromium() -> Iterator[object]:
-    """A headless Chromium (a Playwright ``BrowserContext``) with a fresh profile."""
+def chromium(profile_prefix: str = "ofnav-chromium-") -> Iterator[object]:
+    """A headless Chromium (a Playwright ``BrowserContext``) with a fresh profile, a temporary folder
+    whose name starts with ``profile_prefix`` (its processes' command lines name it)."""
     from playwright.sync_api import sync_playwright
 
-    profile = Path(tempfile.mkdtemp(prefix="ofnav-chromium-"))
+    profile = Path(tempfile.mkdtemp(prefix=profile_prefix))
     try:
         with sync_playwright() as p:
             context = p.chromium.launch_persistent_context(

@@ -1,12 +1,20 @@
 """The GCS web panel in a real browser (headless Chromium through Playwright), on the whole real-time
-system started as ``ofnav up`` starts it (:class:`sim.launch.Launcher`): a refused take-off says why;
-arm, take off, hover at the commanded height (simulator truth), land and disarm, all by clicks; the
-camera view shows the flow's markers, and its arrows while the vehicle is jogged forward (its pixels,
-as the browser shows them); the flow keeps its 10 Hz with two tabs open; a cut of the uplink in flight
-shows the failsafe's countdown, then EMERGENCY_LAND, and after Restore the telemetry is back and shows
-the vehicle landed and disarmed. One system and one browser for all, in this order.
+system started as ``ofnav up`` starts it (:class:`sim.launch.Launcher`), every step by clicks (or keys):
 
-The screenshot of the panel in flight is saved as ``out/gcs/panel_in_flight.png``."""
+- a refused take-off says why;
+- arm, take off, hover at the commanded height (simulator truth); the camera view shows the flow's
+  markers, and its arrows while the vehicle is jogged forward (its pixels, as the browser shows them);
+  released, the jog hovers;
+- go to a position; a square trajectory moves the vehicle and stops on a click;
+- manual takeover: the thrust slider (arrow keys) climbs, back to autonomous hovers; Kill asks first;
+- the flow keeps its 10 Hz with two tabs open;
+- land and disarm;
+- link faults from the panel: loss and latency shown; a cut of the uplink in flight shows the
+  failsafe's countdown, then EMERGENCY_LAND, and after Restore the telemetry is back and shows the
+  vehicle landed and disarmed.
+
+One system and one browser for all, in this order (each step starts from where the last left the
+vehicle). The screenshot of the panel in flight is saved as ``out/gcs/panel_in_flight.png``."""
 
 from __future__ import annotations
 
@@ -42,6 +50,8 @@ if not chromium_available():
 
 ARTEFACTS = Path(__file__).resolve().parent.parent / "out" / "gcs"
 TAKEOFF_HEIGHT_M = 1.5
+VIEWPORT = {"width": 1600, "height": 1000}
+SCREENSHOT_VIEWPORT = {"width": 1600, "height": 2200}
 #: The camera view's colours (ground.gcs.overlay), as a JPEG in the browser shows them.
 GREEN, RED = (40, 220, 40), (255, 40, 40)
 
@@ -74,6 +84,23 @@ def click(page: object, label: str) -> None:
     button.click()
 
 
+def open_folder(page: object, title: str) -> None:
+    """Expand a folder of the control panel (those collapsed at first)."""
+    page.get_by_text(title, exact=True).first.click()  # type: ignore[attr-defined]
+
+
+def input_after(page: object, label: str, n: int = 1) -> object:
+    """The ``n``-th input box after a control's label (a slider's hidden input skipped)."""
+    xpath = f"xpath=(following::input[not(@type='hidden')])[{n}]"
+    return page.get_by_text(label, exact=True).locator(xpath)  # type: ignore[attr-defined]
+
+
+def truth_ned_m(system: System) -> np.ndarray:
+    truth = system.ctl.ground_status()["truth"]
+    assert truth is not None, "the ground has no truth"
+    return np.array(truth["position_ned_m"])
+
+
 def truth_height_m(system: System) -> float | None:
     truth = system.ctl.ground_status()["truth"]
     return None if truth is None else truth["height_m"]
@@ -84,6 +111,26 @@ def take_off(system: System, page: object) -> None:
     mode_heading(page, "IDLE").wait_for()
     click(page, "Take off")
     mode_heading(page, "HOVER").wait_for(timeout=40_000)
+
+
+def hovering(system: System, page: object) -> None:
+    """Hovering, from wherever the last step left the vehicle (taking off when it is not flying)."""
+    mode = system.ctl.ground_status()["vehicle"]["mode"]
+    if mode in ("VELOCITY", "POSITION"):
+        click(page, "Hover here")
+    elif mode != "HOVER":
+        if mode != "DISARMED":
+            system.ctl.command("land")
+            mode_heading(page, "DISARMED").wait_for(timeout=40_000)
+        take_off(system, page)
+    mode_heading(page, "HOVER").wait_for(timeout=10_000)
+
+
+def dismiss_notifications(page: object) -> None:
+    """Close the browser's notices (software WebGL here): they hide part of the 3D scene."""
+    close = page.locator(".mantine-Notification-closeButton")  # type: ignore[attr-defined]
+    for _ in range(close.count()):
+        close.first.click()
 
 
 def wait_landed_and_disarmed(page: object, timeout_ms: int = 40_000) -> None:
@@ -118,7 +165,7 @@ def test_a_refused_take_off_shows_the_vehicle_s_reason(system: System, page: obj
     assert system.ctl.ground_status()["vehicle"]["mode"] == "DISARMED"
 
 
-def test_fly_from_the_browser_take_off_hover_land(system: System, page: object, browser: object) -> None:
+def test_take_off_from_the_browser_hovers_at_the_commanded_height(system: System, page: object) -> None:
     take_off(system, page)
     wait_until(
         lambda: abs((truth_height_m(system) or 0.0) - TAKEOFF_HEIGHT_M) < 0.15,
@@ -126,16 +173,24 @@ def test_fly_from_the_browser_take_off_hover_land(system: System, page: object, 
         f"the simulator's vehicle at {TAKEOFF_HEIGHT_M} m",
     )
     time.sleep(3.0)  # the plots and trails fill
+    dismiss_notifications(page)
     ARTEFACTS.mkdir(parents=True, exist_ok=True)
     shot = ARTEFACTS / "panel_in_flight.png"
+    # A tall window shows the camera view and every plot at once, and the status on top.
+    page.set_viewport_size(SCREENSHOT_VIEWPORT)  # type: ignore[attr-defined]
+    time.sleep(1.0)
     page.screenshot(path=str(shot))  # type: ignore[attr-defined]
+    page.set_viewport_size(VIEWPORT)  # type: ignore[attr-defined]
     print(f"screenshot of the panel in flight: {shot}")
 
     # The camera view: a marker at every region, valid vectors in hover over grass.
     _, valid, invalid, _ = camera_markers(page)
     assert valid + invalid >= 9, (valid, invalid)
     assert valid >= 3, (valid, invalid)
-    # Jog forward (held): the flow's arrows; released: hover.
+
+
+def test_jog_held_shows_the_flow_s_arrows_and_released_hovers(system: System, page: object) -> None:
+    hovering(system, page)
     jog = page.get_by_role("button", name="Jog forward", exact=True)  # type: ignore[attr-defined]
     box = jog.bounding_box()
     page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)  # type: ignore[attr-defined]
@@ -147,7 +202,72 @@ def test_fly_from_the_browser_take_off_hover_land(system: System, page: object, 
     assert arrows >= 3, (valid, invalid, arrows)
     mode_heading(page, "HOVER").wait_for(timeout=10_000)
 
-    # A second tab: the flow keeps its 10 Hz while both are served.
+
+def test_go_to_position_then_a_square_trajectory_stopped_by_a_click(system: System, page: object) -> None:
+    hovering(system, page)
+    start = truth_ned_m(system)
+    goal = np.array([start[0] + 1.0, start[1] - 0.5, -2.0])  # north, east, down
+    open_folder(page, "Go to position")
+    for n, value in enumerate((goal[0], goal[1], -goal[2]), start=1):
+        field = input_after(page, "north, east, height [m]", n)
+        field.fill(f"{value:.2f}")  # type: ignore[attr-defined]
+        field.press("Enter")  # type: ignore[attr-defined]
+    time.sleep(0.3)  # the values reach the server before the click
+    click(page, "Go to position")
+    mode_heading(page, "POSITION").wait_for(timeout=10_000)
+    wait_until(
+        lambda: float(np.linalg.norm(truth_ned_m(system) - goal)) < 0.15, 20.0, f"the vehicle at {goal}"
+    )
+
+    open_folder(page, "Trajectories (from the ground, every 0.1 s)")
+    click(page, "Start trajectory")  # the square, the default
+    page.get_by_text(re.compile(r"trajectory square: \d+ of \d+ s")).wait_for(timeout=10_000)  # type: ignore[attr-defined]
+    wait_until(
+        lambda: float(np.linalg.norm(truth_ned_m(system)[:2] - goal[:2])) > 0.5,
+        10.0,
+        "the square's first side flown from the goal",
+    )
+    click(page, "Stop trajectory (hover)")
+    mode_heading(page, "HOVER").wait_for(timeout=10_000)
+    assert system.ctl.ground_status()["trajectory"] is None
+    stopped = [e for e in system.events("ground", "trajectory") if e.get("state") == "stopped"]
+    assert stopped and stopped[-1]["name"] == "square", stopped
+
+
+def test_manual_takeover_climbs_on_the_thrust_key_and_back_to_autonomous_hovers(
+    system: System, page: object
+) -> None:
+    hovering(system, page)
+    open_folder(page, "Manual")
+    click(page, "Manual takeover")
+    mode_heading(page, "MANUAL").wait_for(timeout=10_000)
+    height = truth_height_m(system) or 0.0
+    thrust = page.get_by_text("thrust (0.5: hover)", exact=True).locator(  # type: ignore[attr-defined]
+        "xpath=following::*[@role='slider'][1]"
+    )
+    thrust.focus()
+    # 0.5 -> 0.52: +4 % thrust, a gentle climb (MANUAL holds no height).
+    page.keyboard.press("ArrowRight")  # type: ignore[attr-defined]
+    wait_until(lambda: (truth_height_m(system) or 0.0) > height + 0.15, 10.0, "a manual climb")
+    sticks = system.ctl.ground_status()["manual_sticks"]
+    page.keyboard.press("ArrowLeft")  # type: ignore[attr-defined]  # the hover thrust again at once
+    assert sticks is not None and sticks[3] > 0.5, sticks
+    click(page, "Back to autonomous (hover)")
+    mode_heading(page, "HOVER").wait_for(timeout=10_000)
+    assert system.ctl.ground_status()["manual_sticks"] is None
+    # The climb stopped: HOVER holds the height it finds (a slow browser's clicks let it coast).
+    assert (truth_height_m(system) or 0.0) < height + 3.0
+
+    # Kill asks first; Cancel leaves the vehicle flying.
+    click(page, "Kill motors")
+    page.get_by_text("Kill the motors?").wait_for()  # type: ignore[attr-defined]
+    click(page, "Cancel")
+    page.get_by_text("Kill the motors?").wait_for(state="hidden")  # type: ignore[attr-defined]
+    assert system.ctl.ground_status()["vehicle"]["mode"] == "HOVER"
+
+
+def test_two_tabs_keep_the_flow_at_its_10_hz(system: System, page: object, browser: object) -> None:
+    hovering(system, page)
     one_tab, before = system.ctl.ground_status(), system.last_status("ground")
     second = browser.new_page()  # type: ignore[attr-defined]
     second.goto(system.launcher.children["ground"].last("ready")["gcs_panel"])
@@ -169,17 +289,41 @@ def test_fly_from_the_browser_take_off_hover_land(system: System, page: object, 
         panel=panel,
         ground_cpu_pct_two_tabs=cpu_pct,
     )
+    second.close()
     assert panel["clients"] >= 2
     # The ground keeps up: each field goes out within a flow period of its frame, and every pair of
     # the video that came makes its field.
     assert flow["frame_to_flow_p99_ms"] < 100.0, flow
     assert flow["rate_hz"] >= 0.95 * (frames / 10.0) / 2.5, (flow, frames)
     assert flow["rate_hz"] >= 8.0, flow
-    second.close()
 
+
+def test_land_from_the_browser_lands_and_disarms(system: System, page: object) -> None:
+    hovering(system, page)
     click(page, "Land")
     wait_landed_and_disarmed(page)
     assert system.ctl.ground_status()["truth"]["on_ground"]
+
+
+def test_link_loss_and_latency_set_from_the_panel_are_shown(system: System, page: object) -> None:
+    page.get_by_role("tab", name="Link").click()  # type: ignore[attr-defined]
+    loss = input_after(page, "loss [%]")  # the slider's number box
+    loss.fill("20")  # type: ignore[attr-defined]
+    loss.press("Enter")  # type: ignore[attr-defined]
+    latency = input_after(page, "added latency [ms]")
+    latency.fill("100")  # type: ignore[attr-defined]
+    latency.press("Enter")  # type: ignore[attr-defined]
+    time.sleep(0.3)
+    click(page, "Set loss")
+    click(page, "Set latency")
+    page.get_by_text(re.compile(r"uplink.* open, loss 20 %, delay 100 ms")).wait_for(timeout=10_000)  # type: ignore[attr-defined]
+    uplink = system.ctl.link("status")["directions"]["uplink"]["settings"]
+    assert uplink["loss_pct"] == 20 and uplink["latency_ms"] == 100, uplink
+    # Back to a clean link for the next step (through the control link: the panel shows it).
+    system.ctl.link("loss", direction="uplink", pct=0.0)
+    system.ctl.link("delay", direction="uplink", ms=0.0)
+    page.get_by_text(re.compile(r"uplink.* open, loss 0 %, delay 0 ms")).wait_for(timeout=10_000)  # type: ignore[attr-defined]
+    page.get_by_role("tab", name="Fly").click()  # type: ignore[attr-defined]
 
 
 def test_cut_link_in_flight_counts_down_lands_and_restore_brings_telemetry_back(
