@@ -22,7 +22,7 @@ from ground.gcs.overlay import (
     predicted_flow_pxps,
 )
 from ground.gcs.plots import plottable
-from ground.gcs.scene import gps_display_position, map_local_to_world
+from ground.gcs.scene import POSITION_DEADBAND_M, gps_display_position, map_local_to_world, moved
 from ground.gcs.series import SlidingWindow, trail_segments
 from ground.gcs.status import (
     STATUS_BOX_EM,
@@ -354,6 +354,12 @@ def test_the_gps_is_shown_at_the_estimate_s_height() -> None:
     no_height = _snapshot(gps_ned_m=(1.0, 2.0, 4.0), position_ned_m=(0.0, 0.0, math.nan))
     assert gps_display_position(no_height) == (1.0, 2.0, 0.0)
     assert gps_display_position(_snapshot()) is None
+
+
+def test_poses_within_the_deadband_are_not_sent_again() -> None:
+    here = np.array([1.0, 2.0, -1.5])
+    assert not moved(here, (1.0 + 0.8 * POSITION_DEADBAND_M, 2.0, -1.5), POSITION_DEADBAND_M)
+    assert moved(here, (1.0, 2.0, -1.5 - 1.5 * POSITION_DEADBAND_M), POSITION_DEADBAND_M)
 
 
 def test_gps_home_follows_the_fixes_on_the_ground_and_freezes_when_armed() -> None:

@@ -29,6 +29,12 @@ _ESTIMATE_RGB = (30, 90, 230)
 _TRUTH_RGB = (20, 170, 60)
 _GPS_RGB = (240, 140, 20)
 _TARGET_RGB = (220, 30, 30)
+#: A pose is sent to the browsers only when it moved this much [m] or turned this much (quaternion
+#: components; 0.002 is about 0.2 deg): less is under a pixel at the scene's scale, and each pose
+#: sent makes every tab render its 3D view again (a hovering vehicle's millimetres would keep a
+#: software-rendering browser busy at the pose rate).
+POSITION_DEADBAND_M = 0.005
+ATTITUDE_DEADBAND = 0.002
 #: Rotor hubs of the "+" quadrotor, body FRD [m] (0.53 m tip to tip with 0.1 m rotors).
 _ARM_M = 0.215
 
@@ -68,6 +74,26 @@ def gps_display_position(s: Snapshot) -> tuple[float, float, float] | None:
     return (s.gps_ned_m[0], s.gps_ned_m[1], down)
 
 
+def moved(current: np.ndarray, new: tuple[float, ...], deadband: float) -> bool:
+    """Whether ``new`` differs from ``current`` by more than ``deadband`` in any component."""
+    return bool(np.max(np.abs(np.asarray(new, dtype=float) - current)) > deadband)
+
+
+def _place(
+    node: viser.SceneNodeHandle,
+    position: tuple[float, float, float] | None = None,
+    wxyz: tuple[float, float, float, float] | None = None,
+) -> None:
+    """Move a node, unless the change is within the deadbands."""
+    if position is not None and moved(node.position, position, POSITION_DEADBAND_M):
+        node.position = position
+    if wxyz is not None:
+        # q and -q are the same attitude.
+        sign = 1.0 if float(np.dot(node.wxyz, wxyz)) >= 0 else -1.0
+        if moved(node.wxyz, tuple(sign * v for v in wxyz), ATTITUDE_DEADBAND):
+            node.wxyz = wxyz
+
+
 def _finite(p: tuple[float, ...] | None) -> bool:
     return p is not None and all(math.isfinite(v) for v in p)
 
@@ -102,6 +128,7 @@ class SceneView:
         self.trail_nodes: dict[str, viser.LineSegmentsHandle] = {}
         self.trails = {name: SlidingWindow(3, window_s) for name in ("estimate", "truth", "gps")}
         self.show = {"truth": True, "gps": True, "trails": True, "ground": True}
+        self._gps_shown: tuple[float, float, float] | None = None
         self.updates = 0
 
     def set_visible(self, what: str, visible: bool) -> None:
@@ -126,27 +153,24 @@ class SceneView:
         gps = gps_display_position(s)
         if gps is not None and _finite(gps):
             self.trails["gps"].append(s.time_us, gps)
+            self._gps_shown = gps
 
     def update_poses(self, s: Snapshot) -> None:
-        """The vehicle, the truth, the GPS and the target where the latest snapshot has them."""
+        """The vehicle, the truth and the target where the latest snapshot has them."""
         self.updates += 1
         p = s.position_ned_m
         if p is not None:
             # No horizontal estimate (velocity-only flight): shown over the take-off point.
             n, e, d = (v if math.isfinite(v) else 0.0 for v in p)
-            self.estimate.position = (n, e, d)
+            _place(self.estimate, position=(n, e, d))
         if s.attitude_rpy_rad is not None:
-            self.estimate.wxyz = attitude_wxyz(*s.attitude_rpy_rad)
+            _place(self.estimate, wxyz=attitude_wxyz(*s.attitude_rpy_rad))
         if _finite(s.truth_position_ned_m) and s.truth_q_wxyz is not None:
-            self.truth.position = s.truth_position_ned_m  # type: ignore[assignment]
-            self.truth.wxyz = s.truth_q_wxyz
-        gps = gps_display_position(s)
-        if gps is not None:
-            self.gps.position = gps
+            _place(self.truth, s.truth_position_ned_m, s.truth_q_wxyz)  # type: ignore[arg-type]
         target = s.target_ned_m
         self.target.visible = target is not None and all(math.isfinite(v) for v in target)
         if self.target.visible:
-            self.target.position = target  # type: ignore[assignment]
+            _place(self.target, position=target)  # type: ignore[arg-type]
         if s.ground_map is not None and s.ground_map.seq != self._map_seq:
             self._set_ground(s.ground_map)
 
@@ -169,6 +193,11 @@ class SceneView:
         self.grid.visible = False
 
     def update_trails(self) -> None:
+        """The trails, and the GPS marker: its fix jumps by its noise (a metre) at 4 Hz, and every
+        move of a node makes each tab render its 3D view for a while, so it moves at the trails'
+        rate."""
+        if self._gps_shown is not None:
+            _place(self.gps, position=self._gps_shown)
         colours = {"estimate": _ESTIMATE_RGB, "truth": _TRUTH_RGB, "gps": _GPS_RGB}
         for name, window in self.trails.items():
             if len(window) < 2:
