@@ -39,7 +39,7 @@ def rig() -> tuple[GroundStation, list, SimClock, io.StringIO, InMemoryBus]:
 
 def test_requests_become_standard_messages() -> None:
     station, sent, clock, _, radio = rig()
-    assert station.command({"do": "arm"}) == {"sent": "arm"}
+    assert station.command({"do": "arm"}) == {"sent": "arm", "number": 1}  # the panel's command log number
     station.command({"do": "takeoff", "height_m": 1.5})
     station.command({"do": "velocity", "velocity_ne_mps": [0.5, 0.0], "climb_rate_mps": 0.1})
     station.command({"do": "position", "position_ne_m": [1.0, 2.0], "height_m": 1.5, "yaw_deg": 90})
