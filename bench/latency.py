@@ -6,9 +6,9 @@ nominal rates measures, from each process's own probes (publication time carried
 
 - frame published by the simulator -> frame handled at the ground;
 - flow sent by the ground -> flow handled at the onboard, and frame published -> flow at the onboard.
-  The optic flow is not built yet: the ground sends the benchmark's stand-in (``ground.synthetic_flow``:
-  an invalid OFNAV_FLOW_FIELD from inside the handler of each frame closing a 100 ms interval), whose
-  computation time is nil, so the figure is the path's own;
+  The ground sends the benchmark's stand-in for its optic flow (``ground.synthetic_flow``: an invalid
+  OFNAV_FLOW_FIELD from inside the handler of each frame closing a 100 ms interval), whose computation
+  time is nil, so the figure is the path's own, beyond the flow's computation;
 - command sent -> COMMAND_ACK back at the ground (a hover command every 0.5 s, answered "already
   hovering");
 - CPU per process over the hover (its user + system time, all threads, in % of one core);

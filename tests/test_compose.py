@@ -101,11 +101,7 @@ def test_gcs_port_is_published_on_localhost_only(system: ComposeSystem) -> None:
 
 def test_gcs_answers_on_localhost(system: ComposeSystem) -> None:
     ready = system.logs["ground"].last("ready")
-    if not ready.get("gcs_panel"):
-        pytest.skip(
-            "the GCS web panel is not built yet: the ground serves nothing on its GCS port "
-            f"(ready event: {ready.get('gcs_panel_note')!r}); the port is published, see the test above"
-        )
+    assert ready.get("gcs_panel"), f"the ground serves no GCS panel (ready event: {ready})"
     url = f"http://127.0.0.1:{system.gcs_port}/"
     deadline = time.monotonic() + 30.0
     while True:
