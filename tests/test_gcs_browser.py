@@ -101,6 +101,13 @@ def truth_ned_m(system: System) -> np.ndarray:
     return np.array(truth["position_ned_m"])
 
 
+def estimated_ned_m(system: System) -> np.ndarray:
+    """The vehicle's own position estimate (LOCAL_POSITION_NED at the ground) [m]."""
+    position = system.ctl.ground_status()["vehicle"]["position_ned_m"]
+    assert position is not None, "the ground has no position from the vehicle"
+    return np.array(position)
+
+
 def truth_height_m(system: System) -> float | None:
     truth = system.ctl.ground_status()["truth"]
     return None if truth is None else truth["height_m"]
@@ -205,7 +212,10 @@ def test_jog_held_shows_the_flow_s_arrows_and_released_hovers(system: System, pa
 
 def test_go_to_position_then_a_square_trajectory_stopped_by_a_click(system: System, page: object) -> None:
     hovering(system, page)
-    start = truth_ned_m(system)
+    # Positions are the vehicle's own (its visual odometer's, from the take-off point): the goal is
+    # given and reached in them; the truth moves by the same step, give or take the odometer's drift.
+    start = estimated_ned_m(system)
+    truth_start = truth_ned_m(system)
     goal = np.array([start[0] + 1.0, start[1] - 0.5, -2.0])  # north, east, down
     open_folder(page, "Go to position")
     for n, value in enumerate((goal[0], goal[1], -goal[2]), start=1):
@@ -216,14 +226,16 @@ def test_go_to_position_then_a_square_trajectory_stopped_by_a_click(system: Syst
     click(page, "Go to position")
     mode_heading(page, "POSITION").wait_for(timeout=10_000)
     wait_until(
-        lambda: float(np.linalg.norm(truth_ned_m(system) - goal)) < 0.15, 20.0, f"the vehicle at {goal}"
+        lambda: float(np.linalg.norm(estimated_ned_m(system) - goal)) < 0.15, 20.0, f"the vehicle at {goal}"
     )
+    step = truth_ned_m(system) - truth_start
+    assert float(np.linalg.norm(step[:2] - (goal - start)[:2])) < 0.4, step
 
     open_folder(page, "Trajectories (from the ground, every 0.1 s)")
     click(page, "Start trajectory")  # the square, the default
     page.get_by_text(re.compile(r"trajectory square: \d+ of \d+ s")).wait_for(timeout=10_000)  # type: ignore[attr-defined]
     wait_until(
-        lambda: float(np.linalg.norm(truth_ned_m(system)[:2] - goal[:2])) > 0.5,
+        lambda: float(np.linalg.norm(estimated_ned_m(system)[:2] - goal[:2])) > 0.5,
         10.0,
         "the square's first side flown from the goal",
     )
