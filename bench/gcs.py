@@ -180,7 +180,8 @@ def _child_of_marked(pid: str, marker: str) -> bool:
 
 @contextmanager
 def hovering(out_dir: Path, panel: bool) -> Iterator[System]:
-    env = {"OFNAV_GROUND_GCS_PORT": str(free_tcp_port())}
+    # On the simulator's truth (TEST ONLY), as the browser tests: the same hover whatever the estimator.
+    env = {"OFNAV_GROUND_GCS_PORT": str(free_tcp_port()), "OFNAV_ONBOARD_TEST_TRUTH_ESTIMATOR": "true"}
     if not panel:
         env["OFNAV_GROUND_GCS_ENABLED"] = "false"
     with System(out_dir, env=env) as system:

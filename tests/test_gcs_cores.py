@@ -333,8 +333,9 @@ def test_sliding_window_keeps_the_last_window_and_plots_stay_drawable() -> None:
     assert starts_late is not None
     np.testing.assert_array_equal(starts_late[0], [2.0, 3.0])
     np.testing.assert_array_equal(starts_late[1], [[5.0, 3.0], [np.nan, 4.0]])
-    last_only = plottable(t4, np.array([[np.nan], [np.nan], [np.nan], [7.0]]))
-    assert last_only is not None and len(last_only[0]) == 2 and last_only[1][0, 0] == 7.0
+    last_only = plottable(t4, np.array([[np.nan, np.nan], [np.nan, np.nan], [np.nan, np.nan], [7.0, np.nan]]))
+    assert last_only is not None and len(last_only[0]) == 2
+    np.testing.assert_array_equal(last_only[1][0], [7.0, 7.0])  # the empty series' point under the other's
     assert plottable(t4, np.full((4, 2), np.nan)) is None
     assert plottable(t4[:1], np.ones((1, 2))) is None
     with pytest.raises(ValueError, match="values"):

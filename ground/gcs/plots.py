@@ -69,8 +69,8 @@ def plottable(t: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray
     chart's scale (nothing is drawn). So the plot starts where the last of the series that have data
     in the window has its first sample (bridging a series from the window's start to its first sample
     would draw a flat line where it had none: the flow before take-off, invalid on the ground); a
-    series without any gets the median of the others as its first value (a single point: no line,
-    and the scale the others set). At least 2 samples are left, or None.
+    series without any gets another's first value as its own (a single point, under that one: no
+    line, and the scale the others set). At least 2 samples are left, or None.
     """
     finite = np.isfinite(values)
     if len(t) < 2 or not finite.any():
@@ -79,7 +79,9 @@ def plottable(t: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray
     start = int(max(np.argmax(finite[:, column]) for column in np.flatnonzero(with_data)))
     start = min(start, len(t) - 2)
     out = np.array(values[start:], dtype=float, copy=True)
-    fallback = float(np.median(values[finite]))
+    # A series without data starts on another's first sample: its one point hides under that one.
+    first = out[0][np.isfinite(out[0])]
+    fallback = float(first[0]) if len(first) else float(np.median(out[np.isfinite(out)]))
     for column in np.flatnonzero(~np.isfinite(out[0])):
         rows = np.flatnonzero(np.isfinite(out[:, column]))
         out[0, column] = out[rows[0], column] if len(rows) else fallback
