@@ -9,13 +9,14 @@ Layout (every element is the server's, so every browser tab sees and drives the 
   the live plots (:mod:`ground.gcs.plots`);
 - the 3D scene behind them (:mod:`ground.gcs.scene`).
 
-Threads. The panel's loop (:meth:`GcsPanel._run`, ``rate_hz``) drains the feed's copies and updates
+Threads. The panel's loop (:meth:`GcsPanel._run`, at twice ``rate_hz``) drains the feed's copies and updates
 the viser handles; clicks run on viser's worker threads and become requests posted to the ground
 node's thread (:meth:`ground.gcs.feed.PanelFeed.post`), each a standard MAVLink command over the
 signed radio, whose acknowledgement the status shows. Nothing here calls node code.
 
-Rates (``PanelConfig``): camera view at the flow rate (each new field, at most ``rate_hz``), 3D poses
-at ``rate_hz``, status and the controls' enabled state at ``status_rate_hz``, plots at
+Rates (``PanelConfig``): camera view at the flow rate (each new field: the loop runs at twice the
+flow's rate, as the fields come with the video's jitter and two in one period would show as one),
+3D poses at ``rate_hz``, status and the controls' enabled state at ``status_rate_hz``, plots at
 ``plot_rate_hz``, trails at ``trail_rate_hz``. With no tab open the camera view, the plots and the
 trails are not drawn (their samples are still kept). ``bench/gcs.py`` measures the cost and the rates
 a tab receives.
@@ -70,7 +71,8 @@ class PanelConfig:
 
     Attributes:
         host, port: where it is served (``ground.gcs_host``, ``ground.gcs_port``).
-        rate_hz: the panel loop's rate, the camera view's and the 3D poses' (the flow's 10 Hz).
+        rate_hz: the 3D poses' rate and the flow's (10 Hz): the loop runs at twice this, the camera
+            view draws each new flow field.
         status_rate_hz: status text and which buttons are enabled.
         plot_rate_hz: plots (2 Hz: a minute's window moves 0.8 % per update).
         trail_rate_hz: trails in the 3D scene.
@@ -410,7 +412,7 @@ class GcsPanel:
             _Every(r) for r in (c.rate_hz, c.status_rate_hz, c.plot_rate_hz, c.trail_rate_hz)
         )
         figures = _Every(1.0)
-        period_s = 1.0 / c.rate_hz
+        period_s = 0.5 / c.rate_hz
         cpu_start, wall_start = time.thread_time(), time.monotonic()
         while not self._stop.is_set():
             started = time.monotonic()
