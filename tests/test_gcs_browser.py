@@ -58,9 +58,8 @@ GREEN, RED = (40, 220, 40), (255, 40, 40)
 
 @pytest.fixture(scope="module")
 def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
-    # The panel is under test, not the estimator: the vehicle flies on the simulator's truth (TEST
-    # ONLY), so that it goes where the clicks send it and the checks against truth are the panel's.
-    env = {"OFNAV_GROUND_GCS_PORT": str(free_tcp_port()), "OFNAV_ONBOARD_TEST_TRUTH_ESTIMATOR": "true"}
+    # The whole system as `ofnav up` starts it: the vehicle flies on vision, the panel drives it.
+    env = {"OFNAV_GROUND_GCS_PORT": str(free_tcp_port())}
     with System(tmp_path_factory.mktemp("gcs"), env=env) as running:
         yield running
 
