@@ -23,9 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from protocol.video import FORMAT_GREY8, grey8_pixels
+
 MAGIC = b"OFGM"
 VERSION = 1
-FORMAT_GREY8 = 0
 _HEADER = struct.Struct("<4sBBHHHIdddI")
 HEADER_BYTES = _HEADER.size
 #: Larger maps are refused: the truth link is for small messages, and a display needs no more.
@@ -119,10 +120,5 @@ def decode_ground_map(payload: bytes) -> GroundMap:
         raise GroundMapError(f"bad ground map magic {magic!r}")
     if version != VERSION:
         raise GroundMapError(f"unsupported ground map version {version}")
-    if fmt != FORMAT_GREY8:
-        raise GroundMapError(f"unsupported ground map pixel format {fmt}")
-    expected = HEADER_BYTES + width * height
-    if width == 0 or height == 0 or len(payload) != expected:
-        raise GroundMapError(f"{width}x{height} ground map needs {expected} bytes, got {len(payload)}")
-    pixels = np.frombuffer(payload, dtype=np.uint8, count=width * height, offset=HEADER_BYTES)
-    return GroundMap(pixels.reshape(height, width), metres, (origin_n, origin_e), seq)
+    pixels = grey8_pixels(payload, HEADER_BYTES, fmt, width, height, GroundMapError, "ground map")
+    return GroundMap(pixels, metres, (origin_n, origin_e), seq)

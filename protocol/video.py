@@ -69,10 +69,27 @@ def decode_frame(payload: bytes) -> VideoFrame:
         raise FrameError(f"bad frame magic {magic!r}")
     if version != VERSION:
         raise FrameError(f"unsupported frame version {version}")
+    pixels = grey8_pixels(payload, HEADER_BYTES, fmt, width, height, FrameError, "frame")
+    return VideoFrame(time_us=time_us, seq=seq, pixels=pixels)
+
+
+def grey8_pixels(
+    payload: bytes,
+    header_bytes: int,
+    fmt: int,
+    width: int,
+    height: int,
+    error: type[ValueError],
+    what: str,
+) -> np.ndarray:
+    """The (height, width) uint8 image that follows a ``header_bytes`` header in ``payload`` (a view,
+    no copy), after checking what the header says of it: the GREY8 format, a size that is not empty,
+    and exactly the bytes that size needs. Raises ``error`` saying which, naming the payload ``what``
+    (a video frame, a ground map: the wire formats that carry 8-bit grey images)."""
     if fmt != FORMAT_GREY8:
-        raise FrameError(f"unsupported pixel format {fmt}")
-    expected = HEADER_BYTES + width * height
+        raise error(f"unsupported {what} pixel format {fmt}")
+    expected = header_bytes + width * height
     if width == 0 or height == 0 or len(payload) != expected:
-        raise FrameError(f"{width}x{height} frame needs {expected} bytes, got {len(payload)}")
-    pixels = np.frombuffer(payload, dtype=np.uint8, count=width * height, offset=HEADER_BYTES)
-    return VideoFrame(time_us=time_us, seq=seq, pixels=pixels.reshape(height, width))
+        raise error(f"{width}x{height} {what} needs {expected} bytes, got {len(payload)}")
+    pixels = np.frombuffer(payload, dtype=np.uint8, count=width * height, offset=header_bytes)
+    return pixels.reshape(height, width)
