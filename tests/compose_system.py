@@ -31,6 +31,7 @@ from protocol.config import (
     write_signing_key,
 )
 from sim.launch import Controls
+from tests.e2e_system import FlyingSystem
 
 ROOT = Path(__file__).resolve().parent.parent
 SETUP = ROOT / "scripts" / "docker" / "setup.sh"
@@ -247,7 +248,7 @@ class ServiceLog:
             reader.join(timeout=5.0)
 
 
-class ComposeSystem:
+class ComposeSystem(FlyingSystem):
     """One compose project of ``docker-compose.yml``: its containers, networks, logs and controls.
 
     Args:
@@ -422,23 +423,6 @@ class ComposeSystem:
                 states[(service, e["link"])] = e.get("peers", 0) > 0
         return states
 
-    def wait_flyable(self, timeout_s: float = 60.0) -> None:
-        """Until the onboard has its attitude and a healthy translation estimate and the ground hears its
-        heartbeat."""
-        self.wait_event(
-            "onboard",
-            "status",
-            lambda e: bool(
-                e.get("ahrs_initialised") and e.get("height_m") is not None and e["estimate_healthy"]
-            ),
-            timeout_s,
-        )
-        deadline = time.monotonic() + timeout_s
-        while self.ctl.ground_status()["vehicle"]["mode"] is None:
-            if time.monotonic() > deadline:
-                raise RuntimeError("the ground never heard the vehicle's heartbeat")
-            time.sleep(0.1)
-
     def down(self) -> float:
         """``docker-compose down``, as an operator types it (docker-compose.yml declares no volumes:
         its containers and networks are all the project has); returns how long it took [s]."""
@@ -496,24 +480,3 @@ class ComposeSystem:
             if time.monotonic() > deadline:
                 raise RuntimeError(f"{service} logged no matching {event!r} within {timeout_s:.0f} s")
             time.sleep(0.05)
-
-    def wait_mode(self, mode: str, timeout_s: float = 30.0, after_mono_ns: int = 0) -> dict:
-        """The onboard's next change into ``mode``."""
-        return self.wait_event("onboard", "mode", lambda e: e["mode"] == mode, timeout_s, after_mono_ns)
-
-    # --- flying --------------------------------------------------------------------------------------
-
-    def take_off(self, height_m: float = 1.5) -> dict:
-        """Arm, take off and wait for the hover; returns the onboard's HOVER mode event."""
-        start = time.monotonic_ns()
-        self.ctl.command("arm")
-        self.wait_mode("IDLE", 15.0, start)
-        self.ctl.command("takeoff", height_m=height_m)
-        self.wait_mode("TAKEOFF", 15.0, start)
-        return self.wait_mode("HOVER", 20.0 + 2.0 * height_m, start)
-
-    def land(self) -> dict:
-        """Land and wait for the disarm; returns the onboard's DISARMED mode event."""
-        start = time.monotonic_ns()
-        self.ctl.command("land")
-        return self.wait_mode("DISARMED", 30.0, start)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -47,7 +48,66 @@ def local_endpoints(ports: Sequence[int], hosts: Mapping[str, str] | None = None
     return env
 
 
-class System:
+class FlyingSystem(ABC):
+    """The operator's side of a running system, whichever way it runs (processes here, containers in
+    tests/compose_system.py): waiting for modes and statuses, taking off, landing. A subclass reads
+    the event logs (:meth:`wait_event`) and holds the ground's control client (:attr:`ctl`)."""
+
+    @property
+    @abstractmethod
+    def ctl(self) -> Controls: ...
+
+    @abstractmethod
+    def wait_event(
+        self,
+        process: str,
+        event: str,
+        predicate: Callable[[dict], bool] = lambda e: True,
+        timeout_s: float = 30.0,
+        after_mono_ns: int = 0,
+    ) -> dict:
+        """The first ``event`` of ``process`` logged after ``after_mono_ns`` satisfying ``predicate``."""
+
+    def wait_status(
+        self, process: str, predicate: Callable[[dict], bool], timeout_s: float = 30.0, after_mono_ns: int = 0
+    ) -> dict:
+        return self.wait_event(process, "status", predicate, timeout_s, after_mono_ns)
+
+    def wait_mode(self, mode: str, timeout_s: float = 30.0, after_mono_ns: int = 0) -> dict:
+        """The onboard's next change into ``mode``."""
+        return self.wait_event("onboard", "mode", lambda e: e["mode"] == mode, timeout_s, after_mono_ns)
+
+    def wait_flyable(self, timeout_s: float = 60.0) -> None:
+        """Until the onboard has its attitude and a healthy translation estimate and the ground hears it."""
+
+        def flyable(e: dict) -> bool:
+            return bool(e.get("ahrs_initialised") and e.get("height_m") is not None and e["estimate_healthy"])
+
+        self.wait_status("onboard", flyable, timeout_s)
+        deadline = time.monotonic() + timeout_s
+        while self.ctl.ground_status()["vehicle"]["mode"] is None:
+            assert time.monotonic() < deadline, "the ground never heard the vehicle's heartbeat"
+            time.sleep(0.1)
+
+    def take_off(self, height_m: float = 1.5, wait_for_hover: bool = True) -> dict:
+        """Arm and take off; returns the onboard's TAKEOFF (or, waiting, HOVER) mode event."""
+        start = time.monotonic_ns()
+        self.ctl.command("arm")
+        self.wait_mode("IDLE", 15.0, start)
+        self.ctl.command("takeoff", height_m=height_m)
+        event = self.wait_mode("TAKEOFF", 15.0, start)
+        if wait_for_hover:
+            event = self.wait_mode("HOVER", 20.0 + 2.0 * height_m, start)
+        return event
+
+    def land(self) -> dict:
+        """Land and wait for the disarm; returns the onboard's DISARMED mode event."""
+        start = time.monotonic_ns()
+        self.ctl.command("land")
+        return self.wait_mode("DISARMED", 30.0, start)
+
+
+class System(FlyingSystem):
     """The four processes of one test run.
 
     Args:
@@ -105,18 +165,6 @@ class System:
         self.wait_flyable()
         return self
 
-    def wait_flyable(self, timeout_s: float = 60.0) -> None:
-        """Until the onboard has its attitude and a healthy translation estimate and the ground hears it."""
-
-        def flyable(e: dict) -> bool:
-            return bool(e.get("ahrs_initialised") and e.get("height_m") is not None and e["estimate_healthy"])
-
-        self.wait_status("onboard", flyable, timeout_s)
-        deadline = time.monotonic() + timeout_s
-        while self.ctl.ground_status()["vehicle"]["mode"] is None:
-            assert time.monotonic() < deadline, "the ground never heard the vehicle's heartbeat"
-            time.sleep(0.1)
-
     def stop(self) -> dict[str, int | None]:
         if self.controls is not None:
             self.controls.close()
@@ -153,34 +201,7 @@ class System:
     ) -> dict:
         return self.launcher.wait_for(process, event, predicate, timeout_s, after_mono_ns)
 
-    def wait_status(
-        self, process: str, predicate: Callable[[dict], bool], timeout_s: float = 30.0, after_mono_ns: int = 0
-    ) -> dict:
-        return self.wait_event(process, "status", predicate, timeout_s, after_mono_ns)
-
-    def wait_mode(self, mode: str, timeout_s: float = 30.0, after_mono_ns: int = 0) -> dict:
-        """The onboard's next change into ``mode``."""
-        return self.wait_event("onboard", "mode", lambda e: e["mode"] == mode, timeout_s, after_mono_ns)
-
     def last_status(self, process: str) -> dict:
         status = self.launcher.children[process].last("status")
         assert status is not None, f"{process} has logged no status yet"
         return status
-
-    # --- flying --------------------------------------------------------------------------------------
-
-    def take_off(self, height_m: float = 1.5, wait_for_hover: bool = True) -> dict:
-        """Arm and take off; returns the onboard's TAKEOFF (or, waiting, HOVER) mode event."""
-        start = time.monotonic_ns()
-        self.ctl.command("arm")
-        self.wait_mode("IDLE", 15.0, start)
-        self.ctl.command("takeoff", height_m=height_m)
-        event = self.wait_mode("TAKEOFF", 15.0, start)
-        if wait_for_hover:
-            event = self.wait_mode("HOVER", 20.0 + 2.0 * height_m, start)
-        return event
-
-    def land(self) -> None:
-        start = time.monotonic_ns()
-        self.ctl.command("land")
-        self.wait_mode("DISARMED", 30.0, start)
