@@ -17,7 +17,7 @@
 # separation rests on the names: no container is given an address on a network it is not on.
 #
 # The configuration is config/ofnav.toml, mounted read-only with the signing key next to it; the
-# endpoints are overridden as `ofnav up` would (OFNAV_* variables, protocol/config.py): each listening
+# endpoints are overridden as `ofnav up` would (OFNAV_* variables, protocol/runtime/config.py): each listening
 # side binds every address of its container (0.0.0.0: a listener survives its network being
 # disconnected and connected again with a new address), on the port config/ofnav.toml gives it.
 #

@@ -51,7 +51,7 @@ import numpy as np
 from ground.flow import PredictiveFlow, measure
 from ground.flow_stage import FramePairSelector
 from protocol.camera import CameraModel
-from protocol.rotations import exp_so3
+from protocol.geometry.rotations import exp_so3
 from protocol.video import VideoFrame
 from sim.camera import CameraRenderer, RenderParams
 from sim.truth_flow import true_displacement_px

@@ -2,7 +2,7 @@
 
 Brings the four processes up (``sim.launch``), takes off, and for ``--duration`` seconds of hover at
 nominal rates measures, from each process's own probes (publication time carried with every message,
-``protocol.zenoh_bus``; handling time at the receiver, on the machine's monotonic clock):
+``protocol.runtime.zenoh_bus``; handling time at the receiver, on the machine's monotonic clock):
 
 - frame published by the simulator -> frame handled at the ground;
 - flow sent by the ground -> flow handled at the onboard, and frame published -> flow at the onboard.
@@ -37,7 +37,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from protocol.config import SIGNING_KEY_BYTES, load_config, write_signing_key  # noqa: E402
+from protocol.runtime.config import SIGNING_KEY_BYTES, load_config, write_signing_key  # noqa: E402
 from sim.launch import Controls, Launcher  # noqa: E402
 
 FLOW_TARGET_MS = 10.0

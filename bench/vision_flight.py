@@ -22,8 +22,8 @@ from onboard.ahrs import Ahrs
 from onboard.estimate import StateEstimate
 from onboard.sfm_ekf import DEPTHS, N_STATE
 from onboard.vision_estimator import FlowFieldInput, ImuInput, VisionEstimator, VisionParams
-from protocol.atmosphere import height_above_reference_m
 from protocol.camera import N_REGIONS, CameraModel
+from protocol.geometry.atmosphere import height_above_reference_m
 from protocol.mavlink import ofnav as mavlink
 from sim import truth_flow
 from sim.analytic_trajectory import AnalyticTrajectory
@@ -375,8 +375,8 @@ def shadow_flight(
     ``true_attitude``: give it the true attitude and rates instead of the AHRS's (a diagnosis)."""
     from dataclasses import replace as _replace
 
-    from protocol.codec import MavlinkCodec
     from protocol.flight_modes import FlightMode
+    from protocol.mavlink.codec import MavlinkCodec
     from protocol.topics import Link
     from sim.flight import Flight
     from sim.scenario import load_scenario

@@ -13,7 +13,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from protocol.commanding import (
+from protocol.flight_modes import FlightMode
+from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.commanding import (
     FORCE_DISARM_MAGIC,
     IGNORE_ACCELERATION,
     IGNORE_POSITION,
@@ -21,8 +23,6 @@ from protocol.commanding import (
     IGNORE_YAW,
     IGNORE_YAW_RATE,
 )
-from protocol.flight_modes import FlightMode
-from protocol.mavlink import ofnav as mavlink
 
 
 @dataclass

@@ -17,15 +17,15 @@ from dataclasses import dataclass, field
 from ground.commander import Acknowledgement, Commander
 from ground.flow_stage import FlowStage, FlowStageConfig
 from ground.link_quality import SequenceLoss
-from protocol.bus import Bus
 from protocol.camera import CameraModel
-from protocol.clock import Clock
-from protocol.codec import MavlinkCodec, wall_signing_timestamp
 from protocol.conventions import period_us
 from protocol.flight_modes import FlightMode
 from protocol.ground_map import GroundMap, GroundMapError, decode_ground_map
 from protocol.mavlink import ofnav as mavlink
-from protocol.node import PeriodicTask
+from protocol.mavlink.codec import MavlinkCodec, wall_signing_timestamp
+from protocol.runtime.bus import Bus
+from protocol.runtime.clock import Clock
+from protocol.runtime.node import PeriodicTask
 from protocol.topics import Link, Topics
 from protocol.video import FrameError, VideoFrame, decode_frame
 

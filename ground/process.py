@@ -42,13 +42,13 @@ from ground.gcs.link_faults import LinkFaults
 from ground.gcs.panel import GcsPanel, PanelConfig
 from ground.gcs.trajectories import TRAJECTORY_NAMES, Anchor, Trajectory, make_trajectory
 from ground.node import GroundConfig, GroundNode
-from protocol.config import ConfigError
-from protocol.control import gcs_command_key, gcs_status_key
 from protocol.flight_modes import FlightMode
 from protocol.mavlink import ofnav as mavlink
-from protocol.node import PeriodicTask
-from protocol.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
-from protocol.realtime import Delivery, RunnerHooks
+from protocol.runtime.config import ConfigError
+from protocol.runtime.control import gcs_command_key, gcs_status_key
+from protocol.runtime.node import PeriodicTask
+from protocol.runtime.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
+from protocol.runtime.realtime import Delivery, RunnerHooks
 from protocol.topics import Link
 from protocol.video import VideoFrame
 

@@ -4,7 +4,8 @@ Every source yields :class:`protocol.video.VideoFrame`: a 320x240 (the camera mo
 image, its time (the middle of the exposure as well as the source knows it) [us] and a sequence
 number. The simulated camera is one source among the others, as a real camera would be:
 
-- :class:`VideoTopicSource`: the simulator's (or any sender's) video topic on a :class:`protocol.bus.Bus`;
+- :class:`VideoTopicSource`: the simulator's (or any sender's) video topic on a
+  :class:`protocol.runtime.bus.Bus`;
 - :class:`CaptureSource`: ``cv2.VideoCapture`` on a device index, a video file or a stream URL;
 - :class:`ImageFolderSource`: a folder of images, in name order, at a stated frame rate.
 
@@ -26,7 +27,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from protocol.bus import Bus
+from protocol.runtime.bus import Bus
 from protocol.video import FrameError, VideoFrame, decode_frame
 
 #: File name endings :class:`ImageFolderSource` reads.

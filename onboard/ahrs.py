@@ -67,7 +67,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from protocol.conventions import GRAVITY_MPS2, GRAVITY_W, US_PER_S, rotation_from_euler_321
-from protocol.rotations import euler_321_from_matrix, exp_so3
+from protocol.geometry.rotations import euler_321_from_matrix, exp_so3
 
 #: Updates between re-orthonormalisations of the attitude matrix (rounding drift is ~1e-15 per update).
 _ORTHONORMALISE_EVERY = 500

@@ -12,7 +12,7 @@ AHRS, ``accel_up = -a_W[2]`` (see :func:`onboard.ahrs.specific_force_to_world`),
 ``accel_up = true climb acceleration + accel_bias + white noise``; the bias random-walks.
 
 Update (:meth:`BaroHeightFilter.update_pressure`, 50 Hz) with the barometric height
-``protocol.atmosphere.height_above_reference_m(p, reference) + reference height``. A sample whose
+``protocol.geometry.atmosphere.height_above_reference_m(p, reference) + reference height``. A sample whose
 normalised innovation squared exceeds ``baro_nis_gate`` (chi-square, 1 dof) is rejected and counted
 (``outliers_rejected``): a pressure spike (a gust on the port, propeller wash) cannot throw the height
 off. So that a real, lasting step (the filter being wrong) is not locked out, once every sample has
@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.atmosphere import height_above_reference_m
 from protocol.conventions import US_PER_S
+from protocol.geometry.atmosphere import height_above_reference_m
 
 
 @dataclass(frozen=True)

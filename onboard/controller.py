@@ -36,7 +36,7 @@ import numpy as np
 from onboard.commands import finite_float, finite_vector
 from onboard.estimate import StateEstimate
 from protocol.conventions import GRAVITY_MPS2, GRAVITY_W
-from protocol.rotations import cross3, euler_321_from_matrix, matrix_from_euler_321, wrap_pi
+from protocol.geometry.rotations import cross3, euler_321_from_matrix, matrix_from_euler_321, wrap_pi
 
 _E3 = np.array([0.0, 0.0, 1.0])
 

@@ -60,7 +60,7 @@ from onboard.controller import (
 from onboard.estimate import StateEstimate
 from protocol.conventions import GRAVITY_MPS2, us_to_seconds
 from protocol.flight_modes import FlightMode
-from protocol.rotations import euler_321_from_matrix
+from protocol.geometry.rotations import euler_321_from_matrix
 
 FlightEstimate = Literal["main", "baro_inertial"]
 

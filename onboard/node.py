@@ -56,21 +56,21 @@ from onboard.link_monitor import LinkMonitor
 from onboard.modes import ModeMachine, ModeOutput, ModeParams, VehicleInputs
 from onboard.sfm_ekf import SfmEkfParams
 from onboard.vision_estimator import ImuInput, VisionEstimator, VisionParams
-from protocol.bus import Bus
 from protocol.camera import CameraModel
-from protocol.clock import Clock
-from protocol.codec import MavlinkCodec, wall_signing_timestamp
-from protocol.commanding import (
+from protocol.conventions import period_us
+from protocol.flight_modes import FlightMode
+from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.codec import MavlinkCodec, wall_signing_timestamp
+from protocol.mavlink.commanding import (
     FORCE_DISARM_MAGIC,
     IGNORE_POSITION,
     IGNORE_VELOCITY,
     IGNORE_YAW,
     IGNORE_YAW_RATE,
 )
-from protocol.conventions import period_us
-from protocol.flight_modes import FlightMode
-from protocol.mavlink import ofnav as mavlink
-from protocol.node import PeriodicTask
+from protocol.runtime.bus import Bus
+from protocol.runtime.clock import Clock
+from protocol.runtime.node import PeriodicTask
 from protocol.topics import Link, Topics
 
 _STATUSTEXT_CHUNK = 50

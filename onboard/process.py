@@ -26,12 +26,12 @@ from collections.abc import Sequence
 
 from onboard.estimate import TranslationEstimator
 from onboard.node import OnboardConfig, OnboardNode
-from protocol.config import ConfigError, OfnavConfig
 from protocol.flight_modes import FlightMode
 from protocol.mavlink import ofnav as mavlink
-from protocol.node import PeriodicTask
-from protocol.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
-from protocol.realtime import RunnerHooks
+from protocol.runtime.config import ConfigError, OfnavConfig
+from protocol.runtime.node import PeriodicTask
+from protocol.runtime.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
+from protocol.runtime.realtime import RunnerHooks
 from protocol.topics import Link
 
 NOTICE_PERIOD_S = 30.0

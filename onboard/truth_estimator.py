@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from onboard.estimate import StateEstimate
-from protocol.codec import MavlinkCodec
+from protocol.mavlink.codec import MavlinkCodec
 
 
 class TruthEstimator:

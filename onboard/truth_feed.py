@@ -10,7 +10,7 @@ truth-feed link when the vision estimator lands.
 from __future__ import annotations
 
 from onboard.truth_estimator import TruthEstimator
-from protocol.process import ProcessError, RealtimeProcess
+from protocol.runtime.process import ProcessError, RealtimeProcess
 
 NOTICE = "TEST ONLY: flying on simulator truth (onboard.test_truth_estimator), not on vision"
 

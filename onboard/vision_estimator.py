@@ -58,9 +58,9 @@ from onboard.estimate import StateEstimate
 from onboard.fusion_kf import FusionKF, FusionKfParams, FusionResult
 from onboard.odometer import OdometerParams, VisualOdometer
 from onboard.sfm_ekf import DEPTHS, VELOCITY, PropagationModel, SfmEkf, SfmEkfParams
-from protocol.atmosphere import height_above_reference_m
 from protocol.camera import CENTRE_REGION, N_REGIONS, CameraModel
 from protocol.conventions import US_PER_S
+from protocol.geometry.atmosphere import height_above_reference_m
 from protocol.mavlink import ofnav as mavlink
 
 PositionSource = Literal["flow", "ekf"]

@@ -14,7 +14,7 @@ import os
 import sys
 from pathlib import Path
 
-from protocol.config import SIGNING_KEY_BYTES, ConfigError, load_config, write_signing_key
+from protocol.runtime.config import SIGNING_KEY_BYTES, ConfigError, load_config, write_signing_key
 
 
 def create_key(path: Path) -> None:

@@ -17,8 +17,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from protocol.config import ConfigError, load_config
-from protocol.control import ControlClient, ControlError, linkemu_control_key
+from protocol.runtime.config import ConfigError, load_config
+from protocol.runtime.control import ControlClient, ControlError, linkemu_control_key
 from protocol.topics import Topics
 
 

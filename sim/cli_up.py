@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from protocol.config import ConfigError, OfnavConfig, endpoint_host_port, load_config
+from protocol.runtime.config import ConfigError, OfnavConfig, endpoint_host_port, load_config
 from sim.cli_keygen import create_key
 from sim.launch import START_ORDER, Launcher, LaunchError
 

@@ -1,7 +1,7 @@
 """Flies a scenario in lockstep: wires the simulator, onboard and ground nodes, runs, reports.
 
-This is the one module (with :mod:`sim.lockstep`) allowed to import the other nodes: the simulator
-hosts the flight software and the ground station, as in software-in-the-loop testing.
+This is the one module (with :mod:`protocol.runtime.lockstep`) allowed to import the other nodes: the
+simulator hosts the flight software and the ground station, as in software-in-the-loop testing.
 
 The flight software flies on the estimator the scenario names: the vision estimator (the onboard
 node's own, fed by nothing but the vehicle's wiring and the radio), or, for tests of the controller
@@ -26,15 +26,15 @@ from onboard.modes import ModeParams
 from onboard.node import OnboardConfig, OnboardNode, flight_vision_params
 from onboard.truth_estimator import TruthEstimator
 from onboard.vision_estimator import VisionEstimator, VisionParams
-from protocol.bus import FixedLatency, InMemoryBus
-from protocol.clock import SimClock
-from protocol.codec import SIGNING_EPOCH_UNIX_S
 from protocol.flight_modes import FlightMode
-from protocol.node import PeriodicTask
-from protocol.tlog import SIM_EPOCH_UNIX_US
+from protocol.mavlink.codec import SIGNING_EPOCH_UNIX_S
+from protocol.mavlink.tlog import SIM_EPOCH_UNIX_US
+from protocol.runtime.bus import FixedLatency, InMemoryBus
+from protocol.runtime.clock import SimClock
+from protocol.runtime.lockstep import LockstepRunner
+from protocol.runtime.node import PeriodicTask
 from protocol.topics import Link, Topics
 from sim.link import LinkEmulator
-from sim.lockstep import LockstepRunner
 from sim.node import SimConfig, SimNode
 from sim.recorder import FlightRecord, FlightRecorder, Series
 from sim.report import compute_metrics, write_plots

@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from protocol.config import OfnavConfig
-from protocol.control import ControlClient, gcs_command_key, gcs_status_key, linkemu_control_key
+from protocol.runtime.config import OfnavConfig
+from protocol.runtime.control import ControlClient, gcs_command_key, gcs_status_key, linkemu_control_key
 from protocol.topics import Topics
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -57,7 +57,7 @@ class _Direction:
 
 
 class LinkEmulator:
-    """Decides the fate of each payload on an impaired link (a :class:`protocol.bus.DeliveryModel`).
+    """Decides the fate of each payload on an impaired link (a :class:`protocol.runtime.bus.DeliveryModel`).
 
     Args:
         rng: the generator for loss and jitter.

@@ -35,10 +35,10 @@ from typing import Any
 
 import numpy as np
 
-from protocol.config import DirectionSection, OfnavConfig, endpoint_host_port
-from protocol.control import ControlServer, encode, linkemu_control_key, linkemu_status_key
-from protocol.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
-from protocol.realtime import install_stop_signals
+from protocol.runtime.config import DirectionSection, OfnavConfig, endpoint_host_port
+from protocol.runtime.control import ControlServer, encode, linkemu_control_key, linkemu_status_key
+from protocol.runtime.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
+from protocol.runtime.realtime import install_stop_signals
 from sim.link import DirectionSettings, LinkEmulator
 
 UPLINK = "uplink"

@@ -14,15 +14,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from protocol.bus import Bus
 from protocol.camera import CameraModel
-from protocol.clock import Clock
-from protocol.codec import MavlinkCodec
 from protocol.conventions import period_us
+from protocol.geometry.rotations import quat_wxyz_from_matrix
 from protocol.ground_map import MAX_SIDE_TEXELS, GroundMap, encode_ground_map
 from protocol.mavlink import ofnav as mavlink
-from protocol.node import PeriodicTask
-from protocol.rotations import quat_wxyz_from_matrix
+from protocol.mavlink.codec import MavlinkCodec
+from protocol.runtime.bus import Bus
+from protocol.runtime.clock import Clock
+from protocol.runtime.node import PeriodicTask
 from protocol.topics import Link, Topics
 from protocol.video import VideoFrame, encode_frame
 from sim.camera import CameraRenderer, RenderParams

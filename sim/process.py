@@ -17,11 +17,11 @@ import sys
 from collections.abc import Sequence
 from dataclasses import replace
 
-from protocol.bus import Bus, Callback
-from protocol.codec import MavlinkCodec
-from protocol.config import OfnavConfig
-from protocol.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
-from protocol.realtime import RunnerHooks
+from protocol.mavlink.codec import MavlinkCodec
+from protocol.runtime.bus import Bus, Callback
+from protocol.runtime.config import OfnavConfig
+from protocol.runtime.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
+from protocol.runtime.realtime import RunnerHooks
 from protocol.topics import Link
 from sim.node import SimConfig, SimNode
 

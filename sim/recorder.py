@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.atmosphere import height_above_reference_m
-from protocol.codec import MavlinkCodec
-from protocol.geodesy import GeodeticOrigin, ned_from_geodetic
+from protocol.geometry.atmosphere import height_above_reference_m
+from protocol.geometry.geodesy import GeodeticOrigin, ned_from_geodetic
 from protocol.mavlink import ofnav as mavlink
-from protocol.tlog import TlogWriter
+from protocol.mavlink.codec import MavlinkCodec
+from protocol.mavlink.tlog import TlogWriter
 from protocol.topics import Link, Topics
 
 _SERIES_MESSAGES = {

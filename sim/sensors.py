@@ -26,9 +26,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from protocol import atmosphere
 from protocol.conventions import GRAVITY_MPS2, US_PER_S
-from protocol.geodesy import GeodeticOrigin, geodetic_from_ned
+from protocol.geometry import atmosphere
+from protocol.geometry.geodesy import GeodeticOrigin, geodetic_from_ned
 from sim.state import VehicleState
 
 #: sqrt(-2 ln 0.05): the radius, in per-axis standard deviations, holding 95 % of a circular 2-D Gaussian.

@@ -23,7 +23,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from protocol.config import (
+from protocol.runtime.config import (
     DEFAULT_CONFIG_PATH,
     SIGNING_KEY_BYTES,
     OfnavConfig,

@@ -15,7 +15,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from protocol.config import SIGNING_KEY_BYTES, OfnavConfig, load_config, write_signing_key
+from protocol.runtime.config import SIGNING_KEY_BYTES, OfnavConfig, load_config, write_signing_key
 from sim.launch import Controls, Launcher
 from tests.udp_ports import free_udp_ports
 

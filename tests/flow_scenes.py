@@ -8,7 +8,7 @@ import numpy as np
 
 from protocol.camera import CameraModel
 from protocol.conventions import rotation_from_euler_321
-from protocol.rotations import exp_so3
+from protocol.geometry.rotations import exp_so3
 from sim.camera import CameraRenderer, RenderParams
 from sim.truth_flow import true_displacement_px
 from sim.world import GroundTexture, make_ground

@@ -6,9 +6,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from protocol.codec import MavlinkCodec
 from protocol.flight_modes import FlightMode
 from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.codec import MavlinkCodec
 from protocol.topics import Link
 from sim.flight import Flight
 from sim.scenario import load_scenario, parse_scenario

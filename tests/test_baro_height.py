@@ -10,8 +10,8 @@ import pytest
 from scipy.stats import chi2
 
 from onboard.baro_height import BaroHeightFilter, BaroHeightParams
-from protocol.atmosphere import pressure_hpa
 from protocol.conventions import GRAVITY_MPS2
+from protocol.geometry.atmosphere import pressure_hpa
 
 RATE_HZ = 50.0
 DT_S = 1.0 / RATE_HZ

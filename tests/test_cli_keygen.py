@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from protocol.config import read_signing_key
+from protocol.runtime.config import read_signing_key
 from sim.cli import main
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from protocol.config import (
+from protocol.runtime.config import (
     DEFAULT_CONFIG_PATH,
     ConfigError,
     OfnavConfig,

@@ -28,11 +28,11 @@ import numpy as np
 import pytest
 import zenoh
 
-from protocol.codec import MavlinkCodec
-from protocol.config import endpoint_host_port
-from protocol.control import ControlError, gcs_command_key, linkemu_control_key
 from protocol.mavlink import ofnav as mavlink
-from protocol.zenoh_bus import open_session
+from protocol.mavlink.codec import MavlinkCodec
+from protocol.runtime.config import endpoint_host_port
+from protocol.runtime.control import ControlError, gcs_command_key, linkemu_control_key
+from protocol.runtime.zenoh_bus import open_session
 from tests.e2e_figures import record
 from tests.e2e_system import System
 

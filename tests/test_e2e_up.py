@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from protocol.config import SIGNING_KEY_BYTES, load_config, write_signing_key
+from protocol.runtime.config import SIGNING_KEY_BYTES, load_config, write_signing_key
 from sim.cli_up import ports_in_use
 from sim.launch import ROOT
 from tests.e2e_system import local_endpoints

@@ -9,8 +9,8 @@ import math
 
 import numpy as np
 
-from protocol.clock import SimClock
-from protocol.eventlog import EventLog
+from protocol.runtime.clock import SimClock
+from protocol.runtime.eventlog import EventLog
 
 
 def test_each_event_is_one_json_line_with_both_clocks() -> None:

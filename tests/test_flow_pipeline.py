@@ -22,8 +22,8 @@ from ground.flow.prediction import PredictionParams, predict_search_centres
 from ground.flow.vector_kf import VectorKalmanFilter, VectorKalmanParams
 from ground.flow_stage import FlowStage, FramePairSelector
 from protocol.camera import N_REGIONS
-from protocol.codec import MavlinkCodec
 from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.codec import MavlinkCodec
 from protocol.video import VideoFrame
 from tests.flow_scenes import CAMERA, POINTS, grass, render_pair
 

@@ -16,9 +16,9 @@ from ground.sources import (
     open_source,
     to_camera_image,
 )
-from protocol.bus import InMemoryBus
-from protocol.clock import SimClock
 from protocol.conventions import rotation_from_euler_321
+from protocol.runtime.bus import InMemoryBus
+from protocol.runtime.clock import SimClock
 from protocol.video import VideoFrame, encode_frame
 from sim.camera import CameraRenderer, RenderParams
 from sim.cli import main

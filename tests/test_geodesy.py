@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from protocol.geodesy import (
+from protocol.geometry.geodesy import (
     WGS84_A_M,
     WGS84_E2,
     GeodeticOrigin,

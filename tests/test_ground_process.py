@@ -11,12 +11,12 @@ import pytest
 
 from ground.node import GroundConfig, GroundNode
 from ground.process import GroundStation
-from protocol.bus import InMemoryBus
-from protocol.clock import SimClock
-from protocol.codec import MavlinkCodec
-from protocol.config import OfnavConfig
-from protocol.eventlog import EventLog
 from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.codec import MavlinkCodec
+from protocol.runtime.bus import InMemoryBus
+from protocol.runtime.clock import SimClock
+from protocol.runtime.config import OfnavConfig
+from protocol.runtime.eventlog import EventLog
 from protocol.topics import Link, Topics
 
 KEY = bytes(range(32))

@@ -24,10 +24,10 @@ from onboard.node import OnboardConfig, OnboardNode
 from onboard.process import translation_estimator
 from onboard.truth_estimator import TruthEstimator
 from onboard.vision_estimator import VisionEstimator
-from protocol.bus import InMemoryBus
-from protocol.clock import SimClock
-from protocol.codec import MavlinkCodec
-from protocol.config import load_config
+from protocol.mavlink.codec import MavlinkCodec
+from protocol.runtime.bus import InMemoryBus
+from protocol.runtime.clock import SimClock
+from protocol.runtime.config import load_config
 from protocol.topics import Link, Topics
 from sim.flight import Flight
 from sim.scenario import load_scenario
@@ -133,7 +133,7 @@ def test_the_truth_estimator_gets_the_truth_feed_only_when_a_scenario_names_it()
 
 
 class StubProcess:
-    """Stands in for protocol.process.RealtimeProcess: records the links asked for."""
+    """Stands in for protocol.runtime.process.RealtimeProcess: records the links asked for."""
 
     def __init__(self, test_truth_estimator: bool) -> None:
         config = load_config(

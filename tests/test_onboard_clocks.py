@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from onboard.node import OnboardConfig, OnboardNode
-from protocol.bus import InMemoryBus
-from protocol.clock import SimClock
-from protocol.codec import MavlinkCodec
 from protocol.conventions import GRAVITY_MPS2
 from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.codec import MavlinkCodec
+from protocol.runtime.bus import InMemoryBus
+from protocol.runtime.clock import SimClock
 from protocol.topics import Link, Topics
 
 PERIOD_US = 20_000

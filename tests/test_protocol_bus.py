@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from protocol.bus import FixedLatency, InMemoryBus
-from protocol.clock import SimClock
+from protocol.runtime.bus import FixedLatency, InMemoryBus
+from protocol.runtime.clock import SimClock
 from protocol.topics import Link, Topics
 from protocol.video import HEADER_BYTES, FrameError, VideoFrame, decode_frame, encode_frame
 

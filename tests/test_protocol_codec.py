@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.codec import MavlinkCodec
 from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.codec import MavlinkCodec
 
 KEY = bytes(range(32))
 

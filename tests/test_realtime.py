@@ -8,9 +8,9 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from protocol.clock import SimClock
-from protocol.node import PeriodicTask
-from protocol.realtime import Delivery, Inbox, LatencyStats, RealTimeRunner, RunnerHooks, StrictClock
+from protocol.runtime.clock import SimClock
+from protocol.runtime.node import PeriodicTask
+from protocol.runtime.realtime import Delivery, Inbox, LatencyStats, RealTimeRunner, RunnerHooks, StrictClock
 
 
 class ScriptedInbox(Inbox):

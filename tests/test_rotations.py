@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from protocol.rotations import (
+from protocol.geometry.rotations import (
     cross3,
     euler_321_from_matrix,
     exp_so3,

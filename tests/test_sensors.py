@@ -17,9 +17,9 @@ import math
 import numpy as np
 import pytest
 
-from protocol import atmosphere
 from protocol.conventions import GRAVITY_MPS2, rotation_from_euler_321
-from protocol.geodesy import ned_from_geodetic
+from protocol.geometry import atmosphere
+from protocol.geometry.geodesy import ned_from_geodetic
 from sim.sensors import (
     Barometer,
     BaroParams,

@@ -11,7 +11,7 @@ import pytest
 from onboard.sfm_ekf import BARO_BIAS, DEPTHS, N_STATE, TILT, VELOCITY, SfmEkf, SfmEkfParams
 from protocol.camera import CameraModel
 from protocol.conventions import GRAVITY_MPS2
-from protocol.rotations import exp_so3, matrix_from_euler_321
+from protocol.geometry.rotations import exp_so3, matrix_from_euler_321
 from sim import truth_flow
 from sim.analytic_trajectory import AnalyticTrajectory, Sinusoid
 

@@ -13,9 +13,9 @@ from bench.vision_flight import SyntheticFlight, fly
 from onboard.estimate import StateEstimate, TranslationEstimator
 from onboard.vision_estimator import FlowFieldInput, ImuInput, VisionEstimator, VisionParams
 from protocol.camera import CameraModel
-from protocol.codec import MavlinkCodec
 from protocol.conventions import GRAVITY_MPS2
 from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.codec import MavlinkCodec
 from sim.analytic_trajectory import DOWN, EAST, NORTH, YAW, AnalyticTrajectory, Sinusoid, SmoothStep
 
 #: On the landing gear until 2 s, a climb to 1.5 m, a 1 m dog-leg north then east and back, turning.

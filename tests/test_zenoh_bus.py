@@ -10,9 +10,9 @@ from collections.abc import Callable, Iterator
 import pytest
 import zenoh
 
-from protocol.realtime import Delivery, Inbox
+from protocol.runtime.realtime import Delivery, Inbox
+from protocol.runtime.zenoh_bus import LinkWatch, ZenohBus, open_session, session_config, topic_qos
 from protocol.topics import Topics
-from protocol.zenoh_bus import LinkWatch, ZenohBus, open_session, session_config, topic_qos
 from tests.udp_ports import free_udp_ports
 
 TOPICS = Topics("t1")

@@ -1,6 +1,6 @@
 """The hand-off between the ground node's thread and the panel's.
 
-The ground node runs on the real-time runner's thread (:mod:`protocol.realtime`); the panel runs on
+The ground node runs on the real-time runner's thread (:mod:`protocol.runtime.realtime`); the panel runs on
 its own thread at its own rate, and never touches node code. Two ways cross between them:
 
 - **out, copies**: on the runner's thread, :meth:`PanelFeed.capture` (a periodic task, 10 Hz) copies
@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ground.flow import FlowField, VehiclePrediction
-from protocol.geodesy import GeodeticOrigin, ned_from_geodetic
+from protocol.geometry.geodesy import GeodeticOrigin, ned_from_geodetic
 from protocol.ground_map import GroundMap
 from protocol.mavlink import ofnav as mavlink
 

@@ -15,8 +15,8 @@ from dataclasses import replace
 from typing import Any
 
 from ground.gcs.status import LinkEmulatorView
-from protocol.config import ZenohSection
-from protocol.control import ControlClient, ControlError, linkemu_control_key
+from protocol.runtime.config import ZenohSection
+from protocol.runtime.control import ControlClient, ControlError, linkemu_control_key
 from protocol.topics import Topics
 
 #: The emulator's status is asked for this often [s].

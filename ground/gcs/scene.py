@@ -18,8 +18,8 @@ import viser
 
 from ground.gcs.feed import Snapshot
 from ground.gcs.series import SlidingWindow, trail_segments
+from protocol.geometry.rotations import matrix_from_euler_321, quat_wxyz_from_matrix
 from protocol.ground_map import GroundMap
-from protocol.rotations import matrix_from_euler_321, quat_wxyz_from_matrix
 
 #: Node orientation that lays a ground map's image on the NED ground plane (see the module docstring).
 GROUND_MAP_WXYZ = (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))

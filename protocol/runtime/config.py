@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any, get_type_hints
 
 #: The repository's configuration folder (``config/`` next to the packages).
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 DEFAULT_CONFIG_PATH = CONFIG_DIR / "ofnav.toml"
 ENV_PREFIX = "OFNAV_"
 #: Environment variables of the ``OFNAV_`` family that are not configuration keys.
@@ -153,7 +153,7 @@ class LinksSection:
 
 @dataclass(frozen=True)
 class ZenohSection:
-    """Session settings, the same for every link (see :mod:`protocol.zenoh_bus` for why these values).
+    """Session settings, the same for every link (see :mod:`protocol.runtime.zenoh_bus` for why these values).
 
     Attributes:
         lease_ms: a session with no traffic at all for this long is closed [ms].

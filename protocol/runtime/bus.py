@@ -1,6 +1,6 @@
 """The ``Bus`` interface (publish / subscribe of byte payloads on named topics) and its in-memory form.
 
-A payload is one encoded protocol message: a MAVLink 2 packet (:mod:`protocol.codec`) or a video frame
+A payload is one encoded protocol message: a MAVLink 2 packet (:mod:`protocol.mavlink.codec`) or a video frame
 (:mod:`protocol.video`). The bus moves bytes and knows nothing of their content, like the network;
 decoding, and counting what does not decode, is the receiver's job.
 
@@ -16,7 +16,7 @@ from collections import defaultdict
 from collections.abc import Callable
 from typing import Protocol
 
-from protocol.clock import Clock
+from protocol.runtime.clock import Clock
 
 Callback = Callable[[bytes], None]
 

@@ -14,9 +14,9 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from protocol.bus import InMemoryBus
-from protocol.clock import SimClock
-from protocol.node import Node, PeriodicTask
+from protocol.runtime.bus import InMemoryBus
+from protocol.runtime.clock import SimClock
+from protocol.runtime.node import Node, PeriodicTask
 
 
 @dataclass

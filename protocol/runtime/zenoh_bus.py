@@ -1,4 +1,4 @@
-"""The :class:`protocol.bus.Bus` on Zenoh: one session per physical link (DESIGN.md section 4).
+"""The :class:`protocol.runtime.bus.Bus` on Zenoh: one session per physical link (DESIGN.md section 4).
 
 Session settings (:func:`session_config`), the same for every link:
 
@@ -45,9 +45,9 @@ from dataclasses import dataclass
 
 import zenoh
 
-from protocol.bus import Callback
-from protocol.config import ZenohSection
-from protocol.realtime import Delivery, Inbox
+from protocol.runtime.bus import Callback
+from protocol.runtime.config import ZenohSection
+from protocol.runtime.realtime import Delivery, Inbox
 from protocol.topics import Topics
 
 _PROBE = struct.Struct("<QQB")
@@ -134,7 +134,7 @@ def topic_qos(topics: Topics, topic: str) -> TopicQos:
 
 
 class ZenohBus:
-    """A :class:`protocol.bus.Bus` on one Zenoh session; received payloads go to ``inbox``.
+    """A :class:`protocol.runtime.bus.Bus` on one Zenoh session; received payloads go to ``inbox``.
 
     Args:
         session: the link's session (owned by the caller, who closes it).

@@ -22,9 +22,9 @@ from typing import Any
 
 import zenoh
 
-from protocol.config import ZenohSection
+from protocol.runtime.config import ZenohSection
+from protocol.runtime.zenoh_bus import open_session
 from protocol.topics import Topics
-from protocol.zenoh_bus import open_session
 
 Handler = Callable[[dict[str, Any]], dict[str, Any]]
 #: Runs a function on the owner's thread (the runner's inbox, the link emulator's loop).

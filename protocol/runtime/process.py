@@ -21,14 +21,21 @@ from typing import Any, NoReturn
 
 import zenoh
 
-from protocol.clock import WallClock
-from protocol.config import ConfigError, OfnavConfig, load_config
-from protocol.control import ControlServer, Handler
-from protocol.eventlog import EventLog
-from protocol.node import Node, PeriodicTask
-from protocol.realtime import Delivery, Inbox, RealTimeRunner, RunnerHooks, StrictClock, install_stop_signals
+from protocol.runtime.clock import WallClock
+from protocol.runtime.config import ConfigError, OfnavConfig, load_config
+from protocol.runtime.control import ControlServer, Handler
+from protocol.runtime.eventlog import EventLog
+from protocol.runtime.node import Node, PeriodicTask
+from protocol.runtime.realtime import (
+    Delivery,
+    Inbox,
+    RealTimeRunner,
+    RunnerHooks,
+    StrictClock,
+    install_stop_signals,
+)
+from protocol.runtime.zenoh_bus import LinkWatch, ZenohBus, init_zenoh_logging, open_session
 from protocol.topics import Topics
-from protocol.zenoh_bus import LinkWatch, ZenohBus, init_zenoh_logging, open_session
 
 StatusSource = Callable[[], dict[str, Any]]
 

@@ -18,7 +18,7 @@ import threading
 import time
 from typing import Any, TextIO
 
-from protocol.clock import Clock
+from protocol.runtime.clock import Clock
 
 
 def _clean(value: Any) -> Any:

@@ -1,10 +1,10 @@
 """The real-time runner: one node per process, its periodic tasks on the wall clock, its messages
 handled on the same thread between tasks.
 
-The node code is the same as under the lockstep runner (:mod:`sim.lockstep`); only the bus (Zenoh,
-:mod:`protocol.zenoh_bus`) and the clock differ. Zenoh delivers payloads on its own threads; the bus
-puts them in the :class:`Inbox` and the runner's thread hands them to the node's callbacks, so node
-code never runs concurrently with itself.
+The node code is the same as under the lockstep runner (:mod:`protocol.runtime.lockstep`); only the
+bus (Zenoh, :mod:`protocol.runtime.zenoh_bus`) and the clock differ. Zenoh delivers payloads on its own
+threads; the bus puts them in the :class:`Inbox` and the runner's thread hands them to the node's
+callbacks, so node code never runs concurrently with itself.
 
 Scheduling. Each task is due every ``period_us`` from the runner's start (plus its phase); the runner
 runs every task that is due, in the node's declaration order for tasks due together, then handles
@@ -15,7 +15,7 @@ whose fixed step must keep simulated time on the wall clock), which run every mi
 as they are no more than ``max_catch_up_us`` behind.
 
 A message is *late* when it is handled more than ``late_message_us`` after its publication (the
-publication time comes with the message, see :class:`protocol.zenoh_bus.ZenohBus`; without it, after
+publication time comes with the message, see :class:`protocol.runtime.zenoh_bus.ZenohBus`; without it, after
 its arrival). Latencies, publication to handling, are kept per topic; a message that names its origin
 (a flow field published while its sender handled a video frame) adds ``"<origin> -> <topic>"``, from
 the origin's publication, and ``"<origin> -> <topic> (last hop)"``, from its own. Each task and
@@ -37,8 +37,8 @@ from typing import Any
 
 import numpy as np
 
-from protocol.clock import Clock
-from protocol.node import Node, PeriodicTask
+from protocol.runtime.clock import Clock
+from protocol.runtime.node import Node, PeriodicTask
 
 #: A probe older than this is not a latency (another machine's clock, or garbage) [ns].
 _MAX_PLAUSIBLE_LATENCY_NS = 60 * 1_000_000_000
@@ -242,7 +242,7 @@ class RealTimeRunner:
 
     Args:
         node: the node (its periodic tasks are taken once, at construction).
-        clock: the node's clock (a :class:`StrictClock` over :class:`protocol.clock.WallClock`).
+        clock: the node's clock (a :class:`StrictClock` over :class:`protocol.runtime.clock.WallClock`).
         inbox: where the node's buses put what they receive.
         extra_tasks: the process's own periodic tasks (status logging), run after the node's.
         catch_up: names of tasks that must run every occurrence (see the module docstring).
