@@ -1,6 +1,6 @@
 """Latency and CPU of the real-time system on loopback over Zenoh UDP.
 
-Brings the four processes up (``sim.launch``), takes off, and for ``--duration`` seconds of hover at
+Brings the four processes up (``ofnav.launch``), takes off, and for ``--duration`` seconds of hover at
 nominal rates measures, from each process's own probes (publication time carried with every message,
 ``protocol.runtime.zenoh_bus``; handling time at the receiver, on the machine's monotonic clock):
 
@@ -37,8 +37,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from ofnav.launch import Controls, Launcher  # noqa: E402
 from protocol.runtime.config import SIGNING_KEY_BYTES, load_config, write_signing_key  # noqa: E402
-from sim.launch import Controls, Launcher  # noqa: E402
 
 FLOW_TARGET_MS = 10.0
 CPU_TARGET_PCT = 50.0

@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.flight import Flight, sim_config_for
-from sim.scenario import load_scenario
+from ofnav.flight import Flight, sim_config_for
+from ofnav.scenarios.spec import load_scenario
 
 TARGET_REAL_TIME_FACTOR = 20.0
 

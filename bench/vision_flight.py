@@ -375,11 +375,11 @@ def shadow_flight(
     ``true_attitude``: give it the true attitude and rates instead of the AHRS's (a diagnosis)."""
     from dataclasses import replace as _replace
 
+    from ofnav.flight import Flight
+    from ofnav.scenarios.spec import load_scenario
     from protocol.flight_modes import FlightMode
     from protocol.mavlink.codec import MavlinkCodec
     from protocol.topics import Link
-    from sim.flight import Flight
-    from sim.scenario import load_scenario
 
     scenario = _replace(load_scenario(scenario_name), estimator="truth")  # TEST ONLY, in the loop
     if duration_s is not None:

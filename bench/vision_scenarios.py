@@ -44,8 +44,8 @@ TARGETS = {
 
 def fly(name: str, seed: int, out: Path | None, **flight_spec) -> dict:
     """One flight; its metrics (written with the tlog and the plots when ``out`` is given)."""
-    from sim.flight import Flight
-    from sim.scenario import load_scenario
+    from ofnav.flight import Flight
+    from ofnav.scenarios.spec import load_scenario
 
     scenario = load_scenario(name).with_seed(seed)
     if flight_spec:

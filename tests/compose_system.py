@@ -23,6 +23,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from ofnav.launch import Controls
 from protocol.runtime.config import (
     DEFAULT_CONFIG_PATH,
     SIGNING_KEY_BYTES,
@@ -30,7 +31,6 @@ from protocol.runtime.config import (
     load_config,
     write_signing_key,
 )
-from sim.launch import Controls
 from tests.e2e_system import FlyingSystem
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -15,8 +15,8 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ofnav.launch import Controls, Launcher
 from protocol.runtime.config import SIGNING_KEY_BYTES, OfnavConfig, load_config, write_signing_key
-from sim.launch import Controls, Launcher
 from tests.udp_ports import free_udp_ports
 
 #: Generous: the tests run on a loaded 2-core machine.

@@ -6,12 +6,12 @@ from dataclasses import replace
 
 import numpy as np
 
+from ofnav.flight import Flight
+from ofnav.scenarios.spec import load_scenario, parse_scenario
 from protocol.flight_modes import FlightMode
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
 from protocol.topics import Link
-from sim.flight import Flight
-from sim.scenario import load_scenario, parse_scenario
 
 IDLE_ON_THE_GROUND = """
 name = "idle"

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from ofnav.cli import main
 from protocol.runtime.config import read_signing_key
-from sim.cli import main
 
 
 def test_keygen_writes_a_key_and_keeps_an_existing_one(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

@@ -16,9 +16,9 @@ from dataclasses import replace
 
 import pytest
 
+from ofnav.flight import Flight, FlightResult
+from ofnav.scenarios.spec import load_scenario
 from protocol.flight_modes import FlightMode
-from sim.flight import Flight, FlightResult
-from sim.scenario import load_scenario
 
 
 def fly(name: str, duration_s: float | None = None) -> tuple[Flight, FlightResult]:

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
+from ofnav.cli.up import ports_in_use
+from ofnav.launch import ROOT
 from protocol.runtime.config import SIGNING_KEY_BYTES, load_config, write_signing_key
-from sim.cli_up import ports_in_use
-from sim.launch import ROOT
 from tests.e2e_system import local_endpoints
 from tests.udp_ports import free_udp_ports
 
@@ -44,7 +44,7 @@ class Up:
             [
                 sys.executable,
                 "-m",
-                "sim.cli",
+                "ofnav",
                 "up",
                 "--out",
                 str(tmp_path / "logs"),
@@ -87,7 +87,7 @@ class Up:
 
     def link(self, *args: str) -> str:
         result = subprocess.run(
-            [sys.executable, "-m", "sim.cli", "link", *args],
+            [sys.executable, "-m", "ofnav", "link", *args],
             cwd=ROOT,
             env=self.env,
             capture_output=True,

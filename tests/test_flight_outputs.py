@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from ofnav.cli import main
 from protocol.mavlink.install import install
-from sim.cli import main
 
 
 @pytest.fixture(scope="module")

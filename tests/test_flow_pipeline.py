@@ -190,8 +190,8 @@ def test_the_stage_counts_bad_frames_and_predictions_and_keeps_going() -> None:
 
 @pytest.fixture(scope="module")
 def flown():
-    from sim.flight import Flight
-    from sim.scenario import load_scenario
+    from ofnav.flight import Flight
+    from ofnav.scenarios.spec import load_scenario
 
     # TEST ONLY truth estimator: the same flight whatever the flow measures.
     scenario = replace(load_scenario("velocity_square"), estimator="truth").with_duration(14.0)

@@ -1,4 +1,4 @@
-"""Frame sources (ground.sources) and ``ofnav flow`` (ground.flow_cli), on files made here (no network)."""
+"""Frame sources (ground.sources) and ``ofnav flow`` (ofnav.cli.flow), on files made here (no network)."""
 
 from __future__ import annotations
 
@@ -16,12 +16,12 @@ from ground.sources import (
     open_source,
     to_camera_image,
 )
+from ofnav.cli import main
 from protocol.conventions import rotation_from_euler_321
 from protocol.runtime.bus import InMemoryBus
 from protocol.runtime.clock import SimClock
 from protocol.video import VideoFrame, encode_frame
 from sim.camera import CameraRenderer, RenderParams
-from sim.cli import main
 from tests.flow_scenes import CAMERA, grass
 
 

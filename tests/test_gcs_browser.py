@@ -1,5 +1,5 @@
 """The GCS web panel in a real browser (headless Chromium through Playwright), on the whole real-time
-system started as ``ofnav up`` starts it (:class:`sim.launch.Launcher`), every step by clicks (or keys):
+system started as ``ofnav up`` starts it (:class:`ofnav.launch.Launcher`), every step by clicks (or keys):
 
 - a refused take-off says why;
 - arm, take off, hover at the commanded height (simulator truth); the camera view shows the flow's

@@ -20,6 +20,8 @@ from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 
+from ofnav.flight import Flight
+from ofnav.scenarios.spec import load_scenario
 from onboard.node import OnboardConfig, OnboardNode
 from onboard.process import translation_estimator
 from onboard.truth_estimator import TruthEstimator
@@ -29,8 +31,6 @@ from protocol.runtime.bus import InMemoryBus
 from protocol.runtime.clock import SimClock
 from protocol.runtime.config import load_config
 from protocol.topics import Link, Topics
-from sim.flight import Flight
-from sim.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 #: What carries truth: the simulator's truth message, its GPS and the TEST ONLY estimator.

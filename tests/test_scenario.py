@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from sim.scenario import ScenarioError, load_scenario, parse_scenario, shipped_scenarios
+from ofnav.scenarios.spec import ScenarioError, load_scenario, parse_scenario, shipped_scenarios
 
 MINIMAL = """
 name = "t"

@@ -1,5 +1,5 @@
 """Closed-loop flights on the vision estimator, in lockstep: short versions of the issue's five
-scenarios (sim/scenarios/velocity_hover, position_hover, indoor_low_texture, trajectories_gusts,
+scenarios (ofnav/scenarios/velocity_hover, position_hover, indoor_low_texture, trajectories_gusts,
 camera_covered), each flown once per module with its seed and read by several tests. No truth and no
 GPS reach the flight software (tests/test_no_truth_onboard.py); they are read here only to judge.
 
@@ -14,8 +14,8 @@ from dataclasses import replace
 
 import pytest
 
-from sim.flight import Flight, FlightResult
-from sim.scenario import parse_scenario
+from ofnav.flight import Flight, FlightResult
+from ofnav.scenarios.spec import parse_scenario
 
 TAKEOFF = """
 [[commands]]
@@ -193,7 +193,7 @@ def circle() -> FlightResult:
 
 @pytest.fixture(scope="module")
 def covered() -> FlightResult:
-    from sim.scenario import load_scenario
+    from ofnav.scenarios.spec import load_scenario
 
     return Flight(load_scenario("camera_covered")).run()
 

@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from sim.scenario import ScenarioError, load_scenario, shipped_scenarios
+from ofnav.scenarios.spec import ScenarioError, load_scenario, shipped_scenarios
 
 
 class ProgressBar:
@@ -54,7 +54,7 @@ def _summary(metrics: dict) -> list[str]:
 def run_scenario(
     name: str, seed: int | None, out: Path | None, duration_s: float | None = None, camera: bool | None = None
 ) -> int:
-    from sim.flight import Flight
+    from ofnav.flight import Flight
 
     try:
         scenario = load_scenario(name)

@@ -118,7 +118,7 @@ class FlightRecord:
     vision_height_std: Series | None = None
     vision_vectors_used: Series | None = None
     #: Both odometers of the vision estimator (north, east) [m] by source ("flow", "ekf"), when the
-    #: lockstep runner sampled them (sim.flight.OdometerProbe).
+    #: lockstep runner sampled them (ofnav.flight.OdometerProbe).
     odometers: dict[str, Series] = field(default_factory=dict)
 
 

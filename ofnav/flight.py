@@ -22,6 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from ground.node import GroundConfig, GroundNode
+from ofnav.recorder import FlightRecord, FlightRecorder, Series
+from ofnav.report import compute_metrics, write_plots
+from ofnav.scenarios.spec import Scenario
 from onboard.modes import ModeParams
 from onboard.node import OnboardConfig, OnboardNode, flight_vision_params
 from onboard.truth_estimator import TruthEstimator
@@ -36,9 +39,6 @@ from protocol.runtime.node import PeriodicTask
 from protocol.topics import Link, Topics
 from sim.link import LinkEmulator
 from sim.node import SimConfig, SimNode
-from sim.recorder import FlightRecord, FlightRecorder, Series
-from sim.report import compute_metrics, write_plots
-from sim.scenario import Scenario
 from sim.wind import Gust, WindParams
 
 

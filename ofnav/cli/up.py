@@ -2,7 +2,7 @@
 
 ofnav up [--config FILE] [--out DIR] [--test-truth-estimator]
 
-Starts the four processes (:mod:`sim.launch`), waits until each reports ready and its links are up,
+Starts the four processes (:mod:`ofnav.launch`), waits until each reports ready and its links are up,
 prints the address of the GCS web panel and the state of each link, then watches them: Ctrl-C (or
 SIGTERM) stops them all; if one dies, it says which and why and stops the others. Creates the radio
 signing key first if there is none (as ``ofnav keygen`` does). The processes' event logs are in
@@ -20,9 +20,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ofnav.cli.keygen import create_key
+from ofnav.launch import START_ORDER, Launcher, LaunchError
 from protocol.runtime.config import ConfigError, OfnavConfig, endpoint_host_port, load_config
-from sim.cli_keygen import create_key
-from sim.launch import START_ORDER, Launcher, LaunchError
 
 READY_TIMEOUT_S = 60.0
 LINKS_TIMEOUT_S = 20.0

@@ -1,4 +1,4 @@
-"""Flight metrics and plots, from a :class:`sim.recorder.FlightRecord` and its scenario.
+"""Flight metrics and plots, from a :class:`ofnav.recorder.FlightRecord` and its scenario.
 
 Metrics (all against simulator truth unless named otherwise):
 - take-off: time from the take-off command to within 10 cm of the commanded height, 10-90 % rise
@@ -37,11 +37,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ofnav.recorder import FlightRecord, Series
+from ofnav.scenarios.spec import Scenario
 from protocol.camera import CENTRE_REGION, CameraModel
 from protocol.flight_modes import FlightMode
 from protocol.mavlink import ofnav as mavlink
-from sim.recorder import FlightRecord, Series
-from sim.scenario import Scenario
 from sim.truth_flow import true_displacement_px
 
 #: Time allowed for a reference change to settle before tracking errors are counted [s].

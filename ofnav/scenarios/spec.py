@@ -513,7 +513,7 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
     path = Path(path_or_name)
     if path.suffix == ".toml" and path.exists():
         return parse_scenario(path.read_text(), str(path))
-    shipped = resources.files("sim") / "scenarios" / f"{path_or_name}.toml"
+    shipped = resources.files("ofnav.scenarios") / f"{path_or_name}.toml"
     if shipped.is_file():
         return parse_scenario(shipped.read_text(), f"{path_or_name}.toml")
     raise ScenarioError(
@@ -523,6 +523,6 @@ def load_scenario(path_or_name: str | Path) -> Scenario:
 
 
 def shipped_scenarios() -> list[str]:
-    """Names of the scenarios shipped in sim/scenarios/."""
-    folder = resources.files("sim") / "scenarios"
+    """Names of the scenarios shipped in ofnav/scenarios/."""
+    folder = resources.files("ofnav.scenarios")
     return sorted(p.name[: -len(".toml")] for p in folder.iterdir() if p.name.endswith(".toml"))
