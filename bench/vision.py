@@ -33,8 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from bench.vision_flight import SyntheticFlight, chi2_interval, fly, shadow_flight
-from onboard.sfm_ekf import N_STATE, SfmEkfParams
-from onboard.vision_estimator import VisionParams
+from onboard.estimation.sfm_ekf import N_STATE, SfmEkfParams
+from onboard.estimation.vision_estimator import VisionParams
 from sim.analytic_trajectory import EAST, NORTH, YAW, AnalyticTrajectory, Sinusoid
 
 TARGET_STEP_S = 0.2e-3

@@ -18,10 +18,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from onboard.ahrs import Ahrs
-from onboard.estimate import StateEstimate
-from onboard.sfm_ekf import DEPTHS, N_STATE
-from onboard.vision_estimator import FlowFieldInput, ImuInput, VisionEstimator, VisionParams
+from onboard.estimation.ahrs import Ahrs
+from onboard.estimation.estimate import StateEstimate
+from onboard.estimation.sfm_ekf import DEPTHS, N_STATE
+from onboard.estimation.vision_estimator import FlowFieldInput, ImuInput, VisionEstimator, VisionParams
 from protocol.camera import N_REGIONS, CameraModel
 from protocol.geometry.atmosphere import height_above_reference_m
 from protocol.mavlink import ofnav as mavlink

@@ -25,10 +25,10 @@ from ground.node import GroundConfig, GroundNode
 from ofnav.recorder import FlightRecord, FlightRecorder, Series
 from ofnav.report import compute_metrics, write_plots
 from ofnav.scenarios.spec import Scenario
-from onboard.modes import ModeParams
+from onboard.estimation.vision_estimator import VisionEstimator, VisionParams
+from onboard.modes.machine import ModeParams
 from onboard.node import OnboardConfig, OnboardNode, flight_vision_params
-from onboard.truth_estimator import TruthEstimator
-from onboard.vision_estimator import VisionEstimator, VisionParams
+from onboard.testing.truth_estimator import TruthEstimator
 from protocol.flight_modes import FlightMode
 from protocol.mavlink.codec import SIGNING_EPOCH_UNIX_S
 from protocol.mavlink.tlog import SIM_EPOCH_UNIX_US

@@ -8,8 +8,8 @@ way standard MAVLink clients expect: HEARTBEAT, EXTENDED_SYS_STATE, ATTITUDE, LO
 POSITION_TARGET_LOCAL_NED, STATUSTEXT. Any valid uplink message resets the link monitor; 5 s without
 one and the mode machine lands the vehicle.
 
-The translation estimator is the vision estimator (:mod:`onboard.vision_estimator`) unless the caller
-hands the node another (the lockstep runner's or the real-time process's TEST ONLY truth estimator).
+The translation estimator is the vision estimator (:mod:`onboard.estimation.vision_estimator`) unless the
+caller hands the node another (the lockstep runner's or the real-time process's TEST ONLY truth estimator).
 The node feeds the vision estimator what the flight computer has and nothing else: every IMU sample
 after the AHRS update, every barometer sample, the ground's OFNAV_FLOW_FIELD from the radio, and, while
 the vehicle stands on its landing gear, that it does (zero-velocity updates). It closes the paper's
@@ -27,9 +27,19 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from onboard.ahrs import Ahrs, AhrsParams
-from onboard.baro_height import BaroHeightFilter, BaroHeightParams
-from onboard.commands import (
+from onboard.control.controller import (
+    AttitudeSetpoint,
+    ControllerParams,
+    FlightController,
+    TranslationSetpoint,
+    Wrench,
+)
+from onboard.estimation.ahrs import Ahrs, AhrsParams
+from onboard.estimation.baro_height import BaroHeightFilter, BaroHeightParams
+from onboard.estimation.estimate import StateEstimate, TranslationEstimator
+from onboard.estimation.sfm_ekf import SfmEkfParams
+from onboard.estimation.vision_estimator import ImuInput, VisionEstimator, VisionParams
+from onboard.modes.commands import (
     Arm,
     Command,
     CommandResult,
@@ -43,19 +53,9 @@ from onboard.commands import (
     SetVelocity,
     Takeoff,
 )
-from onboard.controller import (
-    AttitudeSetpoint,
-    ControllerParams,
-    FlightController,
-    TranslationSetpoint,
-    Wrench,
-)
-from onboard.estimate import StateEstimate, TranslationEstimator
-from onboard.land_detector import LandDetector, LandDetectorParams
-from onboard.link_monitor import LinkMonitor
-from onboard.modes import ModeMachine, ModeOutput, ModeParams, VehicleInputs
-from onboard.sfm_ekf import SfmEkfParams
-from onboard.vision_estimator import ImuInput, VisionEstimator, VisionParams
+from onboard.modes.land_detector import LandDetector, LandDetectorParams
+from onboard.modes.link_monitor import LinkMonitor
+from onboard.modes.machine import ModeMachine, ModeOutput, ModeParams, VehicleInputs
 from protocol.camera import CameraModel
 from protocol.conventions import period_us
 from protocol.flight_modes import FlightMode

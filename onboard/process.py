@@ -5,11 +5,11 @@ the telemetry and heartbeat tasks, the uplink and the sensors handled on the run
 arrive. It listens on the radio link (the link emulator relays the ground to it) and connects to the
 simulator's wiring link.
 
-The translation estimator is the vision estimator (:mod:`onboard.vision_estimator`), fed by the IMU
+The translation estimator is the vision estimator (:mod:`onboard.estimation.vision_estimator`), fed by the IMU
 and barometer on the wiring link and by the ground's OFNAV_FLOW_FIELD on the radio, and nothing else:
 the process opens no link to the simulator's truth. Only the test switch ``onboard.test_truth_estimator``
-makes it fly on the simulator's truth instead (:mod:`onboard.truth_feed`, TEST ONLY), and then every log
-line, status and a STATUSTEXT every 30 s say so.
+makes it fly on the simulator's truth instead (:mod:`onboard.testing.truth_feed`, TEST ONLY), and then every
+log line, status and a STATUSTEXT every 30 s say so.
 
 Logged with the onboard's own times (``t_us``, the clock the node sees): ``mode`` (each mode change, with
 the time of the last valid uplink and the uplink count at that moment), ``uplink_lost`` (the link
@@ -24,7 +24,7 @@ import math
 import sys
 from collections.abc import Sequence
 
-from onboard.estimate import TranslationEstimator
+from onboard.estimation.estimate import TranslationEstimator
 from onboard.node import OnboardConfig, OnboardNode
 from protocol.flight_modes import FlightMode
 from protocol.mavlink import ofnav as mavlink
@@ -55,7 +55,7 @@ def translation_estimator(process: RealtimeProcess) -> tuple[TranslationEstimato
     """The estimator to fly on (None: the node's own vision estimator) and the notice the vehicle
     repeats about it (None: nothing to warn about)."""
     if process.config.onboard.test_truth_estimator:
-        from onboard.truth_feed import NOTICE, open_truth_feed  # TEST ONLY
+        from onboard.testing.truth_feed import NOTICE, open_truth_feed  # TEST ONLY
 
         return open_truth_feed(process), NOTICE
     return None, None

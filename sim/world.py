@@ -265,8 +265,8 @@ class OutdoorFieldParams:
 #: The paper's play-ground (section 6.3): under a third of the contrast, and smoothed over about a texel
 #: (5 mm), so the image at hover height is faint and soft but still carries measurable texture; close to
 #: the ground (the camera magnifies it) the regions are too smooth to measure, and the take-off climbs
-#: blind through it (onboard/modes.py). At a fifth of the contrast and 1.5 texels of smoothing the flow
-#: is too sparse to hold position (about 1.5 m of drift in a half-minute hover).
+#: blind through it (onboard/modes/machine.py). At a fifth of the contrast and 1.5 texels of smoothing the
+#: flow is too sparse to hold position (about 1.5 m of drift in a half-minute hover).
 LOW_TEXTURE_FIELD = OutdoorFieldParams(contrast=0.3, smoothing_sigma_texels=1.0, shading_sigma=0.05)
 
 

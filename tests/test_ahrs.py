@@ -10,7 +10,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
-from onboard.ahrs import Ahrs, AhrsParams, specific_force_to_world
+from onboard.estimation.ahrs import Ahrs, AhrsParams, specific_force_to_world
 from protocol.conventions import GRAVITY_MPS2, GRAVITY_W, rotation_from_euler_321
 
 RATE_HZ = 50.0

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from onboard.baro_height import BaroHeightFilter, BaroHeightParams
+from onboard.estimation.baro_height import BaroHeightFilter, BaroHeightParams
 from protocol.conventions import GRAVITY_MPS2
 from protocol.geometry.atmosphere import pressure_hpa
 

@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from onboard.commands import Arm, Land, Takeoff
-from onboard.controller import (
+from onboard.control.controller import (
     AttitudeSetpoint,
     ControllerParams,
     FlightController,
@@ -22,9 +21,10 @@ from onboard.controller import (
     MotorsOff,
     TranslationSetpoint,
 )
-from onboard.estimate import StateEstimate
-from onboard.land_detector import LandDetector
-from onboard.modes import ModeMachine, VehicleInputs
+from onboard.estimation.estimate import StateEstimate
+from onboard.modes.commands import Arm, Land, Takeoff
+from onboard.modes.land_detector import LandDetector
+from onboard.modes.machine import ModeMachine, VehicleInputs
 from protocol.conventions import GRAVITY_MPS2, GRAVITY_W
 from protocol.flight_modes import FlightMode
 

@@ -99,5 +99,5 @@ def test_the_truth_estimator_is_offered_only_by_the_lockstep_wiring_and_the_test
         for path in modules(package)
         if imports_name(path, "TruthEstimator")
     ]
-    # onboard/truth_feed.py: the real-time onboard's TEST ONLY switch (onboard.test_truth_estimator).
-    assert sorted(users) == ["ofnav/flight.py", "onboard/truth_feed.py"]
+    # onboard/testing/truth_feed.py: the real-time onboard's TEST ONLY switch (onboard.test_truth_estimator).
+    assert sorted(users) == ["ofnav/flight.py", "onboard/testing/truth_feed.py"]

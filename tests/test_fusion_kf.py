@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from onboard.fusion_kf import N_STATE, FusionKF
+from onboard.estimation.fusion_kf import N_STATE, FusionKF
 from protocol.camera import CameraModel, rotational_flow_matrices
 
 CAMERA = CameraModel()

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from onboard.land_detector import LandDetector, LandDetectorParams
+from onboard.modes.land_detector import LandDetector, LandDetectorParams
 
 HOVER_THRUST_N = 0.65 * 9.80665
 PERIOD_US = 20_000  # the 50 Hz control loop

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from onboard.link_monitor import LinkMonitor
+from onboard.modes.link_monitor import LinkMonitor
 
 S = 1_000_000  # microseconds per second
 

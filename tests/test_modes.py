@@ -13,7 +13,9 @@ import math
 import numpy as np
 import pytest
 
-from onboard.commands import (
+from onboard.control.controller import AttitudeSetpoint, MotorsIdle, MotorsOff, TranslationSetpoint
+from onboard.estimation.estimate import StateEstimate
+from onboard.modes.commands import (
     Arm,
     Disarm,
     EmergencyLand,
@@ -25,9 +27,7 @@ from onboard.commands import (
     SetVelocity,
     Takeoff,
 )
-from onboard.controller import AttitudeSetpoint, MotorsIdle, MotorsOff, TranslationSetpoint
-from onboard.estimate import StateEstimate
-from onboard.modes import ModeMachine, ModeOutput, ModeParams, VehicleInputs
+from onboard.modes.machine import ModeMachine, ModeOutput, ModeParams, VehicleInputs
 from protocol.flight_modes import FlightMode
 
 PERIOD_US = 20_000

@@ -3,7 +3,7 @@
 Four walls, each tested:
 
 - what onboard/ imports: no sim, no ground (tests/test_dependency_rule.py), and the truth estimator
-  only in the TEST ONLY switch onboard/truth_feed.py;
+  only in the TEST ONLY switch onboard/testing/truth_feed.py;
 - what the onboard node listens to: the radio uplink and the wiring's sensor topic, nothing else,
   whatever buses it is handed;
 - what reaches it: in a lockstep flight on the vision estimator, nothing but IMU and barometer samples
@@ -22,10 +22,10 @@ from pathlib import Path
 
 from ofnav.flight import Flight
 from ofnav.scenarios.spec import load_scenario
+from onboard.estimation.vision_estimator import VisionEstimator
 from onboard.node import OnboardConfig, OnboardNode
 from onboard.process import translation_estimator
-from onboard.truth_estimator import TruthEstimator
-from onboard.vision_estimator import VisionEstimator
+from onboard.testing.truth_estimator import TruthEstimator
 from protocol.mavlink.codec import MavlinkCodec
 from protocol.runtime.bus import InMemoryBus
 from protocol.runtime.clock import SimClock
@@ -81,8 +81,12 @@ def test_only_the_test_switch_in_onboard_names_truth_or_gps() -> None:
             mentions[path.relative_to(ROOT).as_posix()] = named
     # The TEST ONLY estimator reads OFNAV_SIM_TRUTH; the switch opens its feed; the process names
     # the switch's module in its one TEST ONLY branch.
-    assert set(mentions) == {"onboard/truth_estimator.py", "onboard/truth_feed.py", "onboard/process.py"}
-    assert mentions["onboard/process.py"] == {"onboard.truth_feed", "open_truth_feed"}
+    assert set(mentions) == {
+        "onboard/testing/truth_estimator.py",
+        "onboard/testing/truth_feed.py",
+        "onboard/process.py",
+    }
+    assert mentions["onboard/process.py"] == {"onboard.testing.truth_feed", "open_truth_feed"}
     assert "GPS_RAW_INT" not in set().union(*mentions.values())
 
 

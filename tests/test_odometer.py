@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from onboard.odometer import OdometerParams, VisualOdometer
+from onboard.estimation.odometer import OdometerParams, VisualOdometer
 from protocol.camera import CENTRE_REGION, CameraModel, rotational_flow_matrices
 from sim import truth_flow
 from sim.analytic_trajectory import EAST, NORTH, YAW, AnalyticTrajectory, Sinusoid, SmoothStep

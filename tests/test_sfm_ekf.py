@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from onboard.sfm_ekf import BARO_BIAS, DEPTHS, N_STATE, TILT, VELOCITY, SfmEkf, SfmEkfParams
+from onboard.estimation.sfm_ekf import BARO_BIAS, DEPTHS, N_STATE, TILT, VELOCITY, SfmEkf, SfmEkfParams
 from protocol.camera import CameraModel
 from protocol.conventions import GRAVITY_MPS2
 from protocol.geometry.rotations import exp_so3, matrix_from_euler_321

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from bench.vision_flight import SyntheticFlight, fly
-from onboard.estimate import StateEstimate, TranslationEstimator
-from onboard.vision_estimator import FlowFieldInput, ImuInput, VisionEstimator, VisionParams
+from onboard.estimation.estimate import StateEstimate, TranslationEstimator
+from onboard.estimation.vision_estimator import FlowFieldInput, ImuInput, VisionEstimator, VisionParams
 from protocol.camera import CameraModel
 from protocol.conventions import GRAVITY_MPS2
 from protocol.mavlink import ofnav as mavlink

@@ -306,8 +306,8 @@ def test_a_circle_streamed_as_position_references_is_tracked_in_a_gust(circle) -
 def test_a_short_cover_is_flown_blind_and_the_hover_resumes(covered) -> None:
     first = covered.metrics["camera_cover"]["covers"][0]
     assert first["emergency_land_s"] is None
-    # 0.7 s of coasting from the last good flow field (onboard/sfm_ekf.py), then level flight on the
-    # barometer; the flow is back within a flow period or two of the uncover.
+    # 0.7 s of coasting from the last good flow field (onboard/estimation/sfm_ekf.py), then level flight on
+    # the barometer; the flow is back within a flow period or two of the uncover.
     assert first["unhealthy_s"] - first["last_valid_flow_field_mid_s"] == pytest.approx(0.7, abs=0.12)
     assert 0.0 < first["healthy_again_s"] - first["uncover_s"] < 0.6
     # Level in the 0.6 m/s wind for under 3 s: the vehicle drifts, then flies back to its position.
@@ -323,7 +323,7 @@ def test_a_short_cover_is_flown_blind_and_the_hover_resumes(covered) -> None:
 def test_a_lasting_cover_lands_the_vehicle_on_barometer_and_imu(covered) -> None:
     m = covered.metrics
     second = m["camera_cover"]["covers"][1]
-    # 0.7 s without an accepted vector, then 5.0 s of blind flight (onboard/modes.py).
+    # 0.7 s without an accepted vector, then 5.0 s of blind flight (onboard/modes/machine.py).
     assert second["emergency_after_last_valid_field_s"] == pytest.approx(5.7, abs=0.12)
     assert modes(covered)[-2:] == ["EMERGENCY_LAND", "DISARMED"]
     assert m["landing"]["max_touchdown_vertical_speed_mps"] <= 0.5

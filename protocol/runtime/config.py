@@ -205,7 +205,7 @@ class SimSection:
 @dataclass(frozen=True)
 class OnboardSection:
     """Attributes:
-    test_truth_estimator: TEST ONLY. Fly on the simulator's truth (``onboard.truth_estimator``)
+    test_truth_estimator: TEST ONLY. Fly on the simulator's truth (``onboard.testing.truth_estimator``)
         instead of the vision estimator; the simulator then offers its truth feed to the onboard.
     """
 

@@ -8,7 +8,7 @@ A linear Kalman filter with the state
          accel_bias_mps2 (bias of the vertical acceleration input, up positive)]
 
 Prediction (:meth:`BaroHeightFilter.predict`, 50 Hz) with the world vertical acceleration from the
-AHRS, ``accel_up = -a_W[2]`` (see :func:`onboard.ahrs.specific_force_to_world`), modelled as
+AHRS, ``accel_up = -a_W[2]`` (see :func:`onboard.estimation.ahrs.specific_force_to_world`), modelled as
 ``accel_up = true climb acceleration + accel_bias + white noise``; the bias random-walks.
 
 Update (:meth:`BaroHeightFilter.update_pressure`, 50 Hz) with the barometric height

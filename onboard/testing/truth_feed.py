@@ -1,7 +1,7 @@
 """TEST ONLY: the simulator's truth as the real-time flight software's translation estimator.
 
 Until the vision estimator exists, the real processes can fly only on
-:class:`onboard.truth_estimator.TruthEstimator`. This module is the one place where the onboard
+:class:`onboard.testing.truth_estimator.TruthEstimator`. This module is the one place where the onboard
 process gets it: over a link of its own, the truth feed the simulator offers when (and only when) the
 configuration says ``onboard.test_truth_estimator = true``. Remove this module, the switch and the
 truth-feed link when the vision estimator lands.
@@ -9,7 +9,7 @@ truth-feed link when the vision estimator lands.
 
 from __future__ import annotations
 
-from onboard.truth_estimator import TruthEstimator
+from onboard.testing.truth_estimator import TruthEstimator
 from protocol.runtime.process import ProcessError, RealtimeProcess
 
 NOTICE = "TEST ONLY: flying on simulator truth (onboard.test_truth_estimator), not on vision"

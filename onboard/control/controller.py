@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from onboard.commands import finite_float, finite_vector
-from onboard.estimate import StateEstimate
+from onboard.estimation.estimate import StateEstimate
+from onboard.modes.commands import finite_float, finite_vector
 from protocol.conventions import GRAVITY_MPS2, GRAVITY_W
 from protocol.geometry.rotations import cross3, euler_321_from_matrix, matrix_from_euler_321, wrap_pi
 

@@ -3,15 +3,15 @@
 It lets the controller, the flight modes and the simulator be built and trusted before the vision
 estimator exists. Only two places make one: the lockstep runner, when a scenario asks for
 ``estimator = "truth"``, and the real-time onboard process under the test switch
-``onboard.test_truth_estimator`` (:mod:`onboard.truth_feed`); every run records the estimator it flew on.
-Attitude and rates still come from the onboard AHRS, as with every estimator.
+``onboard.test_truth_estimator`` (:mod:`onboard.testing.truth_feed`); every run records the estimator it flew
+on. Attitude and rates still come from the onboard AHRS, as with every estimator.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from onboard.estimate import StateEstimate
+from onboard.estimation.estimate import StateEstimate
 from protocol.mavlink.codec import MavlinkCodec
 
 

@@ -35,7 +35,16 @@ from typing import Literal
 
 import numpy as np
 
-from onboard.commands import (
+from onboard.control.controller import (
+    AttitudeSetpoint,
+    ControlCommand,
+    MotorsIdle,
+    MotorsOff,
+    TranslationSetpoint,
+    wrap_pi,
+)
+from onboard.estimation.estimate import StateEstimate
+from onboard.modes.commands import (
     Arm,
     Command,
     CommandResult,
@@ -49,15 +58,6 @@ from onboard.commands import (
     SetVelocity,
     Takeoff,
 )
-from onboard.controller import (
-    AttitudeSetpoint,
-    ControlCommand,
-    MotorsIdle,
-    MotorsOff,
-    TranslationSetpoint,
-    wrap_pi,
-)
-from onboard.estimate import StateEstimate
 from protocol.conventions import GRAVITY_MPS2, us_to_seconds
 from protocol.flight_modes import FlightMode
 from protocol.geometry.rotations import euler_321_from_matrix

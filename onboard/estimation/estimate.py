@@ -2,7 +2,7 @@
 
 Attitude and angular rate always come from the onboard AHRS; the translational state (velocity,
 height, horizontal position) comes from the selected estimator: the vision estimator in flight, or,
-in test scenarios only, :class:`onboard.truth_estimator.TruthEstimator`.
+in test scenarios only, :class:`onboard.testing.truth_estimator.TruthEstimator`.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ added, because without them the filter's covariance is a fiction and its height 
 - b_baro, the error of the barometric height since it was referenced: a slow drift (weather, the
   sensor's temperature) of tenths of a metre over minutes, a first-order Gauss-Markov process.
 - theta_W, the tilt error of the AHRS attitude (the x, y components of the small world-frame rotation
-  taking the AHRS attitude to the true one, onboard.ahrs's convention): an AHRS levelled by the
+  taking the AHRS attitude to the true one, onboard.estimation.ahrs's convention): an AHRS levelled by the
   accelerometer is pulled towards level whenever a multirotor accelerates, by half a degree to a
   degree for seconds afterwards. It leaks gravity into eq. 16 (g sin 0.5 deg = 0.09 m/s^2, far more
   than the accelerometer's own bias, which it also absorbs), and it turns the horizontal velocity into
@@ -353,7 +353,7 @@ class SfmEkf:
     """The EKF of the module docstring.
 
     Time is the filter's own (``time_us``): :meth:`predict` moves it on, the updates hold at it. The
-    caller (onboard.vision_estimator) orders the IMU steps and the measurements in time.
+    caller (onboard.estimation.vision_estimator) orders the IMU steps and the measurements in time.
 
     Args:
         camera: intrinsics and mounting (the nominal region centres define the depths).

@@ -7,7 +7,7 @@ It chains the paper's second and third nested filters (section 4) and the visual
     barometer ------------------------------------------------^   (the scale, 50 Hz)
     EKF velocity, centre flow --> visual odometer --> north/east position
 
-and implements :class:`onboard.estimate.TranslationEstimator` for the controller, the mode machine
+and implements :class:`onboard.estimation.estimate.TranslationEstimator` for the controller, the mode machine
 and the telemetry, plus the flow prediction the ground's optic flow uses (section 3.1).
 
 Timing. A flow field describes the image motion between two frames (``time_prev_us``, ``time_us``):
@@ -54,10 +54,10 @@ from typing import Literal
 
 import numpy as np
 
-from onboard.estimate import StateEstimate
-from onboard.fusion_kf import FusionKF, FusionKfParams, FusionResult
-from onboard.odometer import OdometerParams, VisualOdometer
-from onboard.sfm_ekf import DEPTHS, VELOCITY, PropagationModel, SfmEkf, SfmEkfParams
+from onboard.estimation.estimate import StateEstimate
+from onboard.estimation.fusion_kf import FusionKF, FusionKfParams, FusionResult
+from onboard.estimation.odometer import OdometerParams, VisualOdometer
+from onboard.estimation.sfm_ekf import DEPTHS, VELOCITY, PropagationModel, SfmEkf, SfmEkfParams
 from protocol.camera import CENTRE_REGION, N_REGIONS, CameraModel
 from protocol.conventions import US_PER_S
 from protocol.geometry.atmosphere import height_above_reference_m
@@ -87,7 +87,7 @@ class ImuInput:
         time_us: sample time [us].
         accel_frd_mps2: (3,) specific force, body FRD [m/s^2] (the raw accelerometer).
         rates_frd_radps: (3,) bias-corrected angular rate, body FRD [rad/s], the mean since the
-            previous sample (onboard.ahrs.Ahrs.rates_frd_radps).
+            previous sample (onboard.estimation.ahrs.Ahrs.rates_frd_radps).
         R_WB: (3, 3) body-to-world attitude from the AHRS after this sample.
     """
 
@@ -383,7 +383,7 @@ class VisionEstimator:
         the latest IMU sample's, else level).
 
         The first call starts the EKF at rest at its horizon; later ones are zero-velocity updates
-        (:meth:`onboard.sfm_ekf.SfmEkf.update_at_rest`), which keep what the filter learns while
+        (:meth:`onboard.estimation.sfm_ekf.SfmEkf.update_at_rest`), which keep what the filter learns while
         standing: the barometer's offset, the AHRS's tilt error, the accelerometer's bias. The
         odometers are held at zero (the take-off point), or, with ``keep_position`` (a touchdown away
         from the take-off point), where they are. Call it at every IMU sample while the vehicle
