@@ -14,9 +14,9 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
-from ground.commander import Acknowledgement, Commander
 from ground.flow_stage import FlowStage, FlowStageConfig
 from ground.link_quality import SequenceLoss
+from ground.operator.commander import Acknowledgement, Commander
 from protocol.camera import CameraModel
 from protocol.conventions import period_us
 from protocol.flight_modes import FlightMode

@@ -10,7 +10,7 @@ http://127.0.0.1:8080), served on its own thread: it reads copies of the node's 
 commands to the runner's inbox, the same path as the control link's requests.
 
 Pre-programmed trajectories (``{"do": "trajectory", "name": "square" | "circle" |
-"velocity_profile"}``, :mod:`ground.gcs.trajectories`) are flown from here: the ``trajectory`` task
+"velocity_profile"}``, :mod:`ground.operator.trajectories`) are flown from here: the ``trajectory`` task
 sends the reference of the moment every 100 ms as a standard SET_POSITION_TARGET_LOCAL_NED, and any
 other command stops it.
 
@@ -35,13 +35,13 @@ from typing import Any
 
 import numpy as np
 
-from ground.commander import Acknowledgement
-from ground.gcs.commands import CommandLog
 from ground.gcs.feed import PanelFeed
 from ground.gcs.link_faults import LinkFaults
 from ground.gcs.panel import GcsPanel, PanelConfig
-from ground.gcs.trajectories import TRAJECTORY_NAMES, Anchor, Trajectory, make_trajectory
 from ground.node import GroundConfig, GroundNode
+from ground.operator.command_log import CommandLog
+from ground.operator.commander import Acknowledgement
+from ground.operator.trajectories import TRAJECTORY_NAMES, Anchor, Trajectory, make_trajectory
 from protocol.flight_modes import FlightMode
 from protocol.mavlink import ofnav as mavlink
 from protocol.runtime.config import ConfigError

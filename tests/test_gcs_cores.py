@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from ground.flow import VehiclePrediction
-from ground.gcs.commands import SETPOINT, UNANSWERED, WAITING, CommandLog
 from ground.gcs.feed import GpsHome, Snapshot
 from ground.gcs.overlay import (
     INVALID_RGB,
@@ -33,8 +32,9 @@ from ground.gcs.status import (
     status_html,
     status_markdown,
 )
-from ground.gcs.trajectories import Anchor, circle, make_trajectory, square, velocity_profile
 from ground.link_quality import SequenceLoss
+from ground.operator.command_log import SETPOINT, UNANSWERED, WAITING, CommandLog
+from ground.operator.trajectories import Anchor, circle, make_trajectory, square, velocity_profile
 from protocol.camera import CameraModel
 from protocol.ground_map import GroundMap, GroundMapError, decode_ground_map, encode_ground_map
 from protocol.mavlink import ofnav as mavlink

@@ -51,7 +51,7 @@ def _finite_or_none(values: Any) -> tuple[float, ...] | None:
 
 @dataclass(frozen=True)
 class CommandView:
-    """One operator command and its fate (:class:`ground.gcs.commands.CommandRecord`, copied)."""
+    """One operator command and its fate (:class:`ground.operator.command_log.CommandRecord`, copied)."""
 
     number: int
     label: str

@@ -47,7 +47,7 @@ from ground.gcs.status import (
     status_html,
     status_markdown,
 )
-from ground.gcs.trajectories import TRAJECTORY_NAMES
+from ground.operator.trajectories import TRAJECTORY_NAMES
 from protocol.camera import N_REGIONS, CameraModel
 
 #: A jog button whose hold messages stopped this long ago without a click (the pointer left the
