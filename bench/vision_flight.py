@@ -21,10 +21,10 @@ import numpy as np
 from onboard.estimation.ahrs import Ahrs
 from onboard.estimation.estimate import StateEstimate
 from onboard.estimation.sfm_ekf import DEPTHS, N_STATE
-from onboard.estimation.vision_estimator import FlowFieldInput, ImuInput, VisionEstimator, VisionParams
+from onboard.estimation.vision_estimator import ImuInput, VisionEstimator, VisionParams
 from protocol.camera import N_REGIONS, CameraModel
 from protocol.geometry.atmosphere import height_above_reference_m
-from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.messages import FlowFieldMessage, FlowFlags, PredictionMode
 from sim import truth_flow
 from sim.analytic_trajectory import AnalyticTrajectory
 from sim.sensors import Barometer, BaroParams, Imu, ImuParams
@@ -111,7 +111,7 @@ class FlightRecord:
     step_times_s: np.ndarray
     imu_times_s: np.ndarray
     estimator: VisionEstimator
-    last_flow_field: FlowFieldInput | None = None
+    last_flow_field: FlowFieldMessage | None = None
 
     def nees(self, block: slice = slice(0, 12)) -> np.ndarray:
         """(K,) normalised estimation error squared of a block of the state (default V and Z)."""
@@ -144,8 +144,8 @@ def fly(
     delay_us = round(params.fusion_delay_s * 1e6)
     n_imu = round(flight.duration_s * 1e6 / IMU_PERIOD_US) + 1
     frames: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=8)
-    in_flight: deque[tuple[int, FlowFieldInput]] = deque()
-    last_field: FlowFieldInput | None = None
+    in_flight: deque[tuple[int, FlowFieldMessage]] = deque()
+    last_field: FlowFieldMessage | None = None
     prev_flow_frame: tuple[int, np.ndarray, np.ndarray] | None = None
     latency_us = round(flight.flow_latency_s * 1e6)
     baro_reference: tuple[float, float] | None = None
@@ -295,7 +295,7 @@ def _flow_field(
     newer: tuple[int, np.ndarray, np.ndarray],
     seq: int,
     rng: np.random.Generator,
-) -> FlowFieldInput:
+) -> FlowFieldMessage:
     camera = flight.camera
     interval_s = (newer[0] - older[0]) / 1e6
     xy_prev = camera.region_centres_xy()
@@ -305,19 +305,20 @@ def _flow_field(
     noise_px[outliers] += flight.outlier_px * rng.choice([-1.0, 1.0], size=(int(outliers.sum()), 2))
     flow = flow + noise_px / interval_s
     xy_new = xy_new + noise_px
-    flags = np.full(N_REGIONS, mavlink.OFNAV_FLOW_FLAGS_VALID)
+    flags = np.full(N_REGIONS, FlowFlags.VALID, dtype=np.uint8)
     dropped = rng.random(N_REGIONS) < flight.dropout_probability
-    flags[dropped] = mavlink.OFNAV_FLOW_FLAGS_LOW_TEXTURE
+    flags[dropped] = FlowFlags.LOW_TEXTURE
     flow[dropped] = np.nan
-    return FlowFieldInput(
+    return FlowFieldMessage(
         time_us=newer[0],
         time_prev_us=older[0],
         seq=seq,
-        xy_px=xy_new,
+        positions_px=xy_new,
         flow_pxps=flow,
         quality=np.full(N_REGIONS, 255),
         flags=flags,
-        prediction_mode=mavlink.OFNAV_PREDICTION_MODE_FULL,
+        search_radius_px=np.full(N_REGIONS, 3),
+        prediction_mode=PredictionMode.FULL,
     )
 
 
@@ -398,7 +399,7 @@ def shadow_flight(
     latency_us = round(flow_latency_s * 1e6)
     resting = flight.onboard.config.resting_height_m
     frames: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=8)
-    in_flight: deque[tuple[int, FlowFieldInput]] = deque()
+    in_flight: deque[tuple[int, FlowFieldMessage]] = deque()
     memo: dict[str, object] = {"prev": None, "seq": 0, "origin": None}
     # (time, true V_B and Z) at the IMU samples of the last second, for the truth at the EKF horizon.
     truth_history: deque[tuple[int, np.ndarray]] = deque(maxlen=60)

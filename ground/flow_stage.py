@@ -28,9 +28,10 @@ from dataclasses import asdict, dataclass, field
 import cv2
 import numpy as np
 
-from ground.flow import FlowField, FlowParams, PredictiveFlow, VehiclePrediction
+from ground.flow import FlowField, FlowParams, PredictiveFlow
 from protocol.camera import CameraModel
 from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.messages import FlowPredictionMessage
 from protocol.video import VideoFrame
 
 
@@ -167,19 +168,21 @@ class FlowStage:
         self.field_listeners: list[Callable[[FlowField], None]] = []
         self._seq = 0
 
-    def on_prediction(self, message: mavlink.MAVLink_ofnav_flow_prediction_message) -> None:
-        """Take an OFNAV_FLOW_PREDICTION from the vehicle (bad ones are counted and dropped)."""
+    def on_prediction(self, message: mavlink.MAVLink_message) -> FlowPredictionMessage | None:
+        """Take an OFNAV_FLOW_PREDICTION from the vehicle; returns its view, or None when it fails the
+        message's checks (counted and dropped)."""
         self.stats.predictions_received += 1
         try:
-            prediction = VehiclePrediction.from_message(message)
-        except (ValueError, TypeError) as error:
+            prediction = FlowPredictionMessage.from_message(message)
+        except ValueError as error:
             self.stats.predictions_bad += 1
             self.stats.last_error = f"prediction: {error}"
-            return
+            return None
         self.on_vehicle_prediction(prediction)
+        return prediction
 
-    def on_vehicle_prediction(self, prediction: VehiclePrediction) -> None:
-        """Take a prediction already decoded (replays, or rates from another source)."""
+    def on_vehicle_prediction(self, prediction: FlowPredictionMessage) -> None:
+        """Take a prediction already read (replays, or rates from another source)."""
         if not self.flow.on_prediction(prediction):
             self.stats.predictions_out_of_order += 1
 
@@ -210,8 +213,14 @@ class FlowStage:
         mode = flow_field.prediction_mode.name
         s.fields_by_mode[mode] = s.fields_by_mode.get(mode, 0) + 1
         if self.publish is not None:
-            self.publish(flow_field.to_message(self._seq))
-            s.fields_published += 1
+            try:
+                message = flow_field.message(self._seq)
+            except ValueError as error:
+                s.pairs_failed += 1
+                s.last_error = f"pair {older.seq}-{newer.seq}: not sent: {error}"
+            else:
+                self.publish(message.to_message())
+                s.fields_published += 1
         self._seq += 1
         for listener in self.field_listeners:
             listener(flow_field)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 from ground.flow_stage import FlowStage, FlowStageConfig
 from ground.link_quality import SequenceLoss
@@ -23,6 +24,7 @@ from protocol.flight_modes import FlightMode
 from protocol.ground_map import GroundMap, GroundMapError, decode_ground_map
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec, wall_signing_timestamp
+from protocol.mavlink.messages import FlowPredictionMessage, SimTruthMessage, VisionStateMessage
 from protocol.runtime.bus import Bus
 from protocol.runtime.clock import Clock
 from protocol.runtime.node import PeriodicTask
@@ -31,6 +33,8 @@ from protocol.video import FrameError, VideoFrame, decode_frame
 
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = mavlink.MAV_COMP_ID_MISSIONPLANNER
+
+View = TypeVar("View")
 
 
 @dataclass(frozen=True)
@@ -65,7 +69,8 @@ class VehicleView:
         altitude: the vehicle's ALTITUDE (``altitude_relative``: its barometer's height above the
             take-off point).
         vision_state, flow_prediction: the vision estimator's OFNAV_VISION_STATE and
-            OFNAV_FLOW_PREDICTION, when it sends them.
+            OFNAV_FLOW_PREDICTION, when it sends them (their typed views; one that fails the
+            message's checks is dropped and the one before kept).
         status_texts: (arrival time [us], severity, text).
         downlink_loss: packet loss of the downlink, from the MAVLink sequence numbers.
     """
@@ -80,8 +85,8 @@ class VehicleView:
     local_position: mavlink.MAVLink_local_position_ned_message | None = None
     position_target: mavlink.MAVLink_position_target_local_ned_message | None = None
     altitude: mavlink.MAVLink_altitude_message | None = None
-    vision_state: mavlink.MAVLink_ofnav_vision_state_message | None = None
-    flow_prediction: mavlink.MAVLink_ofnav_flow_prediction_message | None = None
+    vision_state: VisionStateMessage | None = None
+    flow_prediction: FlowPredictionMessage | None = None
     flow_prediction_us: int | None = None
     status_texts: list[tuple[int, int, str]] = field(default_factory=list)
     downlink_loss: SequenceLoss = field(default_factory=SequenceLoss)
@@ -122,11 +127,15 @@ class GroundNode:
         self.truth_codec = MavlinkCodec(GCS_SYSTEM_ID, GCS_COMPONENT_ID)
         self.commander = Commander(target_system=config.vehicle_system_id)
         self.vehicle = VehicleView()
-        self.truth: mavlink.MAVLink_ofnav_sim_truth_message | None = None
+        self.truth: SimTruthMessage | None = None
         self.gps: mavlink.MAVLink_gps_raw_int_message | None = None
         #: The simulator's ground, for display only (:mod:`protocol.ground_map`).
         self.ground_map: GroundMap | None = None
         self.ground_maps_malformed = 0
+        #: Dialect messages that decoded but failed their typed view's checks (a bad
+        #: OFNAV_FLOW_PREDICTION is counted by the flow stage, its receiver, when there is one).
+        self.messages_invalid = 0
+        self.last_invalid = ""
         self.latest_frame: VideoFrame | None = None
         self.frames_received = 0
         self.frames_malformed = 0
@@ -195,13 +204,16 @@ class GroundNode:
         elif kind == "ALTITUDE":
             view.altitude = message
         elif kind == "OFNAV_VISION_STATE":
-            view.vision_state = message
+            view.vision_state = self._read(VisionStateMessage.from_message, message) or view.vision_state
         elif kind == "STATUSTEXT":
             view.status_texts.append((now, message.severity, message.text))
         elif kind == "OFNAV_FLOW_PREDICTION":
-            view.flow_prediction, view.flow_prediction_us = message, now
             if self.flow is not None:
-                self.flow.on_prediction(message)
+                prediction = self.flow.on_prediction(message)
+            else:
+                prediction = self._read(FlowPredictionMessage.from_message, message)
+            if prediction is not None:
+                view.flow_prediction, view.flow_prediction_us = prediction, now
         elif kind == "COMMAND_ACK":
             record = self.commander.on_ack(message, now)
             if record is not None:
@@ -213,9 +225,18 @@ class GroundNode:
         if message is None:
             return
         if message.get_type() == "OFNAV_SIM_TRUTH":
-            self.truth = message
+            self.truth = self._read(SimTruthMessage.from_message, message) or self.truth
         elif message.get_type() == "GPS_RAW_INT":
             self.gps = message
+
+    def _read(self, read: Callable[[Any], View], message: mavlink.MAVLink_message) -> View | None:
+        """The typed view ``read`` makes of ``message``, or None (counted) when it fails its checks."""
+        try:
+            return read(message)
+        except ValueError as error:
+            self.messages_invalid += 1
+            self.last_invalid = f"{message.get_type()}: {error}"
+            return None
 
     def _on_ground_map(self, payload: bytes) -> None:
         try:

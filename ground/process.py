@@ -361,9 +361,9 @@ class GroundStation:
             "truth": None
             if truth is None
             else {
-                "height_m": round(-truth.position_ned_m[2], 3),
+                "height_m": round(truth.height_m, 3),
                 "position_ned_m": [round(float(x), 3) for x in truth.position_ned_m],
-                "on_ground": bool(truth.on_ground),
+                "on_ground": truth.on_ground,
             },
             "radio": node.radio.stats.as_dict(),
             "truth_link": node.truth_codec.stats.as_dict(),

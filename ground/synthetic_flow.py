@@ -3,17 +3,18 @@
 On the video frame that closes each 100 ms interval (10 Hz, DESIGN.md section 5) it sends an
 OFNAV_FLOW_FIELD at once, from inside the frame's handler, like the flow stage will: the 9 region
 centres, every vector NaN and flagged invalid (flags 0, quality 0), so that no estimator can take it for
-a measurement. Its computation time is nil; what it measures is the path: frame published by the
-simulator -> frame at the ground -> flow at the onboard. Enabled by ``ground.synthetic_flow``.
+a measurement; the first frame only starts the first interval. Its computation time is nil; what it
+measures is the path: frame published by the simulator -> frame at the ground -> flow at the onboard.
+Enabled by ``ground.synthetic_flow``.
 """
 
 from __future__ import annotations
 
-import math
+import numpy as np
 
 from ground.node import GroundNode
-from protocol.camera import region_centres_xy
-from protocol.mavlink import ofnav as mavlink
+from protocol.camera import N_REGIONS, region_centres_xy
+from protocol.mavlink.messages import FlowFieldMessage, PredictionMode
 from protocol.video import VideoFrame
 
 FLOW_PERIOD_US = 100_000
@@ -32,24 +33,22 @@ class SyntheticFlow:
     def on_frame(self, frame: VideoFrame) -> None:
         if self._next_us is not None and frame.time_us < self._next_us:
             return
-        previous = self._previous_us if self._previous_us is not None else frame.time_us
-        nan9 = [math.nan] * 9
-        self.node.send(
-            mavlink.MAVLink_ofnav_flow_field_message(
-                frame.time_us,
-                previous,
-                self.sent & 0xFFFFFFFF,
-                [float(x) for x in self._xy[:, 0]],
-                [float(y) for y in self._xy[:, 1]],
-                nan9,
-                nan9,
-                [0] * 9,
-                [0] * 9,
-                [0] * 9,
-                mavlink.OFNAV_PREDICTION_MODE_NONE,
+        if self._previous_us is not None:
+            nan = np.full((N_REGIONS, 2), np.nan)
+            zeros = np.zeros(N_REGIONS, dtype=np.uint8)
+            field = FlowFieldMessage(
+                time_us=frame.time_us,
+                time_prev_us=self._previous_us,
+                seq=self.sent & 0xFFFFFFFF,
+                positions_px=self._xy,
+                flow_pxps=nan,
+                quality=zeros,
+                flags=zeros,
+                search_radius_px=zeros,
+                prediction_mode=PredictionMode.NONE,
             )
-        )
-        self.sent += 1
+            self.node.send(field.to_message())
+            self.sent += 1
         self._previous_us = frame.time_us
         base = self._next_us if self._next_us is not None else frame.time_us
         # Back on the 10 Hz grid, skipping what a gap in the video left behind.

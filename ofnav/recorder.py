@@ -18,6 +18,14 @@ from protocol.geometry.atmosphere import height_above_reference_m
 from protocol.geometry.geodesy import GeodeticOrigin, ned_from_geodetic
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
+from protocol.mavlink.messages import (
+    VIEWS,
+    ActuatorWrenchMessage,
+    DialectMessage,
+    FlowFieldMessage,
+    SimTruthMessage,
+    VisionStateMessage,
+)
 from protocol.mavlink.tlog import TlogWriter
 from protocol.topics import Link, Topics
 
@@ -108,6 +116,9 @@ class FlightRecord:
     status_texts: list[tuple[float, str]] = field(default_factory=list)
     acks: list[tuple[float, int, int]] = field(default_factory=list)
     packets_by_type: dict[str, int] = field(default_factory=dict)
+    #: Dialect messages that decoded but failed their typed view's checks, by type (left out of the
+    #: series; the log has them).
+    invalid_by_type: dict[str, int] = field(default_factory=dict)
     #: (w, x, y, z) attitude quaternion body to world, from the truth feed.
     truth_q_wxyz: Series | None = None
     flow: FlowRecord | None = None
@@ -122,7 +133,7 @@ class FlightRecord:
     odometers: dict[str, Series] = field(default_factory=dict)
 
 
-def _rpy_from_q(q_wxyz: list[float]) -> tuple[float, float, float]:
+def _rpy_from_q(q_wxyz: np.ndarray) -> tuple[float, float, float]:
     w, x, y, z = q_wxyz
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
@@ -151,7 +162,8 @@ class FlightRecorder:
         self.status_texts: list[tuple[float, str]] = []
         self.acks: list[tuple[float, int, int]] = []
         self.packets_by_type: dict[str, int] = defaultdict(int)
-        self._flow_rows: list[tuple] = []
+        self.invalid_by_type: dict[str, int] = defaultdict(int)
+        self._flow_rows: list[FlowFieldMessage] = []
 
     def tap(self, time_us: int, topic: str, payload: bytes) -> None:
         """Bus tap: log one publication."""
@@ -176,14 +188,13 @@ class FlightRecorder:
 
     def _record(self, kind: str, m: mavlink.MAVLink_message, t: float, link: Link) -> None:
         rows = self._rows
-        if kind == "OFNAV_SIM_TRUTH":
-            t = m.time_usec / 1e6
-            rows["truth_position"].append((t, m.position_ned_m))
-            rows["truth_velocity"].append((t, m.velocity_ned_mps))
-            rows["truth_attitude_rpy"].append((t, _rpy_from_q(m.q_wxyz)))
-            rows["truth_on_ground"].append((t, m.on_ground))
-            rows["truth_wind"].append((t, m.wind_ned_mps))
-            rows["truth_q_wxyz"].append((t, m.q_wxyz))
+        if kind in VIEWS:
+            try:
+                view = VIEWS[kind].from_message(m)
+            except ValueError:
+                self.invalid_by_type[kind] += 1
+                return
+            self._record_view(view)
         elif kind == "GPS_RAW_INT":
             t = m.time_usec / 1e6
             ned = ned_from_geodetic(self._gps_origin, m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0)
@@ -204,31 +215,32 @@ class FlightRecorder:
             if self._baro_reference_hpa is None:
                 self._baro_reference_hpa = m.press_abs
             rows["baro_height"].append((t, height_above_reference_m(m.press_abs, self._baro_reference_hpa)))
-        elif kind == "OFNAV_ACTUATOR_WRENCH":
-            rows["thrust"].append((m.time_usec / 1e6, m.thrust_n if m.armed else 0.0))
         elif kind == "STATUSTEXT" and m.get_srcSystem() != 255:
             self.status_texts.append((t, m.text))
         elif kind == "COMMAND_ACK":
             self.acks.append((t, m.command, m.result))
-        elif kind == "OFNAV_VISION_STATE":
-            t = m.time_usec / 1e6
-            rows["vision_health"].append((t, m.health))
-            rows["vision_odometer"].append((t, m.odometer_ne_m))
-            rows["vision_height_std"].append((t, m.height_std_m))
-            rows["vision_vectors_used"].append((t, m.vectors_used))
-        elif kind == "OFNAV_FLOW_FIELD":
-            self._flow_rows.append(
-                (
-                    m.time_usec,
-                    m.time_prev_usec,
-                    list(zip(m.x_px, m.y_px, strict=True)),
-                    list(zip(m.flow_x_pxps, m.flow_y_pxps, strict=True)),
-                    m.quality,
-                    m.flags,
-                    m.search_radius_px,
-                    m.prediction_mode,
-                )
-            )
+
+    def _record_view(self, view: DialectMessage) -> None:
+        """The series of a dialect message, on its sender's clock."""
+        rows = self._rows
+        if isinstance(view, SimTruthMessage):
+            t = view.time_us / 1e6
+            rows["truth_position"].append((t, view.position_ned_m))
+            rows["truth_velocity"].append((t, view.velocity_ned_mps))
+            rows["truth_attitude_rpy"].append((t, _rpy_from_q(view.q_wxyz)))
+            rows["truth_on_ground"].append((t, view.on_ground))
+            rows["truth_wind"].append((t, view.wind_ned_mps))
+            rows["truth_q_wxyz"].append((t, view.q_wxyz))
+        elif isinstance(view, ActuatorWrenchMessage):
+            rows["thrust"].append((view.time_us / 1e6, view.thrust_n if view.armed else 0.0))
+        elif isinstance(view, VisionStateMessage):
+            t = view.time_us / 1e6
+            rows["vision_health"].append((t, int(view.health)))
+            rows["vision_odometer"].append((t, view.odometer_ne_m))
+            rows["vision_height_std"].append((t, view.height_std_m))
+            rows["vision_vectors_used"].append((t, view.vectors_used))
+        elif isinstance(view, FlowFieldMessage):
+            self._flow_rows.append(view)
 
     def _series(self, name: str, width: int) -> Series:
         rows = self._rows.get(name, [])
@@ -261,6 +273,7 @@ class FlightRecorder:
             status_texts=list(self.status_texts),
             acks=list(self.acks),
             packets_by_type=dict(self.packets_by_type),
+            invalid_by_type=dict(self.invalid_by_type),
             truth_q_wxyz=s("truth_q_wxyz", 4),
             flow=self._flow_record(),
             vision_health=s("vision_health", 1),
@@ -283,14 +296,13 @@ class FlightRecorder:
                 empty,
                 np.zeros(0, dtype=np.int64),
             )
-        columns = list(zip(*rows, strict=True))
         return FlowRecord(
-            time_us=np.array(columns[0], dtype=np.int64),
-            time_prev_us=np.array(columns[1], dtype=np.int64),
-            positions_px=np.array(columns[2], dtype=float),
-            flow_pxps=np.array(columns[3], dtype=float),
-            quality=np.array(columns[4], dtype=np.int64),
-            flags=np.array(columns[5], dtype=np.int64),
-            search_radius_px=np.array(columns[6], dtype=np.int64),
-            prediction_mode=np.array(columns[7], dtype=np.int64),
+            time_us=np.array([f.time_us for f in rows], dtype=np.int64),
+            time_prev_us=np.array([f.time_prev_us for f in rows], dtype=np.int64),
+            positions_px=np.array([f.positions_px for f in rows]),
+            flow_pxps=np.array([f.flow_pxps for f in rows]),
+            quality=np.array([f.quality for f in rows], dtype=np.int64),
+            flags=np.array([f.flags for f in rows], dtype=np.int64),
+            search_radius_px=np.array([f.search_radius_px for f in rows], dtype=np.int64),
+            prediction_mode=np.array([int(f.prediction_mode) for f in rows], dtype=np.int64),
         )

@@ -68,6 +68,7 @@ from protocol.mavlink.commanding import (
     IGNORE_YAW,
     IGNORE_YAW_RATE,
 )
+from protocol.mavlink.messages import ActuatorWrenchMessage, FlowFieldMessage
 from protocol.runtime.bus import Bus
 from protocol.runtime.clock import Clock
 from protocol.runtime.node import PeriodicTask
@@ -150,6 +151,17 @@ def _descent_commanded(output: ModeOutput, hover_thrust_n: float) -> bool:
     return False
 
 
+def _flow_field_to(vision: VisionEstimator, message: mavlink.MAVLink_message) -> None:
+    """The ground's flow field to the vision estimator (one that fails the message's checks is counted
+    there and dropped)."""
+    try:
+        flow = FlowFieldMessage.from_message(message)
+    except ValueError:
+        vision.on_bad_flow()
+        return
+    vision.on_flow(flow)
+
+
 def _landed_state(mode: FlightMode) -> int:
     if mode in (FlightMode.DISARMED, FlightMode.IDLE):
         return mavlink.MAV_LANDED_STATE_ON_GROUND
@@ -214,6 +226,10 @@ class OnboardNode:
         #: The estimator when it is the vision estimator (the node then feeds it), else None.
         self.vision: VisionEstimator | None = estimator if isinstance(estimator, VisionEstimator) else None
         self.predictions_sent = 0
+        #: OFNAV_FLOW_PREDICTION and OFNAV_VISION_STATE not sent: the estimator's values failed the
+        #: message's checks (an estimator gone numerically wrong); the last reason in ``last_invalid``.
+        self.vision_messages_invalid = 0
+        self.last_invalid = ""
         self._gear_on_ground = False
         # The sensors' time stamps minus the node's clock at the latest IMU sample [us]. The estimators
         # run on the sensors' time (the IMU, the barometer and the camera frames share it); the node's
@@ -351,7 +367,7 @@ class OnboardNode:
 
     def _control(self, now_us: int) -> None:
         if not self.ahrs.initialised:
-            self._send_wiring(mavlink.MAVLink_ofnav_actuator_wrench_message(now_us, 0.0, [0.0, 0.0, 0.0], 0))
+            self._send_wiring(ActuatorWrenchMessage(now_us, 0.0, np.zeros(3), armed=False).to_message())
             return
         estimate = self.estimate(now_us)
         output = self.modes.step(self._inputs(now_us, estimate))
@@ -362,12 +378,9 @@ class OnboardNode:
         flown = estimate if output.flight_estimate == "main" else self._baro_inertial_estimate(estimate)
         wrench = self.controller.update(flown, output.control, self._control_dt_s)
         self._send_wiring(
-            mavlink.MAVLink_ofnav_actuator_wrench_message(
-                now_us,
-                float(wrench.thrust_n),
-                [float(v) for v in wrench.torque_frd_nm],
-                int(wrench.motors_on),
-            )
+            ActuatorWrenchMessage(
+                now_us, wrench.thrust_n, wrench.torque_frd_nm, wrench.motors_on
+            ).to_message()
         )
         descending = _descent_commanded(output, self.config.controller.hover_thrust_n)
         climb = flown.climb_rate_mps if math.isfinite(flown.climb_rate_mps) else 0.0
@@ -407,19 +420,26 @@ class OnboardNode:
                 self.status_text(f"manual input ignored: {error}", mavlink.MAV_SEVERITY_WARNING)
                 return
             self._handle(sticks, now)
-        elif hasattr(self.estimator, "on_uplink_message"):
-            self.estimator.on_uplink_message(message, now)
-            if kind == "OFNAV_FLOW_FIELD":
-                self._send_flow_prediction()
+        elif kind == "OFNAV_FLOW_FIELD" and self.vision is not None:
+            _flow_field_to(self.vision, message)
+            self._send_flow_prediction()
 
     def _send_flow_prediction(self) -> None:
         """OFNAV_FLOW_PREDICTION for the ground's next flow field (the 3NKF loop, section 3.1)."""
         if self.vision is None or not self.config.flow_prediction:
             return
-        prediction = self.vision.prediction()
+        try:
+            prediction = self.vision.prediction()
+        except ValueError as error:
+            self._vision_message_invalid(error)
+            return
         if prediction is not None:
             self._send_radio(prediction.to_message())
             self.predictions_sent += 1
+
+    def _vision_message_invalid(self, error: ValueError) -> None:
+        self.vision_messages_invalid += 1
+        self.last_invalid = str(error)
 
     def _handle(self, command: Command, now_us: int) -> CommandResult:
         self.commands_handled += 1
@@ -588,6 +608,10 @@ class OnboardNode:
                 )
             )
         if self.vision is not None:
-            state = self.vision.vision_state(self.sensor_time_us(now_us))
+            try:
+                state = self.vision.vision_state(self.sensor_time_us(now_us))
+            except ValueError as error:
+                self._vision_message_invalid(error)
+                return
             if state is not None:
                 self._send_radio(state.to_message())

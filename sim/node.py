@@ -20,6 +20,7 @@ from protocol.geometry.rotations import quat_wxyz_from_matrix
 from protocol.ground_map import MAX_SIDE_TEXELS, GroundMap, encode_ground_map
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
+from protocol.mavlink.messages import ActuatorWrenchMessage, SimTruthMessage
 from protocol.runtime.bus import Bus
 from protocol.runtime.clock import Clock
 from protocol.runtime.node import PeriodicTask
@@ -169,6 +170,9 @@ class SimNode:
         self._last_wind_us = self._next_wind_us = clock.now_us()
         self._rotor_cmd = np.zeros(4)
         self._last_actuator_us: int | None = None
+        #: OFNAV_ACTUATOR_WRENCH messages that decoded but failed the message's checks (dropped).
+        self.actuators_invalid = 0
+        self.last_invalid = ""
         self.frames_rendered = 0
         #: The lens is covered (a fault): the frames are the sensor's dark level and read noise.
         self.camera_covered = False
@@ -200,9 +204,13 @@ class SimNode:
         message = self.codec.decode(payload)
         if message is None or message.get_type() != "OFNAV_ACTUATOR_WRENCH":
             return
-        self._rotor_cmd = self.mixer.speeds_from_wrench(
-            message.thrust_n, np.asarray(message.torque_frd_nm, dtype=float), bool(message.armed)
-        )
+        try:
+            wrench = ActuatorWrenchMessage.from_message(message)
+        except ValueError as error:
+            self.actuators_invalid += 1
+            self.last_invalid = str(error)
+            return
+        self._rotor_cmd = self.mixer.speeds_from_wrench(wrench.thrust_n, wrench.torque_frd_nm, wrench.armed)
         self._last_actuator_us = self.clock.now_us()
 
     def _step_physics(self, now_us: int) -> None:
@@ -288,21 +296,18 @@ class SimNode:
         st = self.state
         q = quat_wxyz_from_matrix(st.R_WB)
         camera_height = -(st.position_W + st.R_WB @ self.config.camera.t_B_m)[2]
-        self._publish(
-            self._truth,
-            self.topics.truth,
-            mavlink.MAVLink_ofnav_sim_truth_message(
-                now_us,
-                st.position_W.tolist(),
-                st.velocity_W.tolist(),
-                q.tolist(),
-                st.omega_B.tolist(),
-                st.wind_W.tolist(),
-                st.rotor_speed_radps.tolist(),
-                float(camera_height),
-                int(st.on_ground),
-            ),
+        truth = SimTruthMessage(
+            time_us=now_us,
+            position_ned_m=st.position_W,
+            velocity_ned_mps=st.velocity_W,
+            q_wxyz=q,
+            rates_frd_radps=st.omega_B,
+            wind_ned_mps=st.wind_W,
+            rotor_speed_radps=st.rotor_speed_radps,
+            camera_height_m=float(camera_height),
+            on_ground=bool(st.on_ground),
         )
+        self._publish(self._truth, self.topics.truth, truth.to_message())
 
     def _publish_ground_map(self, now_us: int) -> None:
         if self._truth is not None and self._ground_map_payload is not None:

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 
 from protocol.mavlink.codec import MavlinkCodec
+from protocol.mavlink.messages import ActuatorWrenchMessage
 from protocol.runtime.bus import Bus, Callback
 from protocol.runtime.config import OfnavConfig
 from protocol.runtime.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
@@ -80,7 +81,10 @@ class SimTruthLog:
         message = self._codec.decode(payload)
         if message is None or message.get_type() != "OFNAV_ACTUATOR_WRENCH":
             return
-        armed = bool(message.armed)
+        try:
+            armed = ActuatorWrenchMessage.from_message(message).armed
+        except ValueError:
+            return  # the node counts it
         if armed != self.armed:
             self.armed = armed
             self.log.event("motors", armed=armed, height_m=self.height_m)

@@ -17,13 +17,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ground.flow import FlowFlags, PredictionMode, PredictiveFlow, VehiclePrediction
+from ground.flow import PredictiveFlow
 from ground.flow.prediction import PredictionParams, predict_search_centres
 from ground.flow.vector_kf import VectorKalmanFilter, VectorKalmanParams
 from ground.flow_stage import FlowStage, FramePairSelector
 from protocol.camera import N_REGIONS
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
+from protocol.mavlink.messages import FlowFieldMessage, FlowFlags, FlowPredictionMessage, PredictionMode
 from protocol.video import VideoFrame
 from tests.flow_scenes import CAMERA, POINTS, grass, render_pair
 
@@ -72,8 +73,10 @@ def test_the_vector_kf_takes_the_known_change_of_rotational_flow() -> None:
     assert accepted[0] and not gated[0]
 
 
-def prediction(time_us: int, valid: bool = True, velocity=(0.3, -0.2, 0.05), depth=1.5) -> VehiclePrediction:
-    return VehiclePrediction(
+def prediction(
+    time_us: int, valid: bool = True, velocity=(0.3, -0.2, 0.05), depth=1.5
+) -> FlowPredictionMessage:
+    return FlowPredictionMessage(
         time_us, np.array([0.2, -0.1, 0.5]), np.array(velocity), np.full(N_REGIONS, depth), valid
     )
 
@@ -89,8 +92,9 @@ def test_prediction_modes_fall_back_and_report() -> None:
     np.testing.assert_allclose(rates_only.displacement_px, rates_only.rotational_pxps * 0.1)
     stale = predict_search_centres(CAMERA, POINTS, prediction(t0 - 300_000), t0, t1, params)
     assert stale.mode is PredictionMode.NONE
-    bad_depth = predict_search_centres(CAMERA, POINTS, prediction(t1, depth=np.nan), t0, t1, params)
-    assert bad_depth.mode is PredictionMode.ROTATION
+    # Without its depths the vehicle says valid = 0: the rates alone.
+    no_depth = predict_search_centres(CAMERA, POINTS, prediction(t1, False, depth=np.nan), t0, t1, params)
+    assert no_depth.mode is PredictionMode.ROTATION
 
 
 def test_the_eq_14_prediction_matches_the_true_displacement() -> None:
@@ -98,9 +102,8 @@ def test_the_eq_14_prediction_matches_the_true_displacement() -> None:
     pair = render_pair(
         grass(), velocity_W_mps=(0.4, 0.25, 0.0), rates_B_radps=(0.1, -0.15, 0.3), attitude=(0, 0, 0)
     )
-    p = VehiclePrediction(50_000, np.array([0.1, -0.15, 0.3]), np.array([0.4, 0.25, 0.0]), np.zeros(9), True)
     depths = CAMERA.ground_depths_m(POINTS, CAMERA.R_BC, 1.5)
-    p = VehiclePrediction(p.time_us, p.gyro_B_radps, p.velocity_B_mps, depths, True)
+    p = FlowPredictionMessage(50_000, np.array([0.1, -0.15, 0.3]), np.array([0.4, 0.25, 0.0]), depths, True)
     centres = predict_search_centres(CAMERA, POINTS, p, 0, 100_000, PredictionParams())
     assert centres.mode is PredictionMode.FULL
     assert np.all(np.linalg.norm(centres.displacement_px - pair.truth_px, axis=1) < 0.3)
@@ -123,12 +126,13 @@ def test_the_flow_field_survives_the_wire() -> None:
     assert np.all(field.flags & FlowFlags.VALID)
     np.testing.assert_allclose(field.displacement_px, pair.truth_px, atol=0.1)
     codec = MavlinkCodec(255, 190)
-    decoded = codec.decode(codec.encode(field.to_message(7)))
-    assert decoded.get_type() == "OFNAV_FLOW_FIELD"
-    assert (decoded.time_usec, decoded.time_prev_usec, decoded.seq) == (1_100_000, 1_000_000, 7)
-    np.testing.assert_allclose(decoded.x_px, field.positions_px[:, 0])
-    np.testing.assert_allclose(decoded.flow_y_pxps, field.flow_pxps[:, 1], rtol=1e-6)
-    assert decoded.prediction_mode == mavlink.OFNAV_PREDICTION_MODE_NONE
+    decoded = FlowFieldMessage.from_message(codec.decode(codec.encode(field.message(7).to_message())))
+    assert (decoded.time_us, decoded.time_prev_us, decoded.seq) == (1_100_000, 1_000_000, 7)
+    np.testing.assert_allclose(decoded.positions_px, field.positions_px)
+    np.testing.assert_allclose(decoded.flow_pxps, field.flow_pxps, rtol=1e-6)
+    np.testing.assert_array_equal(decoded.flags, field.flags)
+    assert decoded.prediction_mode is PredictionMode.NONE
+    assert field.message(2**32 + 5).seq == 5  # the sequence number wraps
 
 
 def test_invalid_vectors_are_nan_on_the_wire() -> None:
@@ -136,7 +140,7 @@ def test_invalid_vectors_are_nan_on_the_wire() -> None:
     field = PredictiveFlow(CAMERA).process(flat, 0, flat, 100_000)
     assert not field.valid.any()
     assert np.all(field.flags & FlowFlags.LOW_TEXTURE)
-    message = field.to_message(0)
+    message = field.message(0).to_message()
     assert all(math.isnan(v) for v in message.flow_x_pxps)
 
 

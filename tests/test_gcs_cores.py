@@ -10,7 +10,6 @@ import math
 import numpy as np
 import pytest
 
-from ground.flow import VehiclePrediction
 from ground.gcs.feed import GpsHome, Snapshot
 from ground.gcs.overlay import (
     INVALID_RGB,
@@ -31,6 +30,7 @@ from ground.gcs.status import (
     last_text,
     status_html,
     status_markdown,
+    vision_line,
 )
 from ground.link_quality import SequenceLoss
 from ground.operator.command_log import SETPOINT, UNANSWERED, WAITING, CommandLog
@@ -38,6 +38,7 @@ from ground.operator.trajectories import Anchor, circle, make_trajectory, square
 from protocol.camera import CameraModel
 from protocol.ground_map import GroundMap, GroundMapError, decode_ground_map, encode_ground_map
 from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.messages import FlowPredictionMessage, VisionHealth, VisionStateMessage
 from sim.node import ground_map_of
 from sim.world import GroundTexture
 
@@ -138,7 +139,7 @@ def test_a_fast_flow_s_arrow_is_capped_and_keeps_its_tip_inside_the_frame() -> N
 
 def test_predicted_flow_is_eq_14_of_the_vehicle_s_prediction() -> None:
     points = CAMERA.region_centres_xy()
-    descending = VehiclePrediction(0, np.zeros(3), np.array([0.0, 0.0, 0.5]), np.full(9, 2.0), True)
+    descending = FlowPredictionMessage(0, np.zeros(3), np.array([0.0, 0.0, 0.5]), np.full(9, 2.0), True)
     flow = predicted_flow_pxps(CAMERA, points, descending)
     # Descending towards a flat ground: the flow points out of the centre, zero at the centre.
     np.testing.assert_allclose(flow[4], [0.0, 0.0], atol=1e-9)
@@ -372,3 +373,22 @@ def test_gps_home_follows_the_fixes_on_the_ground_and_freezes_when_armed() -> No
     assert 35.0 < moved < 35.001
     home.update(36.0, 141.0, 90.0, armed=True)
     assert home.origin.lat_deg == moved
+
+
+def test_the_vision_line_reads_the_vehicle_s_vision_state() -> None:
+    assert "no OFNAV_VISION_STATE" in vision_line(_snapshot())
+    state = VisionStateMessage(
+        time_us=9_000_000,
+        velocity_frd_mps=np.zeros(3),
+        velocity_std_mps=np.full(3, 0.02),
+        height_m=1.5,
+        height_std_m=0.03,
+        depth_m=np.full(9, 1.5),
+        odometer_ne_m=np.zeros(2),
+        nis=math.nan,
+        vectors_used=7,
+        health=VisionHealth.INITIALISED | VisionHealth.COASTING,
+    )
+    line = vision_line(_snapshot(vision=state))
+    assert "initialised, COASTING;" in line and "7 vectors used" in line and "NIS -," in line
+    assert "height 1.50 +- 0.03 m" in line

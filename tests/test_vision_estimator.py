@@ -11,11 +11,18 @@ import pytest
 
 from bench.vision_flight import SyntheticFlight, fly
 from onboard.estimation.estimate import StateEstimate, TranslationEstimator
-from onboard.estimation.vision_estimator import FlowFieldInput, ImuInput, VisionEstimator, VisionParams
+from onboard.estimation.vision_estimator import ImuInput, VisionEstimator, VisionParams
 from protocol.camera import CameraModel
 from protocol.conventions import GRAVITY_MPS2
-from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
+from protocol.mavlink.messages import (
+    FlowFieldMessage,
+    FlowFlags,
+    FlowPredictionMessage,
+    PredictionMode,
+    VisionHealth,
+    VisionStateMessage,
+)
 from sim.analytic_trajectory import DOWN, EAST, NORTH, YAW, AnalyticTrajectory, Sinusoid, SmoothStep
 
 #: On the landing gear until 2 s, a climb to 1.5 m, a 1 m dog-leg north then east and back, turning.
@@ -139,44 +146,41 @@ def test_the_position_source_is_a_parameter() -> None:
         VisionParams(position_source="gps")
 
 
-def test_flow_fields_predictions_and_state_go_through_mavlink() -> None:
-    codec = MavlinkCodec(1, 1)
-    xy = CameraModel().region_centres_xy()
-    message = mavlink.MAVLink_ofnav_flow_field_message(
-        2_100_000,
-        2_000_000,
-        7,
-        xy[:, 0].tolist(),
-        xy[:, 1].tolist(),
-        [float(v) for v in np.arange(9)],
-        [float("nan")] + [1.0] * 8,
-        [255] * 9,
-        [mavlink.OFNAV_FLOW_FLAGS_LOW_TEXTURE] + [mavlink.OFNAV_FLOW_FLAGS_VALID] * 8,
-        [3] * 9,
-        mavlink.OFNAV_PREDICTION_MODE_FULL,
+def flow_field(time_us: int = 2_100_000, time_prev_us: int = 2_000_000) -> FlowFieldMessage:
+    """A flow field at the region centres, the first vector flagged LOW_TEXTURE (and NaN)."""
+    return FlowFieldMessage(
+        time_us=time_us,
+        time_prev_us=time_prev_us,
+        seq=7,
+        positions_px=CameraModel().region_centres_xy(),
+        flow_pxps=np.column_stack([np.arange(9.0), [np.nan] + [1.0] * 8]),
+        quality=np.full(9, 255),
+        flags=np.array([FlowFlags.LOW_TEXTURE] + [FlowFlags.VALID] * 8),
+        search_radius_px=np.full(9, 3),
+        prediction_mode=PredictionMode.FULL,
     )
-    decoded = codec.decode(codec.encode(message))
-    field = FlowFieldInput.from_message(decoded)
-    # The node's hook for uplink messages it does not handle: before the initialisation, counted.
-    fresh = VisionEstimator()
-    assert not fresh.on_uplink_message(decoded, 0) and fresh.flow_before_init == 1
-    assert not fresh.on_uplink_message(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3), 0)
+
+
+def test_the_estimator_s_prediction_and_state_go_through_mavlink() -> None:
+    codec = MavlinkCodec(1, 1)
+    field = flow_field()
     assert field.mid_time_us == 2_050_000 and field.interval_s == pytest.approx(0.1)
-    np.testing.assert_allclose(field.xy_px, xy, atol=1e-4)
-    assert np.isnan(field.flow_pxps[0, 1]) and field.flags[0] == mavlink.OFNAV_FLOW_FLAGS_LOW_TEXTURE
+    fresh = VisionEstimator()
+    assert not fresh.on_flow(field) and fresh.flow_before_init == 1
     record = fly(replace(HOVER, duration_s=3.0))
     estimator = record.estimator
     prediction = estimator.prediction()
-    assert prediction.valid and prediction.depth_m.shape == (9,)
-    decoded = codec.decode(codec.encode(prediction.to_message()))
-    assert decoded.get_type() == "OFNAV_FLOW_PREDICTION" and decoded.valid == 1
+    assert prediction is not None and prediction.valid and prediction.depth_m.shape == (9,)
+    decoded = FlowPredictionMessage.from_message(codec.decode(codec.encode(prediction.to_message())))
+    assert decoded.valid
     np.testing.assert_allclose(decoded.depth_m, prediction.depth_m, rtol=1e-6)
     state = estimator.vision_state(3_000_000)
-    decoded = codec.decode(codec.encode(state.to_message()))
-    assert decoded.vectors_used == 9
-    assert decoded.health & mavlink.OFNAV_VISION_HEALTH_FLOW_OK
-    assert not decoded.health & mavlink.OFNAV_VISION_HEALTH_UNHEALTHY
-    assert decoded.height_m == pytest.approx(1.5, abs=0.1)
+    assert state is not None
+    decoded_state = VisionStateMessage.from_message(codec.decode(codec.encode(state.to_message())))
+    assert decoded_state.vectors_used == 9
+    assert decoded_state.health & VisionHealth.FLOW_OK
+    assert not decoded_state.health & VisionHealth.UNHEALTHY
+    assert decoded_state.height_m == pytest.approx(1.5, abs=0.1)
 
 
 def test_bad_input_is_counted_and_dropped() -> None:
@@ -188,15 +192,13 @@ def test_bad_input_is_counted_and_dropped() -> None:
     assert not estimator.on_imu(ImuInput(20_000, np.array([np.nan, 0.0, 0.0]), np.zeros(3), level))
     assert not estimator.on_imu(ImuInput(20_000, at_rest, np.zeros(2), level))
     assert estimator.imu_rejected == 3
-    field = FlowFieldInput(
-        100_000, 20_000, 0, np.zeros((9, 2)), np.zeros((9, 2)), np.full(9, 255), np.ones(9, dtype=int)
-    )
+    field = flow_field(100_000, 20_000)
     assert not estimator.on_flow(field) and estimator.flow_before_init == 1
     estimator.on_ground(20_000)
-    assert not estimator.on_flow(replace(field, xy_px=np.zeros((8, 2))))
-    assert not estimator.on_flow(replace(field, time_prev_us=100_000))
-    assert not estimator.on_flow(replace(field, quality=np.array(["good"] * 9)))
-    assert estimator.flow_bad == 3
+    # What the message's checks catch the node counts here (onboard.node); the estimator's own limit:
+    assert not estimator.on_flow(flow_field(700_000, 100_000))  # a 0.6 s interval
+    estimator.on_bad_flow()
+    assert estimator.flow_bad == 2 and estimator.flow_fields == 3
     assert not estimator.on_pressure(20_000, float("nan"))
     assert not estimator.on_pressure(20_000, -3.0)
     assert estimator.baro_rejected == 2

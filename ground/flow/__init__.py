@@ -11,25 +11,26 @@ One module per stage, each citing its equations:
 - :mod:`~ground.flow.quality`: the quality figure and validity of each vector;
 - :mod:`~ground.flow.measurement`: the measurement on any two images, :func:`measure`;
 - :mod:`~ground.flow.pipeline`: the stateful filter, :class:`PredictiveFlow`, and the
-  :class:`FlowField` it returns (the meaning of OFNAV_FLOW_FIELD is documented there).
+  :class:`FlowField` it returns.
+
+It is sent as OFNAV_FLOW_FIELD, :class:`protocol.mavlink.messages.FlowFieldMessage` (where what the
+message means is documented); the vehicle's prediction comes in as OFNAV_FLOW_PREDICTION,
+:class:`protocol.mavlink.messages.FlowPredictionMessage`.
 
 Positions are centred image coordinates (x right, y down, origin at the image centre) in the newer
 frame; displacements go from the older frame to the newer; flow is displacement over the interval.
 """
 
 from ground.flow.measurement import Measurement, MeasureParams, measure
-from ground.flow.pipeline import FlowField, FlowFlags, FlowParams, PredictiveFlow
-from ground.flow.prediction import PredictionMode, PredictionParams, VehiclePrediction
+from ground.flow.pipeline import FlowField, FlowParams, PredictiveFlow
+from ground.flow.prediction import PredictionParams
 
 __all__ = [
     "FlowField",
-    "FlowFlags",
     "FlowParams",
     "MeasureParams",
     "Measurement",
-    "PredictionMode",
     "PredictionParams",
     "PredictiveFlow",
-    "VehiclePrediction",
     "measure",
 ]

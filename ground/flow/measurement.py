@@ -5,7 +5,7 @@ progressive enlargement of the search area (eqs. 2-5), Lucas-Kanade refinement o
 image (eqs. 6-11), and the quality figure. :func:`measure` works on any two 8-bit grey images;
 :class:`ground.flow.pipeline.PredictiveFlow` adds the prediction and the per-vector Kalman filter.
 
-Conventions (those of OFNAV_FLOW_FIELD, see :mod:`ground.flow.pipeline`):
+Conventions (those of OFNAV_FLOW_FIELD, see :class:`protocol.mavlink.messages.FlowFieldMessage`):
 
 - positions are in the NEWER image ``curr``, in centred image coordinates [px]: x to the right, y
   down, the origin at the image centre ((W - 1)/2, (H - 1)/2) in pixel (column, row) coordinates;

@@ -1,52 +1,25 @@
 """The whole optic-flow filter of the paper's Fig. 3: prediction, measurement and the vector Kalman filter.
 
 :class:`PredictiveFlow` takes frame pairs with their times and the vehicle's predictions, and returns
-the :class:`FlowField` sent to the vehicle as OFNAV_FLOW_FIELD. What the message means (what the
-vehicle's estimator relies on):
-
-- ``time_usec`` and ``time_prev_usec`` are the times of the newer and the older frame (the middle of
-  each exposure); the flow is the displacement between the two divided by their interval:
-  flow [px/s] = d / (time_usec - time_prev_usec).
-- ``x_px``, ``y_px`` are the positions of the vectors in the NEWER frame, in centred image coordinates
-  (origin at the image centre, x to the right, y down, pixels); they are the 9 region centres of
-  :func:`protocol.camera.region_centres_xy` snapped to the nearest pixel centre (half a pixel off at
-  most) and do not move from one message to the next.
-- d is the displacement of the scene point seen at (x, y) in the newer frame since the older one: it
-  was at (x, y) - d.
-- the flow is the per-vector Kalman filter's estimate (eq. 12); it is NaN, and the VALID flag clear,
-  where the vector is not to be used; ``quality`` (0-255) and the flags say why.
-- ``search_radius_px`` is the final block-matching radius and ``prediction_mode`` how the search
-  centres were predicted (:mod:`ground.flow.prediction`).
+a :class:`FlowField`: the flow with the filter's diagnostics, which :meth:`FlowField.message` turns
+into the OFNAV_FLOW_FIELD sent to the vehicle (:class:`protocol.mavlink.messages.FlowFieldMessage`,
+whose docstring says what the message means: times, positions, displacements, NaN and flags).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import IntFlag
 
 import numpy as np
 
 from ground.flow.measurement import Measurement, MeasureParams, measure
-from ground.flow.prediction import (
-    PredictionMode,
-    PredictionParams,
-    VehiclePrediction,
-    predict_search_centres,
-)
+from ground.flow.prediction import PredictionParams, predict_search_centres
 from ground.flow.vector_kf import VectorKalmanFilter, VectorKalmanParams
-from protocol.camera import N_REGIONS, CameraModel, rotational_flow_matrices
-from protocol.mavlink import ofnav as mavlink
+from protocol.camera import CameraModel, rotational_flow_matrices
+from protocol.mavlink.messages import FlowFieldMessage, FlowFlags, FlowPredictionMessage, PredictionMode
 
-
-class FlowFlags(IntFlag):
-    """Per-vector flags (OFNAV_FLOW_FLAGS on the wire)."""
-
-    VALID = mavlink.OFNAV_FLOW_FLAGS_VALID
-    OUT_OF_IMAGE = mavlink.OFNAV_FLOW_FLAGS_OUT_OF_IMAGE
-    LOW_TEXTURE = mavlink.OFNAV_FLOW_FLAGS_LOW_TEXTURE
-    SEARCH_ENLARGED = mavlink.OFNAV_FLOW_FLAGS_SEARCH_ENLARGED
-    GATED = mavlink.OFNAV_FLOW_FLAGS_GATED
-    LK_NOT_CONVERGED = mavlink.OFNAV_FLOW_FLAGS_LK_NOT_CONVERGED
+#: The largest search radius OFNAV_FLOW_FIELD carries (uint8) [px].
+_MAX_WIRE_RADIUS_PX = 255
 
 
 @dataclass(frozen=True)
@@ -60,7 +33,8 @@ class FlowParams:
 
 @dataclass(frozen=True, eq=False)
 class FlowField:
-    """The optic flow at N points between two frames (the content of OFNAV_FLOW_FIELD for N = 9).
+    """The optic flow at N points between two frames, with the filter's diagnostics; for the 9 regions,
+    :meth:`message` is its OFNAV_FLOW_FIELD (the fields it shares with it mean the same).
 
     Attributes:
         time_us, time_prev_us: times of the newer and the older frame [us].
@@ -99,23 +73,19 @@ class FlowField:
         """(N, 2) filtered displacement over the interval [px] (NaN where not valid)."""
         return self.flow_pxps * self.dt_s
 
-    def to_message(self, seq: int) -> mavlink.MAVLink_ofnav_flow_field_message:
-        """OFNAV_FLOW_FIELD (needs the 9 regions); ``seq`` is the flow field's sequence number."""
-        if self.positions_px.shape[0] != N_REGIONS:
-            n = len(self.valid)
-            raise ValueError(f"OFNAV_FLOW_FIELD carries {N_REGIONS} vectors, this field has {n}")
-        return mavlink.MAVLink_ofnav_flow_field_message(
-            self.time_us,
-            self.time_prev_us,
-            seq & 0xFFFFFFFF,
-            self.positions_px[:, 0].tolist(),
-            self.positions_px[:, 1].tolist(),
-            self.flow_pxps[:, 0].tolist(),
-            self.flow_pxps[:, 1].tolist(),
-            self.quality.tolist(),
-            self.flags.tolist(),
-            np.minimum(self.search_radius_px, 255).tolist(),
-            int(self.prediction_mode),
+    def message(self, seq: int) -> FlowFieldMessage:
+        """This field as OFNAV_FLOW_FIELD number ``seq`` (taken modulo 2^32); ValueError unless it has
+        the 9 regions' vectors. Search radii above 255 px are sent as 255."""
+        return FlowFieldMessage(
+            time_us=self.time_us,
+            time_prev_us=self.time_prev_us,
+            seq=seq & 0xFFFFFFFF,
+            positions_px=self.positions_px,
+            flow_pxps=self.flow_pxps,
+            quality=self.quality,
+            flags=self.flags,
+            search_radius_px=np.minimum(self.search_radius_px, _MAX_WIRE_RADIUS_PX),
+            prediction_mode=self.prediction_mode,
         )
 
 
@@ -146,11 +116,11 @@ class PredictiveFlow:
             raise ValueError(f"points_xy must be finite (N, 2), got shape {points.shape}")
         self.points_xy = points
         self.kalman = VectorKalmanFilter(points.shape[0], self.params.kalman)
-        self.prediction: VehiclePrediction | None = None
+        self.prediction: FlowPredictionMessage | None = None
         self._last_rotational_pxps = np.zeros((points.shape[0], 2))
         self._last_rates_known = False
 
-    def on_prediction(self, prediction: VehiclePrediction) -> bool:
+    def on_prediction(self, prediction: FlowPredictionMessage) -> bool:
         """Keep the vehicle's latest prediction; False (ignored) for one older than the one held."""
         if self.prediction is not None and prediction.time_us < self.prediction.time_us:
             return False

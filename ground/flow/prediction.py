@@ -1,7 +1,8 @@
 """Search-centre prediction (paper section 3.1): eq. 1 with the image motion model of eq. 14.
 
-The vehicle sends, in OFNAV_FLOW_PREDICTION, its gyro rates, its predicted velocity and the predicted
-depth of each region. Over a frame interval dt the image point x_i then moves by
+The vehicle sends, in OFNAV_FLOW_PREDICTION (:class:`protocol.mavlink.messages.FlowPredictionMessage`),
+its gyro rates, its predicted velocity and the predicted depth of each region. Over a frame interval
+dt the image point x_i then moves by
 
     d_pred,i = ( A_trans(x_i, Z_i) V_C + A_rot(x_i) Omega_C ) dt                 (eq. 14, times dt)
 
@@ -13,9 +14,10 @@ search radius.
 
 Without a usable prediction the search falls back, and widens (:class:`PredictionParams`):
 
-- FULL: a recent prediction with ``valid`` set: gyro rates, velocity and depths.
+- FULL: a recent prediction with ``valid`` set: gyro rates, velocity and depths (the message's
+  checks make them finite, the depths positive).
 - ROTATION: a recent prediction without ``valid`` (the vehicle's estimator is not initialised, e.g.
-  on the ground before take-off): the rotational flow of the rates alone.
+  on the ground before take-off, or not healthy): the rotational flow of the rates alone.
 - NONE: no prediction, or only one too far in time from the frame pair (start-up, link trouble).
 
 In ROTATION and NONE, :class:`ground.flow.pipeline.PredictiveFlow` adds what the per-vector Kalman
@@ -27,73 +29,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import IntEnum
 
 import numpy as np
 
 from protocol.camera import N_REGIONS, CameraModel, rotational_flow_matrices
-from protocol.mavlink import ofnav as mavlink
-
-
-class PredictionMode(IntEnum):
-    """How the search centres were predicted (OFNAV_PREDICTION_MODE on the wire)."""
-
-    NONE = mavlink.OFNAV_PREDICTION_MODE_NONE
-    ROTATION = mavlink.OFNAV_PREDICTION_MODE_ROTATION
-    FULL = mavlink.OFNAV_PREDICTION_MODE_FULL
-
-
-@dataclass(frozen=True, eq=False)
-class VehiclePrediction:
-    """The content of one OFNAV_FLOW_PREDICTION (vehicle to ground).
-
-    Attributes:
-        time_us: the time the prediction holds for [us].
-        gyro_B_radps: (3,) bias-corrected angular rate, body FRD [rad/s].
-        velocity_B_mps: (3,) predicted velocity of the body, body FRD [m/s].
-        depth_m: (9,) predicted depth of each region along the optical axis [m], regions in the
-            order of :func:`protocol.camera.region_centres_xy`.
-        valid: True when velocity and depths are usable; False when only the rates are.
-    """
-
-    time_us: int
-    gyro_B_radps: np.ndarray
-    velocity_B_mps: np.ndarray
-    depth_m: np.ndarray
-    valid: bool
-
-    def __post_init__(self) -> None:
-        gyro = np.asarray(self.gyro_B_radps, dtype=float)
-        velocity = np.asarray(self.velocity_B_mps, dtype=float)
-        depth = np.asarray(self.depth_m, dtype=float)
-        if gyro.shape != (3,) or velocity.shape != (3,) or depth.shape != (N_REGIONS,):
-            raise ValueError(
-                f"prediction needs gyro (3,), velocity (3,) and depth ({N_REGIONS},), "
-                f"got {gyro.shape}, {velocity.shape}, {depth.shape}"
-            )
-        if not np.all(np.isfinite(gyro)):
-            raise ValueError(f"prediction gyro rates must be finite, got {gyro}")
-        if int(self.time_us) < 0:
-            raise ValueError(f"prediction time must be >= 0, got {self.time_us} us")
-        valid = bool(self.valid) and bool(np.all(np.isfinite(velocity)))
-        valid = valid and bool(np.all(np.isfinite(depth) & (depth > 0.0)))
-        object.__setattr__(self, "time_us", int(self.time_us))
-        object.__setattr__(self, "gyro_B_radps", gyro)
-        object.__setattr__(self, "velocity_B_mps", velocity)
-        object.__setattr__(self, "depth_m", depth)
-        # A prediction whose velocity or depths are unusable still carries usable rates.
-        object.__setattr__(self, "valid", valid)
-
-    @classmethod
-    def from_message(cls, message: mavlink.MAVLink_ofnav_flow_prediction_message) -> VehiclePrediction:
-        """From the MAVLink message; ValueError when its rates are not finite or its arrays are short."""
-        return cls(
-            time_us=int(message.time_usec),
-            gyro_B_radps=np.array(message.gyro_frd_radps, dtype=float),
-            velocity_B_mps=np.array(message.velocity_frd_mps, dtype=float),
-            depth_m=np.array(message.depth_m, dtype=float),
-            valid=bool(message.valid),
-        )
+from protocol.mavlink.messages import FlowPredictionMessage, PredictionMode
 
 
 @dataclass(frozen=True)
@@ -130,15 +70,15 @@ class PredictionParams:
             raise ValueError(f"search radii must be integers >= 1, got {radii}")
 
 
-def camera_motion_C(camera: CameraModel, prediction: VehiclePrediction) -> tuple[np.ndarray, np.ndarray]:
+def camera_motion_C(camera: CameraModel, prediction: FlowPredictionMessage) -> tuple[np.ndarray, np.ndarray]:
     """(V_C, Omega_C): the camera's velocity [m/s] and angular rate [rad/s] in camera axes.
 
     The camera at t_B_m from the centre of mass moves at V_B + Omega_B x t_B; both rotate into the
     camera frame with R_CB = R_BC^T.
     """
     R_CB = camera.R_BC.T
-    omega_B = prediction.gyro_B_radps
-    V_B = prediction.velocity_B_mps + np.cross(omega_B, camera.t_B_m)
+    omega_B = prediction.gyro_frd_radps
+    V_B = prediction.velocity_frd_mps + np.cross(omega_B, camera.t_B_m)
     return R_CB @ V_B, R_CB @ omega_B
 
 
@@ -193,7 +133,7 @@ class SearchCentres:
 def predict_search_centres(
     camera: CameraModel,
     points_xy: np.ndarray,
-    prediction: VehiclePrediction | None,
+    prediction: FlowPredictionMessage | None,
     time_prev_us: int,
     time_us: int,
     params: PredictionParams,

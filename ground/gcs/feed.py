@@ -26,10 +26,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ground.flow import FlowField, VehiclePrediction
+from ground.flow import FlowField
 from protocol.geometry.geodesy import GeodeticOrigin, ned_from_geodetic
 from protocol.ground_map import GroundMap
 from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.messages import FlowPredictionMessage, VisionStateMessage
 
 if TYPE_CHECKING:  # the station is the process's; the feed only reads it on the runner's thread
     from ground.process import GroundStation
@@ -73,7 +74,7 @@ class Snapshot:
         position_ned_m, velocity_ned_mps: the vehicle's LOCAL_POSITION_NED.
         target_ned_m: the position target it flies (POSITION_TARGET_LOCAL_NED), when it has one.
         baro_height_m: the vehicle's barometer height (ALTITUDE.altitude_relative).
-        vision: the vision estimator's state (OFNAV_VISION_STATE fields), when it sends one.
+        vision: the vision estimator's latest OFNAV_VISION_STATE, when it sends one.
         prediction_age_s: since the last OFNAV_FLOW_PREDICTION.
         truth_*: the simulator's truth (display and evaluation only).
         gps_ned_m, gps_velocity_ne_mps: the simulated GPS relative to its home (the average of its
@@ -103,7 +104,7 @@ class Snapshot:
     velocity_ned_mps: tuple[float, float, float] | None
     target_ned_m: tuple[float, float, float] | None
     baro_height_m: float | None
-    vision: dict[str, Any] | None
+    vision: VisionStateMessage | None
     prediction_age_s: float | None
     truth_time_us: int | None
     truth_position_ned_m: tuple[float, float, float] | None
@@ -157,7 +158,7 @@ class CameraView:
     quality: np.ndarray | None
     flags: np.ndarray | None
     dt_s: float
-    prediction: VehiclePrediction | None
+    prediction: FlowPredictionMessage | None
     prediction_mode: str
 
 
@@ -228,13 +229,7 @@ class PanelFeed:
         self._push_view(frame.pixels, frame.time_us, flow_field)
 
     def _push_view(self, pixels: np.ndarray, time_us: int, flow_field: FlowField | None) -> None:
-        view = self.node.vehicle
-        prediction = None
-        if view.flow_prediction is not None:
-            try:
-                prediction = VehiclePrediction.from_message(view.flow_prediction)
-            except (ValueError, TypeError):
-                prediction = None
+        prediction = self.node.vehicle.flow_prediction
         self._views += 1
         f = flow_field
         self.camera_views.append(
@@ -285,18 +280,6 @@ class PanelFeed:
         self._gps()
         a, p, t, alt = view.attitude, view.local_position, view.position_target, view.altitude
         truth, gps = node.truth, node.gps
-        vision = None
-        if view.vision_state is not None:
-            v = view.vision_state
-            vision = {
-                "time_us": int(v.time_usec),
-                "health": int(v.health),
-                "vectors_used": int(v.vectors_used),
-                "nis": float(v.nis),
-                "height_m": float(v.height_m),
-                "height_std_m": float(v.height_std_m),
-                "velocity_std_mps": tuple(float(x) for x in v.velocity_std_mps),
-            }
         gps_velocity = None
         if gps is not None and self._gps_ned is not None:
             speed, course = gps.vel / 100.0, math.radians(gps.cog / 100.0)
@@ -332,11 +315,11 @@ class PanelFeed:
             baro_height_m=None
             if alt is None or not math.isfinite(alt.altitude_relative)
             else float(alt.altitude_relative),
-            vision=vision,
+            vision=view.vision_state,
             prediction_age_s=None
             if view.flow_prediction_us is None
             else (now_us - view.flow_prediction_us) / 1e6,
-            truth_time_us=None if truth is None else int(truth.time_usec),
+            truth_time_us=None if truth is None else truth.time_us,
             truth_position_ned_m=None if truth is None else tuple(float(x) for x in truth.position_ned_m),  # type: ignore[arg-type]
             truth_velocity_ned_mps=None if truth is None else tuple(float(x) for x in truth.velocity_ned_mps),  # type: ignore[arg-type]
             truth_q_wxyz=None if truth is None else tuple(float(x) for x in truth.q_wxyz),  # type: ignore[arg-type]

@@ -21,8 +21,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ground.flow.prediction import VehiclePrediction, camera_motion_C, rotational_displacement_px
+from ground.flow.prediction import camera_motion_C, rotational_displacement_px
 from protocol.camera import CameraModel
+from protocol.mavlink.messages import FlowPredictionMessage
 
 #: RGB colours.
 MEASURED_RGB = (40, 220, 40)
@@ -67,7 +68,7 @@ def quality_width_px(quality: int) -> int:
 
 
 def predicted_flow_pxps(
-    camera: CameraModel, points_xy: np.ndarray, prediction: VehiclePrediction
+    camera: CameraModel, points_xy: np.ndarray, prediction: FlowPredictionMessage
 ) -> np.ndarray:
     """The flow the vehicle's prediction implies at the points (N, 2) [px/s], eq. 14: full when the
     prediction's velocity and depths are valid, else its rotational part alone."""

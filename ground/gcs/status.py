@@ -11,6 +11,7 @@ from typing import Any
 
 from ground.gcs.feed import Snapshot, mavlink_severity_name
 from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.messages import VisionHealth
 
 #: The vehicle's link-loss failsafe: no valid uplink for this long in the air and it lands itself
 #: (DESIGN.md section 5, the paper's section 6.1). The ground counts down to it while the uplink is
@@ -31,10 +32,10 @@ _LANDED = {
 _AIRBORNE = {"TAKEOFF", "HOVER", "VELOCITY", "POSITION", "LAND", "MANUAL", "EMERGENCY_LAND"}
 _FLYING = {"HOVER", "VELOCITY", "POSITION"}
 _VISION_FLAGS = (
-    (mavlink.OFNAV_VISION_HEALTH_INITIALISED, "initialised"),
-    (mavlink.OFNAV_VISION_HEALTH_FLOW_OK, "flow ok"),
-    (mavlink.OFNAV_VISION_HEALTH_COASTING, "COASTING"),
-    (mavlink.OFNAV_VISION_HEALTH_UNHEALTHY, "UNHEALTHY"),
+    (VisionHealth.INITIALISED, "initialised"),
+    (VisionHealth.FLOW_OK, "flow ok"),
+    (VisionHealth.COASTING, "COASTING"),
+    (VisionHealth.UNHEALTHY, "UNHEALTHY"),
 )
 
 #: Every control of the panel, by name (:func:`enabled_controls`).
@@ -134,11 +135,11 @@ def vision_line(snapshot: Snapshot) -> str:
     v = snapshot.vision
     if v is None:
         return "vision estimator: no OFNAV_VISION_STATE from the vehicle (not flying on vision)"
-    flags = [name for bit, name in _VISION_FLAGS if v["health"] & bit] or ["no flags"]
+    flags = [name for bit, name in _VISION_FLAGS if v.health & bit] or ["no flags"]
     return (
-        f"vision estimator: {', '.join(flags)}; {v['vectors_used']} vectors used, "
-        f"NIS {_num(v['nis'], '.1f')}, "
-        f"height {_num(v['height_m'])} +- {_num(v['height_std_m'])} m"
+        f"vision estimator: {', '.join(flags)}; {v.vectors_used} vectors used, "
+        f"NIS {_num(v.nis, '.1f')}, "
+        f"height {_num(v.height_m)} +- {_num(v.height_std_m)} m"
     )
 
 

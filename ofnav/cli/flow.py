@@ -24,10 +24,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ground.flow import FlowField, VehiclePrediction
+from ground.flow import FlowField
 from ground.flow_stage import FlowStage, FlowStageConfig
 from ground.sources import open_source
 from protocol.camera import N_REGIONS, CameraModel
+from protocol.mavlink.messages import FlowPredictionMessage
 
 CSV_COLUMNS = (
     "pair",
@@ -172,12 +173,12 @@ def run_flow(
                     t, rates = gyro
                     omega_C = np.array([np.interp(frame.time_us, t, rates[:, i]) for i in range(3)])
                     stage.on_vehicle_prediction(
-                        VehiclePrediction(
-                            frame.time_us,
-                            camera.R_BC @ omega_C,
-                            np.zeros(3),
-                            np.full(N_REGIONS, np.nan),
-                            False,
+                        FlowPredictionMessage(
+                            time_us=frame.time_us,
+                            gyro_frd_radps=camera.R_BC @ omega_C,
+                            velocity_frd_mps=np.zeros(3),
+                            depth_m=np.full(N_REGIONS, np.nan),
+                            valid=False,
                         )
                     )
                 start = time.perf_counter()

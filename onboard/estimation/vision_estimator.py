@@ -28,9 +28,11 @@ dropped and counted (``flow_too_late``).
 Vision loss: :meth:`VisionEstimator.fill` reports ``healthy = False`` when the EKF has accepted no flow
 vector measured within ``SfmEkfParams.max_coast_s`` (0.7 s) of now, or its velocity std is above
 ``SfmEkfParams.max_velocity_sigma_mps``; the estimate keeps coasting on the IMU meanwhile. The mode
-machine then levels the vehicle and lands it on barometer and IMU once the estimate has been unusable for
-``ModeParams.estimator_loss_timeout_s`` (1.0 s): the emergency landing starts 1.7 s after the middle of
-the last good flow field.
+machine (:mod:`onboard.modes.machine`) then flies blind: level attitude, the height held on the
+barometer-inertial filter, the mode and its references kept, so that it resumes when the flow returns.
+Only once the estimate has been unusable for ``ModeParams.estimator_loss_timeout_s`` (5 s) does it land
+the vehicle on barometer and IMU (EMERGENCY_LAND; LAND goes on down): 5.7 s after the middle of the
+last good flow field.
 
 Inputs, as the onboard node feeds them (all pure, time as an argument):
 
@@ -38,11 +40,13 @@ Inputs, as the onboard node feeds them (all pure, time as an argument):
   the AHRS's bias-corrected rates and its attitude (:class:`ImuInput`).
 - :meth:`VisionEstimator.on_pressure` at every barometer sample (SCALED_PRESSURE's press_abs): the
   estimator keeps its own reference (:meth:`VisionEstimator.on_baro_height` takes a height instead).
-- :meth:`VisionEstimator.on_flow` with each OFNAV_FLOW_FIELD (:meth:`FlowFieldInput.from_message`),
-  or :meth:`VisionEstimator.on_uplink_message` with the decoded message (the node's existing hook).
+- :meth:`VisionEstimator.on_flow` with each OFNAV_FLOW_FIELD as the node reads it, a
+  :class:`protocol.mavlink.messages.FlowFieldMessage` (whose checks make its arrays whole, its interval
+  go forward, its positions finite and the flow of its VALID vectors finite), and
+  :meth:`VisionEstimator.on_bad_flow` for one that failed them.
 - :meth:`VisionEstimator.on_ground` at every IMU sample while the vehicle stands on the ground.
-- :meth:`VisionEstimator.prediction` after each flow update, for OFNAV_FLOW_PREDICTION, and
-  :meth:`VisionEstimator.vision_state` for OFNAV_VISION_STATE.
+- :meth:`VisionEstimator.prediction` after each flow update, the OFNAV_FLOW_PREDICTION, and
+  :meth:`VisionEstimator.vision_state`, the OFNAV_VISION_STATE (as their typed views).
 """
 
 from __future__ import annotations
@@ -58,10 +62,16 @@ from onboard.estimation.estimate import StateEstimate
 from onboard.estimation.fusion_kf import FusionKF, FusionKfParams, FusionResult
 from onboard.estimation.odometer import OdometerParams, VisualOdometer
 from onboard.estimation.sfm_ekf import DEPTHS, VELOCITY, PropagationModel, SfmEkf, SfmEkfParams
-from protocol.camera import CENTRE_REGION, N_REGIONS, CameraModel
+from protocol.camera import CENTRE_REGION, CameraModel
 from protocol.conventions import US_PER_S
 from protocol.geometry.atmosphere import height_above_reference_m
-from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.messages import (
+    FlowFieldMessage,
+    FlowFlags,
+    FlowPredictionMessage,
+    VisionHealth,
+    VisionStateMessage,
+)
 
 PositionSource = Literal["flow", "ekf"]
 #: Flow fields newer than the latest IMU sample kept until the IMU covers them.
@@ -69,10 +79,7 @@ _MAX_WAITING_FLOWS = 3
 
 #: Flags that make a flow vector unusable even when the ground also set VALID.
 DEFAULT_REJECT_FLAGS = (
-    mavlink.OFNAV_FLOW_FLAGS_OUT_OF_IMAGE
-    | mavlink.OFNAV_FLOW_FLAGS_LOW_TEXTURE
-    | mavlink.OFNAV_FLOW_FLAGS_GATED
-    | mavlink.OFNAV_FLOW_FLAGS_LK_NOT_CONVERGED
+    FlowFlags.OUT_OF_IMAGE | FlowFlags.LOW_TEXTURE | FlowFlags.GATED | FlowFlags.LK_NOT_CONVERGED
 )
 
 
@@ -95,130 +102,6 @@ class ImuInput:
     accel_frd_mps2: np.ndarray
     rates_frd_radps: np.ndarray
     R_WB: np.ndarray
-
-
-@dataclass(frozen=True, eq=False)
-class FlowFieldInput:
-    """One flow field from the ground (OFNAV_FLOW_FIELD), as arrays.
-
-    Attributes:
-        time_us: time of the newer frame [us].
-        time_prev_us: time of the older frame [us]; the flow is the displacement between the two
-            over their interval.
-        seq: the ground's sequence number.
-        xy_px: (9, 2) position of each point in the newer frame, centred image coordinates [px].
-        flow_pxps: (9, 2) flow [px/s]; NaN where not valid.
-        quality: (9,) 0 (none) to 255 (best).
-        flags: (9,) OFNAV_FLOW_FLAGS bits.
-        prediction_mode: OFNAV_PREDICTION_MODE the ground searched with.
-    """
-
-    time_us: int
-    time_prev_us: int
-    seq: int
-    xy_px: np.ndarray
-    flow_pxps: np.ndarray
-    quality: np.ndarray
-    flags: np.ndarray
-    prediction_mode: int = 0
-
-    @classmethod
-    def from_message(cls, message) -> FlowFieldInput:
-        """From a decoded OFNAV_FLOW_FIELD message."""
-        return cls(
-            time_us=int(message.time_usec),
-            time_prev_us=int(message.time_prev_usec),
-            seq=int(message.seq),
-            xy_px=np.column_stack([np.asarray(message.x_px, float), np.asarray(message.y_px, float)]),
-            flow_pxps=np.column_stack(
-                [np.asarray(message.flow_x_pxps, float), np.asarray(message.flow_y_pxps, float)]
-            ),
-            quality=np.asarray(message.quality, dtype=np.int64),
-            flags=np.asarray(message.flags, dtype=np.int64),
-            prediction_mode=int(message.prediction_mode),
-        )
-
-    @property
-    def interval_s(self) -> float:
-        return (self.time_us - self.time_prev_us) / US_PER_S
-
-    @property
-    def mid_time_us(self) -> int:
-        """The middle of the frame interval, the time the flow holds for [us]."""
-        return (self.time_us + self.time_prev_us) // 2
-
-
-# ---------------------------------------------------------------------------------------- outputs
-
-
-@dataclass(frozen=True, eq=False)
-class FlowPrediction:
-    """The data of OFNAV_FLOW_PREDICTION (paper section 3.1): what the ground needs to predict the
-    search centres of its next flow field with eq. 14.
-
-    Attributes:
-        time_us: the time the values hold for [us] (the latest IMU sample).
-        gyro_frd_radps: (3,) bias-corrected rates, body FRD [rad/s].
-        velocity_frd_mps: (3,) predicted velocity, body FRD [m/s].
-        depth_m: (9,) predicted depth of each region along the optical axis [m].
-        valid: True when velocity and depths are usable, False when only the rates are.
-    """
-
-    time_us: int
-    gyro_frd_radps: np.ndarray
-    velocity_frd_mps: np.ndarray
-    depth_m: np.ndarray
-    valid: bool
-
-    def to_message(self) -> mavlink.MAVLink_ofnav_flow_prediction_message:
-        return mavlink.MAVLink_ofnav_flow_prediction_message(
-            int(self.time_us),
-            [float(v) for v in self.gyro_frd_radps],
-            [float(v) for v in self.velocity_frd_mps],
-            [float(v) for v in self.depth_m],
-            int(self.valid),
-        )
-
-
-@dataclass(frozen=True, eq=False)
-class VisionState:
-    """The data of OFNAV_VISION_STATE.
-
-    Attributes:
-        time_us: time of the estimate [us].
-        velocity_frd_mps, velocity_std_mps: (3,) body velocity and its std [m/s].
-        height_m, height_std_m: height of the body origin above the ground and its std [m].
-        depth_m: (9,) depth of each region [m].
-        odometer_ne_m: (2,) the flown odometer's position [m].
-        nis: NIS of the last flow update (NaN if none).
-        vectors_used: flow vectors used in the last flow update.
-        health: OFNAV_VISION_HEALTH bits.
-    """
-
-    time_us: int
-    velocity_frd_mps: np.ndarray
-    velocity_std_mps: np.ndarray
-    height_m: float
-    height_std_m: float
-    depth_m: np.ndarray
-    odometer_ne_m: np.ndarray
-    nis: float
-    vectors_used: int
-    health: int
-
-    def to_message(self) -> mavlink.MAVLink_ofnav_vision_state_message:
-        return mavlink.MAVLink_ofnav_vision_state_message(
-            int(self.time_us),
-            [float(v) for v in self.velocity_frd_mps],
-            [float(v) for v in self.velocity_std_mps],
-            float(self.height_m),
-            float(self.height_std_m),
-            [float(v) for v in self.depth_m],
-            [float(v) for v in self.odometer_ne_m],
-            float(self.nis),
-            int(self.vectors_used),
-            int(self.health),
-        )
 
 
 # ------------------------------------------------------------------------------------- parameters
@@ -350,7 +233,7 @@ class VisionEstimator:
         self._records: list[_ImuRecord] = []
         self._record_times: list[int] = []
         self._events: list[_Event] = []
-        self._waiting_flows: list[FlowFieldInput] = []
+        self._waiting_flows: list[FlowFieldMessage] = []
         self._reference_hpa: float | None = None
         # The output predictor: the EKF state carried to each IMU sample since the horizon.
         self._out_times: list[int] = []
@@ -488,13 +371,11 @@ class VisionEstimator:
         self.baro_samples += 1
         return True
 
-    def on_flow(self, flow: FlowFieldInput) -> bool:
-        """Take one flow field; returns False if it was dropped (bad input, too late, out of order,
-        before the initialisation; each counted)."""
+    def on_flow(self, flow: FlowFieldMessage) -> bool:
+        """Take one flow field; returns False if it was dropped (an interval longer than
+        ``max_flow_interval_s``, too late, out of order, before the initialisation; each counted)."""
         self.flow_fields += 1
-        try:
-            flow = _checked_flow(flow, self.params.max_flow_interval_s)
-        except ValueError:
+        if flow.interval_s > self.params.max_flow_interval_s:
             self.flow_bad += 1
             return False
         if not self.ekf.initialised:
@@ -510,20 +391,11 @@ class VisionEstimator:
             return True
         return self._accept_flow(flow)
 
-    def on_uplink_message(self, message, now_us: int) -> bool:
-        """Take a decoded radio message (onboard.node.OnboardNode hands the estimator those it does not
-        handle itself): an OFNAV_FLOW_FIELD goes to :meth:`on_flow`, others are ignored. Returns
-        whether it was a flow field that was kept. ``now_us`` is unused: the flow field carries its
-        own times."""
-        if message.get_type() != "OFNAV_FLOW_FIELD":
-            return False
-        try:
-            flow = FlowFieldInput.from_message(message)
-        except (TypeError, ValueError):
-            self.flow_fields += 1
-            self.flow_bad += 1
-            return False
-        return self.on_flow(flow)
+    def on_bad_flow(self) -> None:
+        """Count a flow field that arrived but failed OFNAV_FLOW_FIELD's checks
+        (:class:`protocol.mavlink.messages.FlowFieldMessage`; the node reads the message)."""
+        self.flow_fields += 1
+        self.flow_bad += 1
 
     # --------------------------------------------------------------------------------- outputs
 
@@ -549,12 +421,12 @@ class VisionEstimator:
         """The translational estimate can be flown on at ``now_us`` (module docstring, vision loss)."""
         return self.ekf.initialised and self.ekf.healthy(int(now_us))
 
-    def prediction(self) -> FlowPrediction | None:
-        """The OFNAV_FLOW_PREDICTION data for the latest IMU sample (None before the initialisation)."""
+    def prediction(self) -> FlowPredictionMessage | None:
+        """The OFNAV_FLOW_PREDICTION for the latest IMU sample (None before the initialisation)."""
         output = self._carried_forward()
         if output is None:
             return None
-        return FlowPrediction(
+        return FlowPredictionMessage(
             time_us=output.time_us,
             gyro_frd_radps=output.rates_B_radps.copy(),
             velocity_frd_mps=output.state[VELOCITY].copy(),
@@ -562,23 +434,23 @@ class VisionEstimator:
             valid=self.healthy(output.time_us),
         )
 
-    def vision_state(self, now_us: int) -> VisionState | None:
-        """The OFNAV_VISION_STATE data (None before the initialisation)."""
+    def vision_state(self, now_us: int) -> VisionStateMessage | None:
+        """The OFNAV_VISION_STATE (None before the initialisation)."""
         output = self._carried_forward()
         if output is None:
             return None
         P = self.ekf.covariance
         height, height_std = self._body_height_m(output)
-        health = mavlink.OFNAV_VISION_HEALTH_INITIALISED
+        health = VisionHealth.INITIALISED
         coasting_s = self.ekf.coasting_s(now_us)
         if coasting_s <= self.params.fusion_delay_s + 0.2:
-            health |= mavlink.OFNAV_VISION_HEALTH_FLOW_OK
+            health |= VisionHealth.FLOW_OK
         else:
-            health |= mavlink.OFNAV_VISION_HEALTH_COASTING
+            health |= VisionHealth.COASTING
         if not self.healthy(now_us):
-            health |= mavlink.OFNAV_VISION_HEALTH_UNHEALTHY
+            health |= VisionHealth.UNHEALTHY
         last = self.ekf.last_flow
-        return VisionState(
+        return VisionStateMessage(
             time_us=output.time_us,
             velocity_frd_mps=output.state[VELOCITY].copy(),
             velocity_std_mps=np.sqrt(np.maximum(P[VELOCITY, VELOCITY].diagonal(), 0.0)),
@@ -608,7 +480,7 @@ class VisionEstimator:
             i -= 1
         self._events.insert(i, event)
 
-    def _accept_flow(self, flow: FlowFieldInput) -> bool:
+    def _accept_flow(self, flow: FlowFieldMessage) -> bool:
         mid_us = flow.mid_time_us
         if mid_us < (self.ekf.time_us or 0):
             self.flow_too_late += 1
@@ -620,19 +492,15 @@ class VisionEstimator:
         interval_s = flow.interval_s
         flags = flow.flags
         values = flow.flow_pxps
-        usable = (
-            ((flags & p.reject_flags) == 0)
-            & ((flags & mavlink.OFNAV_FLOW_FLAGS_VALID) != 0)
-            & (flow.quality >= max(p.min_quality, 1))
-            & np.isfinite(values.sum(axis=1) + flow.xy_px.sum(axis=1))
-        )
-        quality = np.maximum(flow.quality, 1)
+        # The message makes the flow of a VALID vector finite (and every position).
+        usable = ((flags & p.reject_flags) == 0) & flow.valid & (flow.quality >= max(p.min_quality, 1))
+        quality = np.maximum(flow.quality.astype(np.int64), 1)
         sigma = np.hypot(
             (p.flow_displacement_sigma_px * 255.0 / interval_s) / quality, p.flow_model_sigma_pxps
         )
         # The vectors' positions at the middle of the interval, where the flow holds.
         flow_pxps = np.where(usable[:, None], values, 0.0)
-        xy = np.where(usable[:, None], flow.xy_px - (0.5 * interval_s) * flow_pxps, self._centres_xy)
+        xy = np.where(usable[:, None], flow.positions_px - (0.5 * interval_s) * flow_pxps, self._centres_xy)
         rates_B = self._mean_rates(flow.time_prev_us, flow.time_us)
         result = self.fusion.update(
             mid_us, xy, flow_pxps, sigma, usable, self._R_CB @ rates_B, p.rate_sigma_radps
@@ -799,41 +667,3 @@ class VisionEstimator:
         if i > 0:
             del self._records[:i]
             del self._record_times[:i]
-
-
-def _checked_flow(flow: FlowFieldInput, max_interval_s: float) -> FlowFieldInput:
-    """The flow field with its arrays as numpy arrays of the right shapes, or ValueError."""
-    if not 0 < flow.time_us - flow.time_prev_us <= max_interval_s * US_PER_S:
-        raise ValueError(f"bad frame interval {flow.time_prev_us} -> {flow.time_us}")
-    if (
-        isinstance(flow.xy_px, np.ndarray)
-        and isinstance(flow.flow_pxps, np.ndarray)
-        and isinstance(flow.quality, np.ndarray)
-        and isinstance(flow.flags, np.ndarray)
-        and flow.xy_px.shape == flow.flow_pxps.shape == (N_REGIONS, 2)
-        and flow.quality.shape == flow.flags.shape == (N_REGIONS,)
-        and flow.xy_px.dtype == flow.flow_pxps.dtype == np.float64
-        and flow.quality.dtype.kind in "iu"
-        and flow.flags.dtype.kind in "iu"
-    ):
-        return flow
-    xy = np.asarray(flow.xy_px, dtype=float)
-    values = np.asarray(flow.flow_pxps, dtype=float)
-    quality = np.asarray(flow.quality)
-    flags = np.asarray(flow.flags)
-    if xy.shape != (N_REGIONS, 2) or values.shape != (N_REGIONS, 2):
-        raise ValueError("xy_px and flow_pxps must be (9, 2)")
-    if quality.shape != (N_REGIONS,) or flags.shape != (N_REGIONS,):
-        raise ValueError("quality and flags must be (9,)")
-    if not (np.issubdtype(quality.dtype, np.number) and np.issubdtype(flags.dtype, np.number)):
-        raise ValueError("quality and flags must be numbers")
-    return FlowFieldInput(
-        time_us=int(flow.time_us),
-        time_prev_us=int(flow.time_prev_us),
-        seq=int(flow.seq),
-        xy_px=xy,
-        flow_pxps=values,
-        quality=quality.astype(np.int64),
-        flags=flags.astype(np.int64),
-        prediction_mode=int(flow.prediction_mode),
-    )
