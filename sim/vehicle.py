@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from protocol.conventions import GRAVITY_MPS2
+from protocol.geometry.rotations import orthonormalised
 from sim.state import VehicleState
 
 #: How often the attitude matrix is re-orthonormalised [steps]. The exponential-map update keeps
@@ -508,7 +509,7 @@ class Quadrotor:
             R_WB = _tilted_towards_level(R_WB, k.settle_gain)
         self._steps_since_orthonormalisation += 1
         if self._steps_since_orthonormalisation >= _REORTHONORMALISE_EVERY_STEPS:
-            R_WB = _orthonormalised(R_WB)
+            R_WB = orthonormalised(R_WB)
             self._steps_since_orthonormalisation = 0
 
         # What the vehicle actually did over the step (includes the ground's reaction).
@@ -572,9 +573,3 @@ def _tilted_towards_level(R_WB: np.ndarray, fraction: float) -> np.ndarray:
         ]
     )
     return turn_W @ R_WB
-
-
-def _orthonormalised(R: np.ndarray) -> np.ndarray:
-    """The rotation matrix nearest to R (polar decomposition through the SVD)."""
-    u, _, vt = np.linalg.svd(R)
-    return u @ vt

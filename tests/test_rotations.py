@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
@@ -12,6 +13,7 @@ from protocol.geometry.rotations import (
     euler_321_from_matrix,
     exp_so3,
     matrix_from_euler_321,
+    orthonormalised,
     quat_wxyz_from_matrix,
     wrap_pi,
 )
@@ -57,3 +59,19 @@ def test_wrap_pi(angle) -> None:
     wrapped = wrap_pi(angle)
     assert -np.pi <= wrapped < np.pi
     assert np.isclose(np.cos(wrapped), np.cos(angle)) and np.isclose(np.sin(wrapped), np.sin(angle))
+
+
+@settings(max_examples=100)
+@given(quaternions, st.lists(st.floats(-1e-3, 1e-3), min_size=9, max_size=9))
+def test_orthonormalised_takes_a_drifted_matrix_back_to_its_rotation(q, drift) -> None:
+    R = Rotation.from_quat(q).as_matrix()
+    drifted = R + np.reshape(drift, (3, 3))
+    fixed = orthonormalised(drifted)
+    np.testing.assert_allclose(fixed @ fixed.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(fixed) == pytest.approx(1.0, abs=1e-12)
+    # The nearest rotation (Frobenius): no farther from the drifted matrix than the original rotation,
+    # and within the drift of it.
+    assert np.linalg.norm(drifted - fixed) <= np.linalg.norm(drifted - R) + 1e-12
+    np.testing.assert_allclose(fixed, R, atol=3 * np.linalg.norm(drift) + 1e-12)
+    # A rotation is its own nearest.
+    np.testing.assert_allclose(orthonormalised(R), R, atol=1e-12)

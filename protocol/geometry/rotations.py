@@ -88,6 +88,13 @@ def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
     return out if out[0] >= 0 else -out
 
 
+def orthonormalised(R: np.ndarray) -> np.ndarray:
+    """The rotation matrix (3, 3) nearest to ``R`` in the Frobenius norm (the polar decomposition,
+    through the SVD): removes the drift that rounding adds to a matrix integrated step by step."""
+    u, _, vt = np.linalg.svd(R)
+    return u @ vt
+
+
 def wrap_pi(angle_rad: float) -> float:
     """An angle wrapped to [-pi, pi) [rad]."""
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
