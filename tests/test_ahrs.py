@@ -89,8 +89,9 @@ def run(ahrs: Ahrs, data: ImuData, with_mag: bool = True) -> Run:
         ahrs.update(int(data.time_us[k]), data.gyro[k], data.accel[k], data.mag[k] if with_mag else None)
         quats[k] = ahrs.R_WB.as_quat()
         bias[k] = ahrs.gyro_bias_radps
-        nis[k] = ahrs.last_accel_nis
-        accepted[k] = ahrs.last_accel_accepted
+        last = ahrs.last_accel
+        nis[k] = np.nan if last is None else last.nis
+        accepted[k] = last is not None and last.accepted
     return Run(Rotation.from_quat(quats), bias, nis, accepted)
 
 

@@ -83,7 +83,8 @@ def run(height_filter: BaroHeightFilter, flight: Flight, accel, pressure):
         height_filter.update_pressure(t, float(pressure[k]))
         heights[k] = height_filter.height_m
         rates[k] = height_filter.climb_rate_mps
-        nis[k] = height_filter.last_nis
+        last = height_filter.last_update
+        nis[k] = np.nan if last is None else last.nis
     return heights, rates, nis
 
 
@@ -207,7 +208,7 @@ def test_late_pressure_is_compared_with_the_height_at_its_time():
     height_filter.predict(now_us, 0.0)
     # A pressure two samples (40 ms) old: 2 cm below the current height.
     assert height_filter.update_pressure(now_us - 2 * DT_US, float(exact_pressure[cruise - 2]))
-    assert abs(height_filter.last_innovation_m) < 0.003
+    assert abs(height_filter.last_update.innovation[0]) < 0.003
     assert not height_filter.update_pressure(now_us - 10 * DT_US, float(exact_pressure[cruise - 10]))
     assert height_filter.stale_samples == 1
 

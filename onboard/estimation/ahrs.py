@@ -66,17 +66,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from onboard.estimation.give_way_gate import GateVerdict, GiveWayGate
+from onboard.estimation.kalman_update import UpdateInfo, joseph_update
 from protocol.conventions import GRAVITY_MPS2, GRAVITY_W, US_PER_S, rotation_from_euler_321
-from protocol.geometry.rotations import euler_321_from_matrix, exp_so3
+from protocol.geometry.rotations import euler_321_from_matrix, exp_so3, orthonormalised, wrap_pi
 
 #: Updates between re-orthonormalisations of the attitude matrix (rounding drift is ~1e-15 per update).
 _ORTHONORMALISE_EVERY = 500
-
-
-def _orthonormalised(R: np.ndarray) -> np.ndarray:
-    """The rotation matrix nearest to R (polar decomposition through the SVD)."""
-    u, _, vt = np.linalg.svd(R)
-    return u @ vt
 
 
 @dataclass(frozen=True)
@@ -242,48 +238,17 @@ def _as_vector3(value, name: str) -> np.ndarray:
     return vector
 
 
-def _wrap_angle(angle_rad: float) -> float:
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def _inverse_2x2(S: np.ndarray) -> np.ndarray:
     (a, b), (c, d) = S
     return np.array([[d, -b], [-c, a]]) / (a * d - b * c)
 
 
-class _GiveWayGate:
-    """A chi-square gate on the normalised innovation squared that gives way after rejecting every
-    sample for ``timeout_s``, so that a wrong estimate cannot lock its own correction out."""
-
-    ACCEPT = "accept"
-    REJECT = "reject"
-    FORCE = "force"
-
-    def __init__(self, threshold: float, timeout_s: float) -> None:
-        self._threshold = threshold
-        self._timeout_us = timeout_s * US_PER_S
-        self._rejecting_since_us: int | None = None
-
-    def reset(self) -> None:
-        self._rejecting_since_us = None
-
-    def check(self, nis: float, time_us: int) -> str:
-        """ACCEPT within the gate; REJECT beyond it; FORCE when rejecting has lasted the timeout (the
-        caller then inflates its covariance and uses the sample)."""
-        if nis <= self._threshold:
-            self._rejecting_since_us = None
-            return self.ACCEPT
-        if self._rejecting_since_us is None:
-            self._rejecting_since_us = time_us
-        if time_us - self._rejecting_since_us < self._timeout_us:
-            return self.REJECT
-        self._rejecting_since_us = None
-        return self.FORCE
-
-
 _I6 = np.eye(6)
 _I6.flags.writeable = False
 _DIAGONAL = np.diag_indices(6)
+#: The error state before an update: zero, the nominal state carries the estimate.
+_ZERO_ERROR = np.zeros(6)
+_ZERO_ERROR.flags.writeable = False
 
 
 def _norm3(v: np.ndarray) -> float:
@@ -291,22 +256,18 @@ def _norm3(v: np.ndarray) -> float:
     return math.sqrt(float(v @ v))
 
 
-def _joseph_update(P: np.ndarray, K: np.ndarray, H: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Covariance after an update with gain K (any gain, not only the optimal one)."""
-    I_KH = _I6 - K @ H
-    P_new = I_KH @ P @ I_KH.T + K @ R @ K.T
-    return 0.5 * (P_new + P_new.T)
-
-
 class Ahrs:
     """The multiplicative EKF of the module docstring.
 
-    Diagnostics, updated by every :meth:`update`: ``last_accel_innovation`` (2,) [rad] (tilt error seen
-    by the accelerometer, world x/y), ``last_accel_nis``, ``last_accel_accepted``,
-    ``last_mag_innovation_rad``, ``last_mag_nis``, ``last_mag_accepted`` (NaN / False when the update did
-    not run), and the counters ``accel_updates``, ``accel_skipped_norm``, ``accel_rejected_nis``,
-    ``accel_forced``, ``mag_updates``, ``mag_rejected`` (field strength), ``mag_rejected_nis``,
-    ``mag_forced``.
+    Diagnostics, updated by every :meth:`update`: ``last_accel`` and ``last_mag``, the
+    :class:`~onboard.estimation.kalman_update.UpdateInfo` of the accelerometer's and the magnetometer's
+    updates (None when the sample did not reach the gate: skipped, or not given). The accelerometer's
+    innovation (2,) [rad] is the tilt error it sees (world x, y), the magnetometer's (1,) [rad] the
+    heading error; their error-state prior is zero. Their ``nis`` is the gate's, against the normal
+    noise (the accelerometer's update itself uses the inflated noise of rule 3, which its
+    ``innovation_cov`` includes). And the counters ``accel_updates``, ``accel_skipped_norm``,
+    ``accel_rejected_nis``, ``accel_forced``, ``mag_updates``, ``mag_rejected`` (field strength),
+    ``mag_rejected_nis``, ``mag_forced``.
     """
 
     def __init__(self, params: AhrsParams | None = None) -> None:
@@ -318,14 +279,10 @@ class Ahrs:
         self._initialised = False
         self._last_time_us: int | None = None
         self._rates_radps = np.zeros(3)
-        self._accel_gate = _GiveWayGate(self.params.accel_nis_gate, self.params.accel_reject_timeout_s)
-        self._mag_gate = _GiveWayGate(self.params.mag_nis_gate, self.params.mag_reject_timeout_s)
-        self.last_accel_innovation = np.full(2, np.nan)
-        self.last_accel_nis = math.nan
-        self.last_accel_accepted = False
-        self.last_mag_innovation_rad = math.nan
-        self.last_mag_nis = math.nan
-        self.last_mag_accepted = False
+        self._accel_gate = GiveWayGate(self.params.accel_nis_gate, self.params.accel_reject_timeout_s)
+        self._mag_gate = GiveWayGate(self.params.mag_nis_gate, self.params.mag_reject_timeout_s)
+        self.last_accel: UpdateInfo | None = None
+        self.last_mag: UpdateInfo | None = None
         self.accel_updates = 0
         self.accel_skipped_norm = 0
         self.accel_rejected_nis = 0
@@ -356,7 +313,7 @@ class Ahrs:
             mag = _as_vector3(mag_B_gauss, "mag_B_gauss")
             mag_tilted = R_tilt.apply(mag)
             if np.all(np.isfinite(mag_tilted)) and math.hypot(mag_tilted[0], mag_tilted[1]) > 0.0:
-                yaw = _wrap_angle(self.params.mag_declination_rad - math.atan2(mag_tilted[1], mag_tilted[0]))
+                yaw = wrap_pi(self.params.mag_declination_rad - math.atan2(mag_tilted[1], mag_tilted[0]))
                 heading_sigma_rad = self.params.initial_attitude_sigma_rad
         self.initialise_to(rotation_from_euler_321(roll, pitch, yaw), np.zeros(3))
         self._P[2, 2] = heading_sigma_rad**2
@@ -386,7 +343,7 @@ class Ahrs:
         R = R_WB.as_matrix() if isinstance(R_WB, Rotation) else np.asarray(R_WB, dtype=float)
         if R.shape != (3, 3):
             raise ValueError(f"R_WB must be a Rotation or a 3x3 matrix, got shape {R.shape}")
-        self._set_attitude(_orthonormalised(R))
+        self._set_attitude(orthonormalised(R))
         self._bias_radps = bias.copy()
         self._P = np.diag([attitude_sigma**2] * 3 + [bias_sigma**2] * 3)
         self._accel_gate.reset()
@@ -419,12 +376,8 @@ class Ahrs:
                 f"update time_us={time_us} must be later than the previous update's "
                 f"time_us={self._last_time_us}"
             )
-        self.last_accel_innovation = np.full(2, np.nan)
-        self.last_accel_nis = math.nan
-        self.last_accel_accepted = False
-        self.last_mag_innovation_rad = math.nan
-        self.last_mag_nis = math.nan
-        self.last_mag_accepted = False
+        self.last_accel = None
+        self.last_mag = None
         if not self._initialised:
             self.initialise(accel, mag)
             self._last_time_us = time_us
@@ -461,7 +414,7 @@ class Ahrs:
         R = exp_so3(dx[0:3]) @ self._R_WB_matrix
         self._updates_since_orthonormalisation += 1
         if self._updates_since_orthonormalisation >= _ORTHONORMALISE_EVERY:
-            R = _orthonormalised(R)
+            R = orthonormalised(R)
             self._updates_since_orthonormalisation = 0
         self._set_attitude(R)
         self._bias_radps = self._bias_radps + dx[3:6]
@@ -486,15 +439,16 @@ class Ahrs:
         H[1, 0] = 1.0
         HPHt = H @ self._P @ H.T
         normal_var = (p.accel_noise_std_mps2**2 + p.accel_unmodelled_sigma_mps2**2) / GRAVITY_MPS2**2
-        nis = float(y @ _inverse_2x2(HPHt + np.eye(2) * normal_var) @ y)
-        self.last_accel_innovation = y
-        self.last_accel_nis = nis
+        S_normal = HPHt + np.eye(2) * normal_var
+        nis = float(y @ _inverse_2x2(S_normal) @ y)
         verdict = self._accel_gate.check(nis, time_us)
-        if verdict == _GiveWayGate.REJECT:
+        if verdict is GateVerdict.REJECT:
+            self.last_accel = UpdateInfo(time_us, _ZERO_ERROR, self._P, y, S_normal, nis=nis)
             self.accel_rejected_nis += 1
             return
-        if verdict == _GiveWayGate.FORCE:
+        if verdict is GateVerdict.FORCE:
             # Rejected for too long: the estimate is more likely wrong than the vehicle still manoeuvring.
+            self._P = self._P.copy()
             self._P[0:2, 0:2] += np.eye(2) * float(y @ y)
             HPHt = H @ self._P @ H.T
             self.accel_forced += 1
@@ -502,10 +456,14 @@ class Ahrs:
             2.0 * GRAVITY_MPS2 * max(0.0, norm_error - p.accel_norm_deadband_mps2) / GRAVITY_MPS2**2
         )
         R = np.eye(2) * (normal_var + inflation_var)
-        K = self._P @ H.T @ _inverse_2x2(HPHt + R)
+        S = HPHt + R
+        P_prior = self._P
+        K = P_prior @ H.T @ _inverse_2x2(S)
         self._apply_correction(K @ y)
-        self._P = _joseph_update(self._P, K, H, R)
-        self.last_accel_accepted = True
+        self._P = joseph_update(P_prior, K, H, R)
+        self.last_accel = UpdateInfo(
+            time_us, _ZERO_ERROR, P_prior, y, S, K, nis, accepted=True, forced=verdict is GateVerdict.FORCE
+        )
         self.accel_updates += 1
 
     def _correct_with_mag(self, mag_B: np.ndarray, time_us: int) -> None:
@@ -521,7 +479,7 @@ class Ahrs:
             # The measured field looks nearly vertical: the heading is not observable from it.
             self.mag_rejected += 1
             return
-        y = _wrap_angle(math.atan2(mag_W[1], mag_W[0]) - p.mag_declination_rad)
+        y = wrap_pi(math.atan2(mag_W[1], mag_W[0]) - p.mag_declination_rad)
         H = np.zeros((1, 6))
         H[0, 2] = -1.0
         R = np.array(
@@ -529,24 +487,35 @@ class Ahrs:
         )
         S = float((H @ self._P @ H.T + R)[0, 0])
         nis = y * y / S
-        self.last_mag_innovation_rad = y
-        self.last_mag_nis = nis
         verdict = self._mag_gate.check(nis, time_us)
-        if verdict == _GiveWayGate.REJECT:
+        if verdict is GateVerdict.REJECT:
+            self.last_mag = UpdateInfo(time_us, _ZERO_ERROR, self._P, np.array([y]), np.array([[S]]), nis=nis)
             self.mag_rejected_nis += 1
             return
-        if verdict == _GiveWayGate.FORCE:
+        if verdict is GateVerdict.FORCE:
+            self._P = self._P.copy()
             self._P[2, 2] += y * y
             S = float((H @ self._P @ H.T + R)[0, 0])
             self.mag_forced += 1
-        K = self._P @ H.T / S
+        P_prior = self._P
+        K = P_prior @ H.T / S
         # Heading only: no tilt correction, and only the bias component about the world vertical.
         K[0:2, 0] = 0.0
         vertical_B = self._R_WB_matrix[2, :]
         K[3:6, 0] = vertical_B * float(vertical_B @ K[3:6, 0])
         self._apply_correction(K[:, 0] * y)
-        self._P = _joseph_update(self._P, K, H, R)
-        self.last_mag_accepted = True
+        self._P = joseph_update(P_prior, K, H, R)
+        self.last_mag = UpdateInfo(
+            time_us,
+            _ZERO_ERROR,
+            P_prior,
+            np.array([y]),
+            np.array([[S]]),
+            K,
+            nis,
+            accepted=True,
+            forced=verdict is GateVerdict.FORCE,
+        )
         self.mag_updates += 1
 
     # ------------------------------------------------------------------------------------- outputs

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from onboard.estimation.give_way_gate import GateVerdict, GiveWayGate
+from onboard.estimation.kalman_update import UpdateInfo, joseph_update
 from protocol.conventions import US_PER_S
 from protocol.geometry.atmosphere import height_above_reference_m
 
@@ -99,9 +101,10 @@ class BaroHeightParams:
 class BaroHeightFilter:
     """The height filter of the module docstring.
 
-    Diagnostics: ``last_innovation_m`` and ``last_nis`` of the latest pressure sample (NaN before the
-    first), ``last_accepted``, and the counters ``updates``, ``outliers_rejected``, ``outliers_forced``,
-    ``stale_samples``.
+    Diagnostics: ``last_update``, the :class:`~onboard.estimation.kalman_update.UpdateInfo` of the
+    latest pressure sample that reached the gate (innovation (1,) [m], None before the first and after a
+    sample that was taken as the reference or discarded as stale), and the counters ``updates``,
+    ``outliers_rejected``, ``outliers_forced``, ``stale_samples``.
     """
 
     def __init__(self, params: BaroHeightParams | None = None) -> None:
@@ -119,10 +122,8 @@ class BaroHeightFilter:
         self._last_accel_up_mps2 = 0.0
         self._reference_hpa: float | None = None
         self._reference_height_m = 0.0
-        self._rejecting_since_us: int | None = None
-        self.last_innovation_m = math.nan
-        self.last_nis = math.nan
-        self.last_accepted = False
+        self._gate = GiveWayGate(p.baro_nis_gate, p.baro_reject_timeout_s)
+        self.last_update: UpdateInfo | None = None
         self.updates = 0
         self.outliers_rejected = 0
         self.outliers_forced = 0
@@ -140,11 +141,14 @@ class BaroHeightFilter:
             raise ValueError(f"height_m must be finite, got {height_m}")
         self._reference_hpa = float(pressure_hpa)
         self._reference_height_m = float(height_m)
-        self._x[0] = height_m
-        self._P[0, :] = 0.0
-        self._P[:, 0] = 0.0
-        self._P[0, 0] = self.params.initial_height_sigma_m**2
-        self._rejecting_since_us = None
+        # New arrays, not in-place changes: the latest UpdateInfo keeps its prior by reference.
+        x, P = self._x.copy(), self._P.copy()
+        x[0] = height_m
+        P[0, :] = 0.0
+        P[:, 0] = 0.0
+        P[0, 0] = self.params.initial_height_sigma_m**2
+        self._x, self._P = x, P
+        self._gate.reset()
 
     def predict(self, time_us: int, accel_up_mps2: float) -> None:
         """Advance the state to ``time_us`` with the world vertical acceleration ``accel_up_mps2``
@@ -176,18 +180,15 @@ class BaroHeightFilter:
         _require_pressure(pressure_hpa)
         if self._time_us is None:
             self._time_us = time_us
+        self.last_update = None
         if self._reference_hpa is None:
             self.set_reference(pressure_hpa)
-            self.last_innovation_m = 0.0
-            self.last_nis = 0.0
-            self.last_accepted = True
             return True
         if time_us > self._time_us:
             self.predict(time_us, self._last_accel_up_mps2)
         lag_s = (self._time_us - time_us) / US_PER_S
         if lag_s > self.params.max_pressure_lag_s:
             self.stale_samples += 1
-            self.last_accepted = False
             return False
         p = self.params
         z_m = height_above_reference_m(pressure_hpa, self._reference_hpa) + self._reference_height_m
@@ -196,27 +197,34 @@ class BaroHeightFilter:
         y = z_m - float(H @ self._x)
         S = float(H @ self._P @ H) + R
         nis = y * y / S
-        self.last_innovation_m = y
-        self.last_nis = nis
-        self.last_accepted = False
-        if nis > p.baro_nis_gate:
-            if self._rejecting_since_us is None:
-                self._rejecting_since_us = time_us
-            if (time_us - self._rejecting_since_us) / US_PER_S < p.baro_reject_timeout_s:
-                self.outliers_rejected += 1
-                return False
+        verdict = self._gate.check(nis, time_us)
+        if verdict is GateVerdict.REJECT:
+            self.last_update = UpdateInfo(time_us, self._x, self._P, np.array([y]), np.array([[S]]), nis=nis)
+            self.outliers_rejected += 1
+            return False
+        if verdict is GateVerdict.FORCE:
             # Rejected for too long: the height estimate is more likely wrong than the barometer.
+            self._P = self._P.copy()
             self._P[0, 0] += y * y
             S = float(H @ self._P @ H) + R
             self.outliers_forced += 1
-        self._rejecting_since_us = None
-        K = self._P @ H / S
-        self._x = self._x + K * y
-        I_KH = np.eye(3) - np.outer(K, H)
-        P = I_KH @ self._P @ I_KH.T + R * np.outer(K, K)
-        self._P = 0.5 * (P + P.T)
+        x_prior, P_prior = self._x, self._P
+        K = P_prior @ H / S
+        self._x = x_prior + K * y
+        # The Joseph form, valid for any gain (onboard.estimation.kalman_update).
+        self._P = joseph_update(P_prior, K, H, R)
+        self.last_update = UpdateInfo(
+            time_us,
+            x_prior,
+            P_prior,
+            np.array([y]),
+            np.array([[S]]),
+            K[:, None],
+            nis,
+            accepted=True,
+            forced=verdict is GateVerdict.FORCE,
+        )
         self.updates += 1
-        self.last_accepted = True
         return True
 
     def _propagate(self, dt_s: float, accel_up_mps2: float) -> None:

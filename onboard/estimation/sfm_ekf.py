@@ -70,8 +70,12 @@ Measurements:
   (:meth:`SfmEkf.update_at_rest`, a zero-velocity update): standing, the filter learns the
   barometer's offset, the AHRS's tilt error and the accelerometer's bias before take-off.
 
-Every update uses the Joseph form the paper gives, P = (I - KC) P (I - KC)^T + K Sigma K^T. After each,
-the filter keeps its prior, innovation, innovation covariance and gain (``last_flow``, ``last_baro``).
+Every update uses the Joseph form the paper gives, P = (I - KC) P (I - KC)^T + K Sigma K^T
+(:func:`onboard.estimation.kalman_update.joseph_update`), and the gates give way as every onboard
+filter's do (:class:`onboard.estimation.give_way_gate.GiveWayGate`). After each update the filter keeps
+its prior, innovation, innovation covariance and gain (``last_flow``, ``last_baro``, an
+:class:`~onboard.estimation.kalman_update.UpdateInfo`). The layout of X is named at the top of the module
+(``VELOCITY``, ``DEPTHS``, ``BARO_BIAS``, ``TILT``, ``ACCEL_Z_BIAS``), and used by name everywhere.
 The linear algebra is LAPACK's Cholesky (scipy.linalg.lapack.dposv): numpy.linalg.solve costs nearly
 twice as much on these 10-20 row systems, and this runs at 50 Hz in 200-second lockstep flights.
 """
@@ -84,31 +88,38 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg.lapack import dposv
 
+from onboard.estimation.give_way_gate import GateVerdict, GiveWayGate
+from onboard.estimation.kalman_update import UpdateInfo, joseph_update
 from protocol.camera import N_REGIONS, CameraModel
 from protocol.conventions import GRAVITY_MPS2, US_PER_S
 
-N_STATE = 16
+# The layout of X (module docstring), by name wherever the state is taken apart.
+#: V_B (3) [m/s], body FRD, and its components.
 VELOCITY = slice(0, 3)
+VELOCITY_X, VELOCITY_Y, VELOCITY_Z = 0, 1, 2
+#: Z_1..Z_9 (9) [m], in the order of protocol.camera's regions.
 DEPTHS = slice(3, 3 + N_REGIONS)
-BARO_BIAS = 12
-TILT = slice(13, 15)
-ACCEL_Z_BIAS = 15
+#: Each region's depth index in X, (9,) read-only: ``X[DEPTH_INDICES[i]]`` is Z of region i.
+DEPTH_INDICES = np.arange(DEPTHS.start, DEPTHS.stop)
+DEPTH_INDICES.flags.writeable = False
+#: b_baro [m].
+BARO_BIAS = DEPTHS.stop
+#: theta_W (2) [rad], the AHRS's tilt error about world north (x) and east (y).
+TILT_X = BARO_BIAS + 1
+TILT_Y = TILT_X + 1
+TILT = slice(TILT_X, TILT_Y + 1)
+#: b_az [m/s^2].
+ACCEL_Z_BIAS = TILT_Y + 1
+N_STATE = ACCEL_Z_BIAS + 1
+
 _I = np.eye(N_STATE)
 _I.flags.writeable = False
 _DIAGONAL = np.diag_indices(N_STATE)
-_DEPTH_INDEX = np.arange(3, 3 + N_REGIONS)
-_VELOCITY_DIAGONAL = (np.arange(3), np.arange(3))
+_VELOCITY_DIAGONAL = (np.arange(VELOCITY.start, VELOCITY.stop), np.arange(VELOCITY.start, VELOCITY.stop))
 _ALL_REGIONS = np.arange(N_REGIONS)
 _ALL_REGIONS.flags.writeable = False
 #: H's depth entries when every region is measured: (rows of x, rows of y, columns).
-_DEPTH_ENTRIES_ALL = (2 * _ALL_REGIONS, 2 * _ALL_REGIONS + 1, 3 + _ALL_REGIONS)
-#: The IMU's sample period [s] (50 Hz), the span a held specific-force sample stands for.
-_IMU_PERIOD_S = 0.02
-_NO_ROWS = np.zeros(0)
-_NO_ROWS_2D = np.zeros((0, 0))
-_NO_GAIN = np.zeros((N_STATE, 0))
-for _empty in (_NO_ROWS, _NO_ROWS_2D, _NO_GAIN):
-    _empty.flags.writeable = False
+_DEPTH_ENTRIES_ALL = (2 * _ALL_REGIONS, 2 * _ALL_REGIONS + 1, DEPTH_INDICES)
 
 
 @dataclass(frozen=True)
@@ -194,6 +205,10 @@ class SfmEkfParams:
         max_specific_force_mps2: a specific force beyond this is not a flight acceleration [m/s^2]: 4 g,
             above the 2.9 g the vehicle's rotors can give; a touchdown or a knock sampled at its
             peak (the IMU holds it for a whole sample) would otherwise add metres per second.
+        imu_rate_hz: the IMU's sample rate [Hz], one propagation model per sample: the span a held
+            specific-force sample stands for, and the step of the horizontal specific force's
+            low-pass. The onboard node sets it from its configuration (``OnboardConfig.imu_rate_hz``,
+            the ``rates.imu`` of the configuration file); 50 Hz, the paper's.
     """
 
     accel_noise_mps2_per_rthz: float = 0.01
@@ -226,6 +241,7 @@ class SfmEkfParams:
     relinearise_velocity_mps: float = 0.1
     relinearise_depth_fraction: float = 0.1
     max_iterations: int = 5
+    imu_rate_hz: float = 50.0
 
     def __post_init__(self) -> None:
         positive = (
@@ -250,6 +266,7 @@ class SfmEkfParams:
             "max_coast_s",
             "max_velocity_sigma_mps",
             "max_specific_force_mps2",
+            "imu_rate_hz",
         )
         for name in positive:
             value = getattr(self, name)
@@ -299,54 +316,35 @@ class PropagationModel:
     velocity_noise: float = 0.0
 
 
+def _nan_per_region() -> np.ndarray:
+    return np.full(N_REGIONS, np.nan)
+
+
+def _none_per_region() -> np.ndarray:
+    return np.zeros(N_REGIONS, dtype=bool)
+
+
 @dataclass
-class FlowUpdateInfo:
-    """What the latest flow update did (for logs, NIS and NEES).
+class FlowUpdateInfo(UpdateInfo):
+    """What the latest flow update did (for logs, NIS and NEES): the
+    :class:`~onboard.estimation.kalman_update.UpdateInfo` of the vectors used (innovation (m,) with
+    m = 2 x used [px/s], ``nis`` of m dof, NaN when none was used; ``forced`` when every vector had been
+    gated for ``flow_reject_timeout_s`` and the covariance was inflated to take them), and each vector's
+    gating.
 
     Attributes:
-        time_us: the measurement's time [us].
-        x_prior, P_prior: (16,), (16, 16) the state and covariance before the update.
-        innovation: (m,) y - g(X_prior) of the vectors used (m = 2 x used).
-        innovation_cov: (m, m) S = C P C^T + Sigma.
-        gain: (16, m) K.
         vector_nis: (9,) the normalised innovation squared of each measured vector alone (NaN where
             not measured).
         used: (9,) the vectors used; gated: (9,) the vectors the gate rejected.
-        nis: innovation^T S^-1 innovation of the vectors used (m dof); NaN when none was used.
-        forced: True when every vector had been gated for ``flow_reject_timeout_s`` and the covariance
-            was inflated to take them.
     """
 
-    time_us: int
-    x_prior: np.ndarray
-    P_prior: np.ndarray
-    innovation: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    innovation_cov: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
-    gain: np.ndarray = field(default_factory=lambda: np.zeros((N_STATE, 0)))
-    vector_nis: np.ndarray = field(default_factory=lambda: np.full(N_REGIONS, np.nan))
-    used: np.ndarray = field(default_factory=lambda: np.zeros(N_REGIONS, dtype=bool))
-    gated: np.ndarray = field(default_factory=lambda: np.zeros(N_REGIONS, dtype=bool))
-    nis: float = math.nan
-    forced: bool = False
+    vector_nis: np.ndarray = field(default_factory=_nan_per_region)
+    used: np.ndarray = field(default_factory=_none_per_region)
+    gated: np.ndarray = field(default_factory=_none_per_region)
 
     @property
     def vectors_used(self) -> int:
         return int(np.count_nonzero(self.used))
-
-
-@dataclass
-class BaroUpdateInfo:
-    """What the latest barometer update did: its prior, innovation [m], innovation variance [m^2],
-    gain (16,), NIS and whether it was used."""
-
-    time_us: int
-    x_prior: np.ndarray
-    P_prior: np.ndarray
-    innovation: float
-    innovation_cov: float
-    gain: np.ndarray
-    nis: float
-    accepted: bool
 
 
 class SfmEkf:
@@ -384,17 +382,19 @@ class SfmEkf:
         self._q_diag[ACCEL_Z_BIAS] = p.accel_z_bias_random_walk_mps2_per_rts**2
         # The constant part of A: the z bias enters eq. 16, the barometer's and the AHRS's errors decay.
         self._A0 = np.zeros((N_STATE, N_STATE))
-        self._A0[2, ACCEL_Z_BIAS] = -1.0
+        self._A0[VELOCITY_Z, ACCEL_Z_BIAS] = -1.0
         self._A0[BARO_BIAS, BARO_BIAS] = -1.0 / p.baro_drift_time_constant_s
-        self._A0[13, 13] = self._A0[14, 14] = -1.0 / p.tilt_time_constant_s
+        self._A0[TILT_X, TILT_X] = self._A0[TILT_Y, TILT_Y] = -1.0 / p.tilt_time_constant_s
+        #: The IMU's sample period [s], the span a held specific-force sample stands for.
+        self._imu_period_s = 1.0 / p.imu_rate_hz
         self._x = np.zeros(N_STATE)
         self._P = np.eye(N_STATE)
         self._time_us: int | None = None
         self._last_flow_accept_us: int | None = None
-        self._flow_rejecting_since_us: int | None = None
-        self._baro_rejecting_since_us: int | None = None
+        self._flow_gate = GiveWayGate(p.flow_gate_nis, p.flow_reject_timeout_s)
+        self._baro_gate = GiveWayGate(p.baro_gate_nis, p.baro_reject_timeout_s)
         self.last_flow: FlowUpdateInfo | None = None
-        self.last_baro: BaroUpdateInfo | None = None
+        self.last_baro: UpdateInfo | None = None
         self.flow_updates = 0
         self.flow_vectors_gated = 0
         self.flow_updates_forced = 0
@@ -419,8 +419,8 @@ class SfmEkf:
         self._P = 0.5 * (P + P.T)
         self._time_us = int(time_us)
         self._last_flow_accept_us = int(time_us)
-        self._flow_rejecting_since_us = None
-        self._baro_rejecting_since_us = None
+        self._flow_gate.reset()
+        self._baro_gate.reset()
 
     def initialise_on_ground(self, time_us: int, R_WB: np.ndarray, camera_height_m: float) -> None:
         """At rest on the ground: V = 0, the depths of a flat ground seen from ``camera_height_m`` with
@@ -432,33 +432,32 @@ class SfmEkf:
         inv_down = 1.0 / self.ray_down(R_WB)
         x = np.zeros(N_STATE)
         x[DEPTHS] = camera_height_m * inv_down
-        P = np.zeros((N_STATE, N_STATE))
-        P[_DIAGONAL] = np.concatenate(
-            [
-                np.full(3, p.initial_velocity_sigma_mps**2),
-                np.full(N_REGIONS, p.initial_depth_sigma_m**2),
-                [p.initial_baro_bias_sigma_m**2],
-                np.full(2, p.initial_tilt_sigma_rad**2),
-                [p.initial_accel_z_bias_sigma_mps2**2],
-            ]
-        )
+        variances = np.empty(N_STATE)
+        variances[VELOCITY] = p.initial_velocity_sigma_mps**2
+        variances[DEPTHS] = p.initial_depth_sigma_m**2
+        variances[BARO_BIAS] = p.initial_baro_bias_sigma_m**2
+        variances[TILT] = p.initial_tilt_sigma_rad**2
+        variances[ACCEL_Z_BIAS] = p.initial_accel_z_bias_sigma_mps2**2
+        P = np.diag(variances)
         # The depths share the height's error: Z_i = h / d_i.
         P[DEPTHS, DEPTHS] += np.outer(inv_down, inv_down) * p.initial_height_sigma_m**2
         self.initialise(time_us, x, P)
 
-    def update_at_rest(self, R_WB: np.ndarray, camera_height_m: float) -> None:
+    def update_at_rest(self, R_WB: np.ndarray, camera_height_m: float) -> UpdateInfo:
         """At rest on the ground, at the filter's time: measure V = 0 and the depths of a flat ground
         seen from ``camera_height_m`` with the attitude R_WB (a zero-velocity update). Unlike a new
         initialisation, it keeps what the filter has learnt about the barometer's offset, the AHRS's
         tilt error and the accelerometer's bias while standing (the barometer then measures b_baro
         directly, and any tilt error shows as a velocity the vehicle does not have). Counts as a flow
-        update for the health (the vehicle's velocity is known)."""
+        update for the health (the vehicle's velocity is known). Returns what it did: the innovation
+        (12,) of the velocity [m/s] and the depths [m]."""
         if self._time_us is None:
             raise RuntimeError("update_at_rest before initialise")
         if not (camera_height_m > 0.0 and math.isfinite(camera_height_m)):
             raise ValueError(f"camera_height_m must be positive and finite, got {camera_height_m}")
         p = self.params
         inv_down = 1.0 / self.ray_down(R_WB)
+        # The measurement: V (3), then the depths (9).
         H = np.zeros((3 + N_REGIONS, N_STATE))
         H[0:3, VELOCITY] = np.eye(3)
         H[3:, DEPTHS] = np.eye(N_REGIONS)
@@ -471,12 +470,18 @@ class SfmEkf:
         nu = y - H @ self._x
         HP = H @ self._P
         S = HP @ H.T + R
+        info = UpdateInfo(self._time_us, self._x, self._P, nu, S)
         solved = self._solve(S, HP)
         if solved is None:
-            return
-        self._apply(solved.T, H, R, nu)
+            return info
+        K = solved.T
+        self._apply(K, H, R, nu)
+        info.gain, info.accepted = K, True
+        whitened = self._solve(S, nu[:, None])
+        info.nis = math.nan if whitened is None else float(nu @ whitened[:, 0])
         self._last_flow_accept_us = self._time_us
-        self._flow_rejecting_since_us = None
+        self._flow_gate.reset()
+        return info
 
     @property
     def initialised(self) -> bool:
@@ -509,7 +514,8 @@ class SfmEkf:
             # sample and let the velocity be that much less certain.
             p0, p1, p2 = self._last_specific_force
             change = math.sqrt((f0 - p0) ** 2 + (f1 - p1) ** 2 + (f2 - p2) ** 2)
-            velocity_noise = (0.5 * change * _IMU_PERIOD_S) ** 2 / _IMU_PERIOD_S
+            period_s = self._imu_period_s
+            velocity_noise = (0.5 * change * period_s) ** 2 / period_s
             f0, f1, f2 = p0, p1, p2
             self.specific_force_spikes += 1
         self._last_specific_force = (f0, f1, f2)
@@ -530,15 +536,13 @@ class SfmEkf:
         inv_d = 1.0 / d
         A = self._A0.copy()
         # -omega x V: the rotating-frame term of eq. 16.
-        A[0, 1], A[0, 2] = w2, -w1
-        A[1, 0], A[1, 2] = -w2, w0
-        A[2, 0], A[2, 1] = w1, -w0
+        A[VELOCITY, VELOCITY] = ((0.0, w2, -w1), (-w2, 0.0, w0), (w1, -w0, 0.0))
         # The gravity the tilt error leaks in: g (true n - n) = -g R_WB^T (theta x e_down).
-        A[0:3, 13] = (GRAVITY_MPS2 * r10, GRAVITY_MPS2 * r11, GRAVITY_MPS2 * r12)
-        A[0:3, 14] = (-GRAVITY_MPS2 * r00, -GRAVITY_MPS2 * r01, -GRAVITY_MPS2 * r02)
+        A[VELOCITY, TILT_X] = (GRAVITY_MPS2 * r10, GRAVITY_MPS2 * r11, GRAVITY_MPS2 * r12)
+        A[VELOCITY, TILT_Y] = (-GRAVITY_MPS2 * r00, -GRAVITY_MPS2 * r01, -GRAVITY_MPS2 * r02)
         A[DEPTHS, VELOCITY] = inv_d[:, None] * columns[:, 0]
         A[DEPTHS, VELOCITY] *= -1.0
-        A[_DEPTH_INDEX, _DEPTH_INDEX] = products[:, 1] * inv_d
+        A[DEPTH_INDICES, DEPTH_INDICES] = products[:, 1] * inv_d
         # The true down is n + theta_x R_WB[1] - theta_y R_WB[0]: its share of the rotational term.
         tilt_rotation = products[:, 2:4] * inv_d[:, None]
         # The horizontal specific force, which the AHRS's accelerometer correction takes for tilt.
@@ -546,9 +550,7 @@ class SfmEkf:
         f_east = r10 * f0 + r11 * f1 + r12 * f2
         tilt_noise = self._q_tilt_rest + self._q_tilt_per_accel * self._specific_force_change(f_north, f_east)
         u = np.zeros(N_STATE)
-        u[0] = f0 + GRAVITY_MPS2 * n0
-        u[1] = f1 + GRAVITY_MPS2 * n1
-        u[2] = f2 + GRAVITY_MPS2 * n2
+        u[VELOCITY] = (f0 + GRAVITY_MPS2 * n0, f1 + GRAVITY_MPS2 * n1, f2 + GRAVITY_MPS2 * n2)
         if self._has_lever_arm:
             t0, t1, t2 = self.t_B_m
             w_x_t = (w1 * t2 - w2 * t1, w2 * t0 - w0 * t2, w0 * t1 - w1 * t0)
@@ -568,13 +570,13 @@ class SfmEkf:
     def _specific_force_change(self, f_north: float, f_east: float) -> float:
         """|f_h - mean f_h|^2 [(m/s^2)^2]: how far the horizontal specific force is from its recent
         mean, which drives the AHRS's tilt error. Updated with every propagation model (one per IMU
-        sample, in time order, at 50 Hz)."""
+        sample, in time order, at ``imu_rate_hz``)."""
         mean = self._mean_specific_force_ne
         if mean is None:
             self._mean_specific_force_ne = (f_north, f_east)
             return 0.0
         n0, e0 = mean
-        alpha = 1.0 / (1.0 + self.params.ahrs_settling_time_s * 50.0)
+        alpha = 1.0 / (1.0 + self.params.ahrs_settling_time_s * self.params.imu_rate_hz)
         dn, de = f_north - n0, f_east - e0
         self._mean_specific_force_ne = (n0 + alpha * dn, e0 + alpha * de)
         return dn * dn + de * de
@@ -586,8 +588,8 @@ class SfmEkf:
         share of the rotational term."""
         dx = model.A @ state + model.u
         R = model.R_WB
-        v0, v1, v2 = float(state[0]), float(state[1]), float(state[2])
-        theta_x, theta_y = float(state[13]), float(state[14])
+        v0, v1, v2 = state[VELOCITY].tolist()
+        theta_x, theta_y = float(state[TILT_X]), float(state[TILT_Y])
         north = float(R[0, 0]) * v0 + float(R[0, 1]) * v1 + float(R[0, 2]) * v2
         east = float(R[1, 0]) * v0 + float(R[1, 1]) * v1 + float(R[1, 2]) * v2
         dx[DEPTHS] += (theta_y * north - theta_x * east) * model.inv_ray_down + state[DEPTHS] * (
@@ -599,8 +601,8 @@ class SfmEkf:
     def derivative_and_jacobian(state: np.ndarray, model: PropagationModel) -> tuple[np.ndarray, np.ndarray]:
         """dX/dt (16,) (:meth:`derivative`) and its Jacobian d(dX/dt)/dX (16, 16) at ``state``."""
         R = model.R_WB
-        v0, v1, v2 = float(state[0]), float(state[1]), float(state[2])
-        theta_x, theta_y = float(state[13]), float(state[14])
+        v0, v1, v2 = state[VELOCITY].tolist()
+        theta_x, theta_y = float(state[TILT_X]), float(state[TILT_Y])
         north = float(R[0, 0]) * v0 + float(R[0, 1]) * v1 + float(R[0, 2]) * v2
         east = float(R[1, 0]) * v0 + float(R[1, 1]) * v1 + float(R[1, 2]) * v2
         inv_d = model.inv_ray_down
@@ -611,7 +613,7 @@ class SfmEkf:
         J = model.A.copy()
         J[DEPTHS, VELOCITY] += inv_d[:, None] * (theta_y * R[0] - theta_x * R[1])
         J[DEPTHS, TILT] = inv_d[:, None] * np.array((-east, north)) + Z[:, None] * model.tilt_rotation
-        J[_DEPTH_INDEX, _DEPTH_INDEX] += tilt_rotation
+        J[DEPTH_INDICES, DEPTH_INDICES] += tilt_rotation
         return dx, J
 
     def predict(self, time_us: int, model: PropagationModel) -> None:
@@ -633,7 +635,7 @@ class SfmEkf:
         P = F @ self._P @ F.T
         q = self._q_diag * dt_s
         R = model.R_WB
-        v0, v1, v2 = float(x[0]), float(x[1]), float(x[2])
+        v0, v1, v2 = x[VELOCITY].tolist()
         ground_speed = math.hypot(
             float(R[0, 0]) * v0 + float(R[0, 1]) * v1 + float(R[0, 2]) * v2,
             float(R[1, 0]) * v0 + float(R[1, 1]) * v1 + float(R[1, 2]) * v2,
@@ -674,19 +676,8 @@ class SfmEkf:
         """
         if self._time_us is None:
             raise RuntimeError("update_flow before initialise")
-        p = self.params
         # The prior by reference: the state and covariance are replaced by the update, never changed.
-        info = FlowUpdateInfo(
-            self._time_us,
-            self._x,
-            self._P,
-            _NO_ROWS,
-            _NO_ROWS_2D,
-            _NO_GAIN,
-            np.full(N_REGIONS, np.nan),
-            np.zeros(N_REGIONS, dtype=bool),
-            np.zeros(N_REGIONS, dtype=bool),
-        )
+        info = FlowUpdateInfo(self._time_us, self._x, self._P)
         self.last_flow = info
         xy = np.asarray(xy_px, dtype=float)
         flow = np.asarray(trans_flow_pxps, dtype=float)
@@ -713,14 +704,15 @@ class SfmEkf:
         nx, ny = nu[0::2], nu[1::2]
         vector_nis = (d * nx * nx - 2.0 * b * nx * ny + a * ny * ny) / (a * d - b * b)
         info.vector_nis[regions] = vector_nis
-        keep = vector_nis <= p.flow_gate_nis
-        if not keep.any():
-            if self._flow_rejecting_since_us is None:
-                self._flow_rejecting_since_us = self._time_us
-            if (self._time_us - self._flow_rejecting_since_us) / US_PER_S < p.flow_reject_timeout_s:
-                info.gated[regions] = True
-                self.flow_vectors_gated += k
-                return info
+        keep = vector_nis <= self._flow_gate.threshold
+        # The measurement passes when any of its vectors does.
+        verdict = self._flow_gate.judge(bool(keep.any()), self._time_us)
+        if verdict is GateVerdict.REJECT:
+            info.innovation, info.innovation_cov = nu, S
+            info.gated[regions] = True
+            self.flow_vectors_gated += k
+            return info
+        if verdict is GateVerdict.FORCE:
             # Every vector gated for too long: the estimate is more likely wrong than the flow. The
             # velocity variance is raised by the velocity error the worst innovation implies.
             depths = self._x[DEPTHS][regions]
@@ -733,7 +725,6 @@ class SfmEkf:
             keep[:] = True
             info.forced = True
             self.flow_updates_forced += 1
-        self._flow_rejecting_since_us = None
         if not keep.all():
             gated = regions[~keep]
             info.gated[gated] = True
@@ -758,6 +749,7 @@ class SfmEkf:
         self._apply(K, H, R, correction=correction)
         info.innovation, info.innovation_cov, info.gain = nu, S, K
         info.used[regions] = True
+        info.accepted = True
         info.nis = float(nu @ solved[:, N_STATE])
         self._last_flow_accept_us = self._time_us
         self.flow_updates += 1
@@ -800,13 +792,13 @@ class SfmEkf:
         g[1::2] = s * (by * Vz - Vy)
         # d g / d V_B: s (-R_CB[0] + beta x R_CB[2]) and s (-R_CB[1] + beta y R_CB[2]).
         H = np.zeros((2 * k, N_STATE))
-        H[0::2, 0:3] = (s * bx)[:, None] * R_CB[2] - s[:, None] * R_CB[0]
-        H[1::2, 0:3] = (s * by)[:, None] * R_CB[2] - s[:, None] * R_CB[1]
+        H[0::2, VELOCITY] = (s * bx)[:, None] * R_CB[2] - s[:, None] * R_CB[0]
+        H[1::2, VELOCITY] = (s * by)[:, None] * R_CB[2] - s[:, None] * R_CB[1]
         if all_regions:
             rows_x, rows_y, columns = _DEPTH_ENTRIES_ALL
         else:
             rows_x = 2 * np.arange(k)
-            rows_y, columns = rows_x + 1, 3 + regions
+            rows_y, columns = rows_x + 1, DEPTH_INDICES[regions]
         H[rows_x, columns] = -g[0::2] / Z
         H[rows_y, columns] = -g[1::2] / Z
         return H, g
@@ -815,7 +807,7 @@ class SfmEkf:
 
     def update_baro(
         self, height_m: float, R_WB: np.ndarray, ray_down: np.ndarray | None = None
-    ) -> BaroUpdateInfo:
+    ) -> UpdateInfo:
         """Update with a barometric height of the body origin above the take-off ground [m] at the
         filter's time, with the attitude R_WB at that time (section 5.2). ``ray_down``: the regions'
         d_i for R_WB when already known (:class:`PropagationModel`)."""
@@ -836,30 +828,26 @@ class SfmEkf:
         R = p.baro_noise_m**2
         S = float(H @ PHt) + R
         nis = nu * nu / S
-        info = BaroUpdateInfo(self._time_us, x, P, nu, S, np.zeros(N_STATE), nis, False)
+        info = UpdateInfo(self._time_us, x, P, np.array([nu]), np.array([[S]]), nis=nis)
         self.last_baro = info
-        if nis > p.baro_gate_nis:
-            if self._baro_rejecting_since_us is None:
-                self._baro_rejecting_since_us = self._time_us
-            if (self._time_us - self._baro_rejecting_since_us) / US_PER_S < p.baro_reject_timeout_s:
-                self.baro_rejected += 1
-                return info
+        verdict = self._baro_gate.check(nis, self._time_us)
+        if verdict is GateVerdict.REJECT:
+            self.baro_rejected += 1
+            return info
+        if verdict is GateVerdict.FORCE:
             P = P.copy()
             P[BARO_BIAS, BARO_BIAS] += nu * nu
             PHt = P @ H
             S = float(H @ PHt) + R
+            info.P_prior, info.innovation_cov, info.forced = P, np.array([[S]]), True
             self.baro_forced += 1
-        self._baro_rejecting_since_us = None
         K = PHt / S
-        # Joseph form for one scalar measurement, (I - k h^T) P (I - k h^T)^T + r k k^T, multiplied out:
-        # P - k a^T - a k^T + (h^T P h + r) k k^T with a = P h. Symmetric by construction.
-        Ka = K[:, None] * PHt
-        P_new = P - Ka - Ka.T + (S * K)[:, None] * K
         x_new = x + K * nu
         np.maximum(x_new[DEPTHS], p.min_depth_m, out=x_new[DEPTHS])
-        # New arrays, not in-place changes: the info above keeps the prior by reference.
-        self._x, self._P = x_new, P_new
-        info.gain, info.innovation_cov, info.accepted = K, S, True
+        # New arrays, not in-place changes: the info above keeps the prior by reference. The Joseph form
+        # for one scalar measurement (onboard.estimation.kalman_update).
+        self._x, self._P = x_new, joseph_update(P, K, H, R)
+        info.gain, info.accepted = K[:, None], True
         self.baro_updates += 1
         return info
 
@@ -875,7 +863,7 @@ class SfmEkf:
         """Whether an update moves the velocity or a depth so far that its linearisation is off:
         more than ``relinearise_velocity_mps`` or ``relinearise_depth_fraction`` of a depth."""
         p = self.params
-        c0, c1, c2 = float(correction[0]), float(correction[1]), float(correction[2])
+        c0, c1, c2 = correction[VELOCITY].tolist()
         if c0 * c0 + c1 * c1 + c2 * c2 > p.relinearise_velocity_mps**2:
             return True
         return float(np.abs(correction[DEPTHS] / self._x[DEPTHS]).max()) > p.relinearise_depth_fraction
@@ -908,12 +896,7 @@ class SfmEkf:
         x = self._x + (K @ nu if correction is None else correction)
         np.maximum(x[DEPTHS], self.params.min_depth_m, out=x[DEPTHS])
         # Joseph form: P = (I - KC) P (I - KC)^T + K Sigma K^T.
-        I_KH = _I - K @ H
-        P = I_KH @ self._P @ I_KH.T
-        P += K @ R @ K.T
-        P += P.T
-        P *= 0.5
-        self._x, self._P = x, P
+        self._x, self._P = x, joseph_update(self._P, K, H, R)
 
     # -------------------------------------------------------------------------------------- outputs
 
@@ -946,7 +929,7 @@ class SfmEkf:
         """(3,) a world vector turned with the AHRS attitude, corrected by ``state``'s tilt error:
         Exp(theta) v, to first order in theta."""
         v0, v1, v2 = float(vector_W[0]), float(vector_W[1]), float(vector_W[2])
-        theta_x, theta_y = float(state[13]), float(state[14])
+        theta_x, theta_y = float(state[TILT_X]), float(state[TILT_Y])
         # v + theta x v with theta = (theta_x, theta_y, 0).
         return np.array((v0 + theta_y * v2, v1 - theta_x * v2, v2 + theta_x * v1 - theta_y * v0))
 
@@ -980,4 +963,4 @@ class SfmEkf:
             return False
         if not (np.isfinite(self._x).all() and np.isfinite(self._P).all()):
             return False
-        return float(self._P[:3, :3].diagonal().max()) <= self.params.max_velocity_sigma_mps**2
+        return float(self._P[VELOCITY, VELOCITY].diagonal().max()) <= self.params.max_velocity_sigma_mps**2

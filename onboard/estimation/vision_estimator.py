@@ -715,7 +715,8 @@ class VisionEstimator:
             # The depth where the point is, on the flat ground through the centre region's depth.
             n_C = R_WC[2]
             down_at = max(n_C[0] * self.camera.beta * xy[0] + n_C[1] * self.camera.beta * xy[1] + n_C[2], 0.2)
-            depth = float(state[3 + CENTRE_REGION]) * float(record.model.ray_down[CENTRE_REGION]) / down_at
+            centre_depth = float(state[DEPTHS][CENTRE_REGION])
+            depth = centre_depth * float(record.model.ray_down[CENTRE_REGION]) / down_at
             velocity = SfmEkf.tilt_corrected(
                 self.odometer.centre_flow_velocity_W(
                     result.trans_flow_pxps[CENTRE_REGION],

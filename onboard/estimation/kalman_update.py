@@ -1,0 +1,109 @@
+"""The measurement update every onboard Kalman filter shares: the Joseph-form covariance, and what an
+update leaves behind for logs and tests (:class:`UpdateInfo`).
+
+The paper's EKF equations (section 4.3, after eq. 20) update the covariance in Joseph form,
+
+    P_est = (I - K C) P_pred (I - K C)^T + K Sigma_nu K^T,
+
+which stays symmetric positive semi-definite under rounding and holds for any gain K, not only the
+optimal one: the AHRS restricts its magnetometer gain to the heading, and the SFM EKF's iterated update
+ends on a gain computed at another linearisation point. :func:`joseph_update` is that line, for the
+AHRS, the barometric height filter and the SFM EKF alike.
+
+After each update a filter keeps an :class:`UpdateInfo` (filterpy's habit: the prior, the innovation,
+its covariance and the gain), so that the normalised innovation squared (NIS) and, against a truth, the
+normalised estimation error squared (NEES) can be logged and tested the same way for every filter.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@functools.lru_cache(maxsize=8)
+def _identity(n: int) -> np.ndarray:
+    identity = np.eye(n)
+    identity.flags.writeable = False
+    return identity
+
+
+def joseph_update(P: np.ndarray, K: np.ndarray, H: np.ndarray, R: np.ndarray | float) -> np.ndarray:
+    """The covariance after a measurement update with the gain K, in Joseph form, symmetrised.
+
+    Args:
+        P: (n, n) the prior covariance (not changed).
+        K: (n, m) the gain, or (n,) for a scalar measurement.
+        H: (m, n) the measurement Jacobian (the paper's C), or (n,) for a scalar measurement.
+        R: (m, m) the measurement noise covariance (the paper's Sigma_nu), or a float for a scalar
+            measurement.
+
+    Returns:
+        (n, n) a new array, P = (I - K H) P (I - K H)^T + K R K^T.
+
+    A scalar measurement takes the same form multiplied out, P - k a^T - a k^T + (h^T P h + r) k k^T
+    with a = P h, which needs no n x n products (the barometer updates at 50 Hz).
+    """
+    if np.ndim(K) == 1:
+        k = np.asarray(K)
+        a = P @ H
+        s = float(H @ a) + float(R)
+        # (I - k h^T) P (I - k h^T)^T + r k k^T, multiplied out; symmetric by construction.
+        ka = k[:, None] * a
+        return P - ka - ka.T + (s * k)[:, None] * k
+    # P = (I - KH) P (I - KH)^T + K R K^T: valid for any gain, and numerically stable.
+    I_KH = _identity(P.shape[0]) - K @ H
+    P_new = I_KH @ P @ I_KH.T
+    P_new += K @ np.asarray(R) @ K.T
+    P_new += P_new.T
+    P_new *= 0.5
+    return P_new
+
+
+def _no_rows() -> np.ndarray:
+    return np.zeros(0)
+
+
+def _no_rows_2d() -> np.ndarray:
+    return np.zeros((0, 0))
+
+
+@dataclass
+class UpdateInfo:
+    """What one measurement update did (filterpy's prior, innovation, innovation covariance and gain).
+
+    Arrays are kept by reference: the filters replace their state and covariance at each step rather
+    than change them, so the prior stays as it was.
+
+    Attributes:
+        time_us: the measurement's time [us].
+        x_prior: (n,) the state before the update (for an error-state filter, the AHRS: its error
+            state, zero by construction).
+        P_prior: (n, n) the covariance the update started from (inflated when the gate gave way).
+        innovation: (m,) y - h(x_prior) of what was used, or of what the gate judged when nothing was.
+        innovation_cov: (m, m) its covariance S = H P H^T + R.
+        gain: (n, m) K; empty when the measurement was not used.
+        nis: the normalised innovation squared, innovation^T S^-1 innovation (m dof); NaN when the
+            update did not get that far.
+        accepted: True when the measurement changed the state.
+        forced: True when the gate had rejected everything for its timeout and gave way
+            (:class:`onboard.estimation.give_way_gate.GiveWayGate`).
+    """
+
+    time_us: int
+    x_prior: np.ndarray
+    P_prior: np.ndarray
+    innovation: np.ndarray = field(default_factory=_no_rows)
+    innovation_cov: np.ndarray = field(default_factory=_no_rows_2d)
+    gain: np.ndarray = field(default_factory=_no_rows_2d)
+    nis: float = math.nan
+    accepted: bool = False
+    forced: bool = False
+
+    @property
+    def dof(self) -> int:
+        """The innovation's dimension m, the NIS's degrees of freedom."""
+        return int(self.innovation.shape[0])
