@@ -173,6 +173,7 @@ class Flight:
         self.sim = SimNode(config, self.buses, self.clock, self.topics)
         onboard_config = OnboardConfig(
             signing_key=key,
+            imu_rate_hz=self.sim.config.imu_rate_hz,
             modes=replace(ModeParams(), hover_uses_position=scenario.flight.hover_uses_position),
             camera=self.sim.config.camera,
             vision=replace(vision or flight_vision_params(), position_source=scenario.flight.odometer),

@@ -104,6 +104,7 @@ class OnboardConfig:
     Attributes:
         system_id, component_id: the vehicle's MAVLink identity.
         gcs_system_id: the ground station whose messages count as uplink.
+        imu_rate_hz: the IMU's sample rate (the paper: 50 Hz); the vision estimator's EKF is set to it.
         control_rate_hz: AHRS-fed control loop rate (the paper: 50 Hz).
         telemetry_rate_hz: ATTITUDE, LOCAL_POSITION_NED and POSITION_TARGET_LOCAL_NED rate.
         heartbeat_rate_hz: HEARTBEAT and EXTENDED_SYS_STATE rate (>= 1 Hz).
@@ -120,6 +121,7 @@ class OnboardConfig:
     system_id: int = 1
     component_id: int = mavlink.MAV_COMP_ID_AUTOPILOT1
     gcs_system_id: int = 255
+    imu_rate_hz: float = 50.0
     control_rate_hz: float = 50.0
     telemetry_rate_hz: float = 10.0
     heartbeat_rate_hz: float = 1.0
@@ -207,9 +209,12 @@ class OnboardNode:
         self.clock = clock
         self.topics = topics
         if estimator is None:
-            estimator = VisionEstimator(
-                replace(config.vision, resting_height_m=config.resting_height_m), config.camera
+            vision = replace(
+                config.vision,
+                ekf=replace(config.vision.ekf, imu_rate_hz=config.imu_rate_hz),
+                resting_height_m=config.resting_height_m,
             )
+            estimator = VisionEstimator(vision, config.camera)
         self.estimator = estimator
         #: The estimator when it is the vision estimator (the node then feeds it), else None.
         self.vision: VisionEstimator | None = estimator if isinstance(estimator, VisionEstimator) else None

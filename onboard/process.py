@@ -44,6 +44,7 @@ def onboard_config_from(config: OfnavConfig, signing_key: bytes) -> OnboardConfi
     r = config.rates
     return OnboardConfig(
         system_id=config.vehicle.system_id,
+        imu_rate_hz=r.imu,
         control_rate_hz=r.control,
         telemetry_rate_hz=r.telemetry,
         heartbeat_rate_hz=r.heartbeat,

@@ -5,15 +5,19 @@ estimate, as in lockstep where the two clocks are one."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from onboard.node import OnboardConfig, OnboardNode
+from onboard.process import onboard_config_from
 from protocol.conventions import GRAVITY_MPS2
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
 from protocol.runtime.bus import InMemoryBus
 from protocol.runtime.clock import SimClock
+from protocol.runtime.config import OfnavConfig, RatesSection
 from protocol.topics import Link, Topics
 
 PERIOD_US = 20_000
@@ -64,3 +68,12 @@ def test_the_vision_estimate_on_the_ground_is_healthy_whichever_clock_is_ahead(o
     np.testing.assert_allclose(estimate.velocity_ned_mps, 0.0, atol=0.05)
     # The estimators' "now" is the sensors' time: the latest sample's, give or take a period.
     assert abs(node.sensor_time_us(now) - (now + round(offset_s * 1e6))) <= PERIOD_US
+
+
+def test_the_configured_imu_rate_reaches_the_vision_estimator() -> None:
+    config = replace(OfnavConfig(), rates=replace(RatesSection(), imu=100.0, control=100.0))
+    clock = SimClock(START_US)
+    buses = {link: InMemoryBus(clock) for link in Link}
+    node = OnboardNode(onboard_config_from(config, bytes(32)), buses, clock, Topics("1"))
+    assert node.vision is not None and node.vision.ekf.params.imu_rate_hz == 100.0
+    assert [task.period_us for task in node.periodic_tasks() if task.name == "control"] == [10_000]

@@ -299,6 +299,17 @@ def test_a_touchdown_spike_in_the_specific_force_is_held_not_integrated() -> Non
     assert ekf.covariance[2, 2] - variance_before > 0.5**2
 
 
+@pytest.mark.parametrize("imu_rate_hz", [50.0, 100.0])
+def test_a_held_spike_stands_for_one_imu_period_of_the_configured_rate(imu_rate_hz: float) -> None:
+    ekf = SfmEkf(CAMERA, SfmEkfParams(imu_rate_hz=imu_rate_hz))
+    at_rest = -GRAVITY_MPS2 * R_LEVEL[2]
+    ekf.propagation_model(R_LEVEL, np.zeros(3), at_rest)
+    spike = ekf.propagation_model(R_LEVEL, np.zeros(3), at_rest + np.array([0.0, 0.0, -120.0]))
+    # The held sample is wrong by up to the spike over its period: the velocity variance of half of it.
+    period_s = 1.0 / imu_rate_hz
+    assert spike.velocity_noise * period_s == pytest.approx((0.5 * 120.0 * period_s) ** 2)
+
+
 def test_bad_input_raises() -> None:
     ekf = SfmEkf(CAMERA)
     model = ekf.propagation_model(R_LEVEL, np.zeros(3), -GRAVITY_MPS2 * R_LEVEL[2])
