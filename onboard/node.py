@@ -237,7 +237,7 @@ class OnboardNode:
         self.wiring = MavlinkCodec(config.system_id, config.component_id)
         self.ahrs = Ahrs(config.ahrs)
         self.baro = BaroHeightFilter(config.baro_height)
-        self.modes = ModeMachine(config.modes)
+        self.modes = ModeMachine(config.modes, config.controller)
         self.controller = FlightController(config.controller)
         self.land_detector = LandDetector(config.land_detector)
         self.link = LinkMonitor(config.modes.link_loss_timeout_s)

@@ -13,7 +13,13 @@ import math
 import numpy as np
 import pytest
 
-from onboard.control.controller import AttitudeSetpoint, MotorsIdle, MotorsOff, TranslationSetpoint
+from onboard.control.controller import (
+    AttitudeSetpoint,
+    ControllerParams,
+    MotorsIdle,
+    MotorsOff,
+    TranslationSetpoint,
+)
 from onboard.estimation.estimate import StateEstimate
 from onboard.modes.commands import (
     Arm,
@@ -27,7 +33,7 @@ from onboard.modes.commands import (
     SetVelocity,
     Takeoff,
 )
-from onboard.modes.machine import ModeMachine, ModeOutput, ModeParams, VehicleInputs
+from onboard.modes.machine import ModeMachine, ModeOutput, ModeParams, ThrustStick, VehicleInputs
 from protocol.flight_modes import FlightMode
 
 PERIOD_US = 20_000
@@ -37,8 +43,8 @@ HOVER_THRUST_N = 0.65 * 9.80665
 class Flight:
     """The machine with the world around it, stepped at 50 Hz."""
 
-    def __init__(self, params: ModeParams | None = None) -> None:
-        self.machine = ModeMachine(params)
+    def __init__(self, params: ModeParams | None = None, vehicle: ControllerParams | None = None) -> None:
+        self.machine = ModeMachine(params, vehicle)
         self.now_us = 0
         self.estimate = StateEstimate(
             R_WB=np.eye(3),
@@ -752,6 +758,31 @@ def test_land_accepted_on_an_unusable_estimate_during_an_emergency_landing():
     # The autonomous modes that need the estimate stay refused.
     result = flight.send(Hover())
     assert not result.accepted and result.reason == "hover refused: no usable state estimate"
+
+
+# --- the vehicle's thrust ----------------------------------------------------------------------------------
+
+
+def test_the_thrust_stick_follows_the_vehicle_the_controller_flies():
+    # A heavier vehicle: the stick's centre is its own hover thrust, the bottom its rotor idle.
+    vehicle = ControllerParams(mass_kg=0.8, min_thrust_n=0.7)
+    flight = Flight(vehicle=vehicle)
+    flight.take_off_to_hover()
+    assert flight.send(SetMode(FlightMode.MANUAL)).accepted
+    assert flight.step().control.thrust_n == pytest.approx(0.8 * 9.80665)
+    flight.send(ManualInput(0.0, 0.0, 0.0, 1.0))
+    assert flight.step().control.thrust_n == pytest.approx(2 * 0.8 * 9.80665)
+    flight.send(ManualInput(0.0, 0.0, 0.0, 0.25))
+    assert flight.step().control.thrust_n == pytest.approx(0.7 + (0.8 * 9.80665 - 0.7) / 2)
+    flight.send(ManualInput(0.0, 0.0, 0.0, 0.0))
+    assert flight.step().control.thrust_n == pytest.approx(0.7)
+
+
+def test_a_thrust_stick_whose_top_is_not_above_hover_is_refused():
+    with pytest.raises(ValueError, match="manual_max_thrust_per_hover"):
+        ModeParams(manual_max_thrust_per_hover=1.0)
+    with pytest.raises(ValueError, match="thrust stick"):
+        ThrustStick(min_n=7.0, hover_n=6.4, max_n=12.8)
 
 
 # --- time --------------------------------------------------------------------------------------------------

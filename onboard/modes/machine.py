@@ -38,10 +38,10 @@ import numpy as np
 from onboard.control.controller import (
     AttitudeSetpoint,
     ControlCommand,
+    ControllerParams,
     MotorsIdle,
     MotorsOff,
     TranslationSetpoint,
-    wrap_pi,
 )
 from onboard.estimation.estimate import StateEstimate
 from onboard.modes.commands import (
@@ -58,9 +58,9 @@ from onboard.modes.commands import (
     SetVelocity,
     Takeoff,
 )
-from protocol.conventions import GRAVITY_MPS2, us_to_seconds
+from protocol.conventions import us_to_seconds
 from protocol.flight_modes import FlightMode
-from protocol.geometry.rotations import euler_321_from_matrix
+from protocol.geometry.rotations import euler_321_from_matrix, wrap_pi
 
 FlightEstimate = Literal["main", "baro_inertial"]
 
@@ -117,10 +117,10 @@ class ModeParams:
             zero velocity (the paper's velocity-based hover, 6.2).
         manual_max_tilt_rad: roll/pitch at full stick [rad].
         manual_max_yaw_rate_radps: yaw rate at full stick [rad/s].
-        hover_thrust_n: thrust at the centre of the thrust stick, m g of the 0.65 kg vehicle [N].
-        manual_min_thrust_n: thrust at the bottom of the stick, the rotor idle [N].
-        manual_max_thrust_n: thrust at the top of the stick [N] (2 m g: a brisk but controllable climb;
-            the full 18 N is left to the controller).
+        manual_max_thrust_per_hover: thrust at the top of the thrust stick, in hover thrusts (2: 2 m g,
+            a brisk but controllable climb; the rest up to the rotors' full thrust is left to the
+            controller). The bottom of the stick is the rotor idle and its centre the hover thrust, both
+            the vehicle's (:class:`ThrustStick`).
     """
 
     takeoff_climb_rate_mps: float = 0.5
@@ -140,9 +140,7 @@ class ModeParams:
     hover_uses_position: bool = True
     manual_max_tilt_rad: float = 0.35
     manual_max_yaw_rate_radps: float = 1.5
-    hover_thrust_n: float = 0.65 * GRAVITY_MPS2
-    manual_min_thrust_n: float = 0.5
-    manual_max_thrust_n: float = 2 * 0.65 * GRAVITY_MPS2
+    manual_max_thrust_per_hover: float = 2.0
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
@@ -150,17 +148,49 @@ class ModeParams:
                 continue
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive and finite, got {value}")
-        if not self.manual_min_thrust_n < self.hover_thrust_n < self.manual_max_thrust_n:
-            raise ValueError("hover_thrust_n must lie between manual_min_thrust_n and manual_max_thrust_n")
         if self.manual_max_tilt_rad >= math.pi / 2:
             raise ValueError(f"manual_max_tilt_rad must be below pi/2, got {self.manual_max_tilt_rad}")
+        if not self.manual_max_thrust_per_hover > 1.0:
+            raise ValueError(
+                f"manual_max_thrust_per_hover must be above 1 (more than the hover thrust), "
+                f"got {self.manual_max_thrust_per_hover}"
+            )
 
-    def manual_thrust_n(self, stick: float) -> float:
+
+@dataclass(frozen=True)
+class ThrustStick:
+    """The pilot's thrust stick in newtons: the rotor idle at the bottom, the hover thrust at the
+    centre, ``max_n`` at the top.
+
+    Attributes:
+        min_n: thrust at the bottom of the stick [N].
+        hover_n: thrust at its centre [N], m g.
+        max_n: thrust at its top [N].
+    """
+
+    min_n: float
+    hover_n: float
+    max_n: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_n) and 0.0 <= self.min_n < self.hover_n < self.max_n):
+            raise ValueError(
+                f"the thrust stick needs 0 <= min_n < hover_n < max_n, got {self.min_n}, {self.hover_n}, "
+                f"{self.max_n} N"
+            )
+
+    @classmethod
+    def of(cls, vehicle: ControllerParams, modes: ModeParams) -> ThrustStick:
+        """The stick of ``vehicle`` (its rotor idle and hover thrust, m g) with the top of ``modes``."""
+        hover_n = vehicle.hover_thrust_n
+        return cls(vehicle.min_thrust_n, hover_n, modes.manual_max_thrust_per_hover * hover_n)
+
+    def thrust_n(self, stick: float) -> float:
         """Thrust for a thrust stick in [0, 1]: linear from min to hover on the lower half, from hover
         to max on the upper half, so that the centre is always the hover thrust [N]."""
         if stick <= 0.5:
-            return self.manual_min_thrust_n + (self.hover_thrust_n - self.manual_min_thrust_n) * stick / 0.5
-        return self.hover_thrust_n + (self.manual_max_thrust_n - self.hover_thrust_n) * (stick - 0.5) / 0.5
+            return self.min_n + (self.hover_n - self.min_n) * stick / 0.5
+        return self.hover_n + (self.max_n - self.hover_n) * (stick - 0.5) / 0.5
 
 
 @dataclass
@@ -225,14 +255,21 @@ def _move_toward(current: np.ndarray, target: np.ndarray, max_step: float) -> np
 class ModeMachine:
     """The flight modes, the operator commands and the failsafes.
 
+    Args:
+        params: rates, timeouts and limits.
+        vehicle: the vehicle as the controller knows it (its mass, hence the hover thrust at the centre
+            of the pilot's thrust stick, and its rotor idle at the bottom).
+
     Attributes:
         params: rates, timeouts and limits.
+        thrust_stick: the pilot's thrust stick in newtons.
         mode: the active flight mode.
         armed: True unless DISARMED (derived from the mode).
     """
 
-    def __init__(self, params: ModeParams | None = None) -> None:
+    def __init__(self, params: ModeParams | None = None, vehicle: ControllerParams | None = None) -> None:
         self.params = params or ModeParams()
+        self.thrust_stick = ThrustStick.of(vehicle or ControllerParams(), self.params)
         self.mode = FlightMode.DISARMED
         self._latest_us: int | None = None
         self._last_step_us: int | None = None
@@ -557,7 +594,7 @@ class ModeMachine:
                     roll_rad=sticks.roll * p.manual_max_tilt_rad,
                     pitch_rad=-sticks.pitch * p.manual_max_tilt_rad,  # stick forward = nose down
                     yaw_rate_radps=sticks.yaw * p.manual_max_yaw_rate_radps,
-                    thrust_n=p.manual_thrust_n(sticks.thrust),
+                    thrust_n=self.thrust_stick.thrust_n(sticks.thrust),
                     climb_rate_mps=None,
                 )
             case FlightMode.EMERGENCY_LAND:
