@@ -26,6 +26,7 @@ from ofnav.recorder import FlightRecord, FlightRecorder, Series
 from ofnav.report import compute_metrics, write_plots
 from ofnav.scenarios.spec import Scenario
 from onboard.estimation.vision_estimator import VisionEstimator, VisionParams
+from onboard.modes.events import ModeEvent
 from onboard.modes.machine import ModeParams
 from onboard.node import OnboardConfig, OnboardNode, flight_vision_params
 from onboard.testing.truth_estimator import TruthEstimator
@@ -126,6 +127,8 @@ class FlightResult:
     record: FlightRecord
     out_dir: Path | None
     files: list[str] = field(default_factory=list)
+    #: The mode machine's events, in order (their words reached the ground as STATUSTEXT).
+    mode_events: list[ModeEvent] = field(default_factory=list)
 
 
 class Flight:
@@ -188,6 +191,8 @@ class Flight:
             signing_timestamp=stamp,
         )
         self.estimator = self.onboard.estimator
+        self.mode_events: list[ModeEvent] = []
+        self.onboard.mode_event_listeners.append(self.mode_events.append)
         ground_config = GroundConfig(signing_key=key, camera=self.sim.config.camera)
         self.ground = GroundNode(ground_config, self.buses, self.clock, self.topics, signing_timestamp=stamp)
         gps_origin = self.sim.config.gps.origin
@@ -308,4 +313,4 @@ class Flight:
             (self.out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
             plots = write_plots(record, self.scenario, self.out_dir, self.sim.config.camera)
             files = ["metrics.json", "flight.tlog", *plots]
-        return FlightResult(metrics, record, self.out_dir, files)
+        return FlightResult(metrics, record, self.out_dir, files, list(self.mode_events))

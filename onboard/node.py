@@ -53,6 +53,7 @@ from onboard.modes.commands import (
     SetVelocity,
     Takeoff,
 )
+from onboard.modes.events import ModeEvent
 from onboard.modes.land_detector import LandDetector, LandDetectorParams
 from onboard.modes.link_monitor import LinkMonitor
 from onboard.modes.machine import ModeMachine, ModeOutput, ModeParams, VehicleInputs
@@ -248,6 +249,9 @@ class OnboardNode:
         self._reported_mode: FlightMode | None = None
         self._status_id = 0
         self.commands_handled = 0
+        #: Called with each mode event the node reports, after its STATUSTEXT (the real-time process
+        #: logs them, the lockstep flight keeps them).
+        self.mode_event_listeners: list[Callable[[ModeEvent], None]] = []
         self._radio_bus.subscribe(topics.uplink, self._on_uplink)
         self._wiring_bus.subscribe(topics.sensors, self._on_sensor)
 
@@ -361,7 +365,7 @@ class OnboardNode:
         estimate = self.estimate(now_us)
         output = self.modes.step(self._inputs(now_us, estimate))
         for event in output.events:
-            self.status_text(event, mavlink.MAV_SEVERITY_NOTICE)
+            self._report_event(event)
         if output.reset_controller:
             self.controller.reset()
         flown = estimate if output.flight_estimate == "main" else self._baro_inertial_estimate(estimate)
@@ -416,6 +420,12 @@ class OnboardNode:
             self.estimator.on_uplink_message(message, now)
             if kind == "OFNAV_FLOW_FIELD":
                 self._send_flow_prediction()
+
+    def _report_event(self, event: ModeEvent) -> None:
+        """A mode event to the ground, in its words, and to the listeners, as it is."""
+        self.status_text(event.text, mavlink.MAV_SEVERITY_NOTICE)
+        for listener in self.mode_event_listeners:
+            listener(event)
 
     def _send_flow_prediction(self) -> None:
         """OFNAV_FLOW_PREDICTION for the ground's next flow field (the 3NKF loop, section 3.1)."""

@@ -15,7 +15,10 @@ Logged with the onboard's own times (``t_us``, the clock the node sees): ``mode`
 the time of the last valid uplink and the uplink count at that moment), ``uplink_lost`` (the link
 monitor's 5 s timeout, with the time of the last valid uplink), ``uplink_back`` (the first valid uplink
 after a loss), ``uplink_gap`` (the first valid uplink after a silence of more than 1 s, with its
-length), ``statustext`` (everything the vehicle tells the ground).
+length), ``statustext`` (everything the vehicle tells the ground), ``mode_event`` (each event of the mode
+machine with its ``kind``, the ``mode`` it entered or flies, the ``previous`` mode, its figures
+``height_m`` and ``timeout_s`` (null where the kind has none) and its ``text``, the STATUSTEXT's words:
+tests wait on the kind, not the words).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import sys
 from collections.abc import Sequence
 
 from onboard.estimation.estimate import TranslationEstimator
+from onboard.modes.events import ModeEvent
 from onboard.node import OnboardConfig, OnboardNode
 from protocol.flight_modes import FlightMode
 from protocol.mavlink import ofnav as mavlink
@@ -86,6 +90,19 @@ class OnboardLog:
             send(text, severity)
 
         node.status_text = logged_status_text  # type: ignore[method-assign]
+        node.mode_event_listeners.append(self._log_mode_event)
+
+    def _log_mode_event(self, event: ModeEvent) -> None:
+        self.log.event(
+            "mode_event",
+            t_us=event.time_us,
+            kind=event.kind.name,
+            mode=event.mode.name,
+            previous=event.previous.name,
+            height_m=event.height_m,
+            timeout_s=event.timeout_s,
+            text=event.text,
+        )
 
     def _check_mode(self, now_us: int) -> None:
         mode = self.node.modes.mode

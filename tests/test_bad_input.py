@@ -8,6 +8,7 @@ import numpy as np
 
 from ofnav.flight import Flight
 from ofnav.scenarios.spec import load_scenario, parse_scenario
+from onboard.modes.commands import CommandResult, Refusal
 from protocol.flight_modes import FlightMode
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
@@ -85,7 +86,7 @@ def test_a_refused_command_reaches_the_operator_with_its_reason() -> None:
     ack = ground.commander.acks[-1]
     assert ack.label == "take-off" and ack.result == mavlink.MAV_RESULT_DENIED
     texts = [text for _, _, text in ground.vehicle.status_texts]
-    assert any("take-off refused" in text and "arm" in text for text in texts)
+    assert CommandResult.refused("take-off", Refusal.ARM_FIRST).reason in texts
     assert flight.onboard.modes.mode is FlightMode.DISARMED
 
 

@@ -84,9 +84,9 @@ def test_radio_cut_lands_the_vehicle_5_s_after_the_last_uplink(
         restored_ns = time.monotonic_ns()
         system.ctl.link("restore")
         said = system.wait_event(
-            "onboard", "statustext", lambda e: e["text"].startswith("link restored"), 10.0, restored_ns
+            "onboard", "mode_event", lambda e: e["kind"] == "LINK_RESTORED", 10.0, restored_ns
         )
-        assert "continuing emergency landing" in said["text"]
+        assert said["mode"] == "EMERGENCY_LAND"  # the landing goes on until the operator commands
 
     disarmed = system.wait_mode("DISARMED", 30.0, cut_mono_ns)
     assert disarmed["previous"] == "EMERGENCY_LAND"

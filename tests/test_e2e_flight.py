@@ -79,14 +79,12 @@ def test_a_radio_cut_in_a_vision_hover_flies_blind_then_fails_safe_at_5_s(system
     delay_s = (failsafe["t_us"] - failsafe["last_uplink_us"]) / 1e6
     assert delay_s == pytest.approx(LINK_LOSS_TIMEOUT_S, abs=TOLERANCE_S)
     # The flow stopped with the radio: the hover flew blind before the failsafe.
-    blind = system.wait_event(
-        "onboard", "statustext", lambda e: e["text"].startswith("estimate lost: level on baro"), 5.0, cut_ns
-    )
-    assert blind["mono_ns"] < failsafe["mono_ns"]
-    said = system.wait_event(
-        "onboard", "statustext", lambda e: e["text"].startswith("EMERGENCY_LAND"), 5.0, cut_ns
-    )
-    assert said["text"] == "EMERGENCY_LAND: link lost for 5.0 s"
+    blind = system.wait_event("onboard", "mode_event", lambda e: e["kind"] == "BLIND_STARTED", 5.0, cut_ns)
+    assert blind["mode"] == "HOVER" and blind["mono_ns"] < failsafe["mono_ns"]
+    # The emergency landing came from the link (one from the estimate first would leave none to come).
+    said = system.wait_event("onboard", "mode_event", lambda e: e["kind"] == "LINK_LOST", 5.0, cut_ns)
+    assert said["mode"] == "EMERGENCY_LAND" and said["previous"] == "HOVER"
+    assert said["timeout_s"] == LINK_LOSS_TIMEOUT_S
     disarmed = system.wait_mode("DISARMED", 30.0, cut_ns)
     assert disarmed["previous"] == "EMERGENCY_LAND"
     touchdown = system.wait_event("sim", "touchdown", timeout_s=10.0, after_mono_ns=cut_ns)

@@ -23,21 +23,30 @@ from onboard.control.controller import (
 from onboard.estimation.estimate import StateEstimate
 from onboard.modes.commands import (
     Arm,
+    CommandResult,
     Disarm,
     EmergencyLand,
     Hover,
     Land,
     ManualInput,
+    Refusal,
     SetMode,
     SetPosition,
     SetVelocity,
     Takeoff,
 )
+from onboard.modes.events import ModeEvent
+from onboard.modes.events import ModeEventKind as Kind
 from onboard.modes.machine import ModeMachine, ModeOutput, ModeParams, ThrustStick, VehicleInputs
 from protocol.flight_modes import FlightMode
 
 PERIOD_US = 20_000
 HOVER_THRUST_N = 0.65 * 9.80665
+
+
+def said(events: list[ModeEvent]) -> list[tuple[Kind, FlightMode]]:
+    """What the events say happened: each one's kind, and the mode it entered or left as it was."""
+    return [(event.kind, event.mode) for event in events]
 
 
 class Flight:
@@ -58,7 +67,7 @@ class Flight:
         self.landed = True
         self.link_up = True
         self.last_uplink_us: int | None = None
-        self.events: list[str] = []
+        self.events: list[ModeEvent] = []
         self.output: ModeOutput | None = None
 
     @property
@@ -155,7 +164,7 @@ def test_arm_on_the_ground_goes_to_idle_with_motors_idle_and_a_controller_reset(
     assert output.mode == FlightMode.IDLE and output.armed
     assert isinstance(output.control, MotorsIdle)
     assert output.reset_controller
-    assert output.events == ["IDLE: armed"]
+    assert said(output.events) == [(Kind.ARMED, FlightMode.IDLE)]
     assert not flight.step().reset_controller  # only once
 
 
@@ -163,26 +172,25 @@ def test_arm_refused_when_not_landed():
     flight = Flight()
     flight.landed = False
     result = flight.send(Arm())
-    assert not result.accepted and result.reason == "arm refused: not landed"
+    assert not result.accepted and result.refusal is Refusal.NOT_LANDED
     assert flight.mode == FlightMode.DISARMED
 
 
 def test_arm_refused_while_airborne():
     flight = flight_in(FlightMode.HOVER)
-    assert flight.send(Arm()).reason == "arm refused: airborne"
+    assert flight.send(Arm()).refusal is Refusal.AIRBORNE
 
 
 def test_takeoff_refused_while_disarmed():
     flight = Flight()
     result = flight.send(Takeoff(1.5))
-    assert not result.accepted
-    assert result.reason == "take-off refused: disarmed, arm first"
+    assert not result.accepted and result.refusal is Refusal.ARM_FIRST
 
 
 def test_takeoff_refused_while_airborne():
     flight = flight_in(FlightMode.HOVER)
     result = flight.send(Takeoff(3.0))
-    assert not result.accepted and result.reason == "take-off refused: already airborne"
+    assert not result.accepted and result.refusal is Refusal.ALREADY_AIRBORNE
     assert flight.mode == FlightMode.HOVER
 
 
@@ -191,7 +199,7 @@ def test_takeoff_refused_without_a_usable_estimate():
     flight.send(Arm())
     flight.estimate.healthy = False
     result = flight.send(Takeoff(1.5))
-    assert not result.accepted and "state estimate" in result.reason
+    assert not result.accepted and result.refusal is Refusal.NO_USABLE_ESTIMATE
 
 
 def test_takeoff_climbs_at_the_climb_rate_holding_the_takeoff_position_then_hovers():
@@ -202,7 +210,8 @@ def test_takeoff_climbs_at_the_climb_rate_holding_the_takeoff_position_then_hove
     assert result.accepted and result.reason == "taking off to 1.50 m"
     output = flight.step()
     assert output.mode == FlightMode.TAKEOFF and output.reset_controller
-    assert output.events == ["TAKEOFF: climbing to 1.50 m"]
+    assert said(output.events) == [(Kind.TAKEOFF_STARTED, FlightMode.TAKEOFF)]
+    assert output.events[0].height_m == 1.5 and output.events[0].previous == FlightMode.IDLE
     # While the rotors spin up the vehicle is still on the ground at 0.05 m: the reference waits
     # no more than the maximum lead above it instead of running away.
     output = flight.run(1.0)
@@ -246,7 +255,8 @@ def test_takeoff_climbs_at_the_climb_rate_holding_the_takeoff_position_then_hove
     flight.set_height(1.45)
     output = flight.step()
     assert output.mode == FlightMode.HOVER
-    assert output.events == ["HOVER: take-off height 1.50 m reached"]
+    assert said(output.events) == [(Kind.TAKEOFF_HEIGHT_REACHED, FlightMode.HOVER)]
+    assert output.events[0].height_m == 1.5
     assert not output.reset_controller  # the same kind of control: keep the integrators
     assert output.control.height_m == 1.5
     np.testing.assert_array_equal(output.control.position_ne_m, [2.0, -1.0])
@@ -259,7 +269,8 @@ def test_idle_disarms_after_10_s_without_takeoff():
     assert flight.mode == FlightMode.IDLE
     output = flight.step()  # 10 s after arming
     assert output.mode == FlightMode.DISARMED
-    assert output.events == ["DISARMED: no take-off within 10 s"]
+    assert said(output.events) == [(Kind.IDLE_TIMEOUT, FlightMode.DISARMED)]
+    assert output.events[0].timeout_s == 10.0 and output.events[0].time_us == flight.now_us
 
 
 def test_disarm_on_the_ground():
@@ -276,14 +287,14 @@ def test_disarm_in_the_air_refused_unless_forced_which_kills_the_motors_at_once(
     flight = flight_in(FlightMode.HOVER)
     result = flight.send(Disarm())
     assert not result.accepted
-    assert result.reason == "disarm refused: airborne, land first (or force to kill the motors)"
+    assert result.refusal is Refusal.LAND_FIRST
     assert flight.mode == FlightMode.HOVER
     result = flight.send(Disarm(force=True))
     assert result.accepted and result.reason == "motors killed in the air"
     assert flight.mode == FlightMode.DISARMED and not flight.machine.armed
     output = flight.step()
     assert isinstance(output.control, MotorsOff)
-    assert output.events == ["DISARMED: motors killed in the air"]
+    assert said(output.events) == [(Kind.MOTORS_KILLED, FlightMode.DISARMED)]
 
 
 # --- refusals on the ground ---------------------------------------------------------------------------
@@ -291,43 +302,45 @@ def test_disarm_in_the_air_refused_unless_forced_which_kills_the_motors_at_once(
 
 @pytest.mark.parametrize("armed", [False, True])
 @pytest.mark.parametrize(
-    "command, reason",
+    "command, refusal",
     [
-        (Land(), "land refused: on the ground"),
-        (Hover(), "hover refused: on the ground, take off first"),
-        (SetMode(FlightMode.HOVER), "hover refused: on the ground, take off first"),
-        (SetVelocity(np.array([1.0, 0.0])), "velocity command refused: on the ground, take off first"),
-        (SetPosition(np.array([1.0, 0.0]), 1.0), "position command refused: on the ground, take off first"),
-        (SetMode(FlightMode.MANUAL), "manual refused: on the ground, take off first"),
-        (EmergencyLand(), "emergency landing refused: on the ground"),
-        (ManualInput(0.0, 0.0, 0.0, 0.9), "stick input ignored: not in MANUAL"),
+        (Land(), Refusal.ON_THE_GROUND),
+        (Hover(), Refusal.TAKE_OFF_FIRST),
+        (SetMode(FlightMode.HOVER), Refusal.TAKE_OFF_FIRST),
+        (SetVelocity(np.array([1.0, 0.0])), Refusal.TAKE_OFF_FIRST),
+        (SetPosition(np.array([1.0, 0.0]), 1.0), Refusal.TAKE_OFF_FIRST),
+        (SetMode(FlightMode.MANUAL), Refusal.TAKE_OFF_FIRST),
+        (EmergencyLand(), Refusal.ON_THE_GROUND),
+        (ManualInput(0.0, 0.0, 0.0, 0.9), Refusal.NOT_IN_MANUAL),
     ],
 )
-def test_flight_commands_refused_on_the_ground(armed, command, reason):
+def test_flight_commands_refused_on_the_ground(armed, command, refusal):
     flight = Flight()
     if armed:
         flight.send(Arm())
     mode_before = flight.mode
     result = flight.send(command)
     assert not result.accepted
-    assert result.reason == reason
+    assert result.refusal is refusal
     assert flight.mode == mode_before
 
 
 @pytest.mark.parametrize(
-    "mode, reason",
+    "mode, instead",
     [
-        (FlightMode.TAKEOFF, "mode TAKEOFF refused: send a take-off command instead"),
-        (FlightMode.VELOCITY, "mode VELOCITY refused: send a velocity command instead"),
-        (FlightMode.POSITION, "mode POSITION refused: send a position command instead"),
-        (FlightMode.IDLE, "mode IDLE refused: send an arm command instead"),
-        (FlightMode.DISARMED, "mode DISARMED refused: send a disarm command instead"),
+        (FlightMode.TAKEOFF, "a take-off command"),
+        (FlightMode.VELOCITY, "a velocity command"),
+        (FlightMode.POSITION, "a position command"),
+        (FlightMode.IDLE, "an arm command"),
+        (FlightMode.DISARMED, "a disarm command"),
     ],
 )
-def test_modes_that_need_their_own_command_cannot_be_set(mode, reason):
+def test_modes_that_need_their_own_command_cannot_be_set(mode, instead):
     flight = flight_in(FlightMode.HOVER)
     result = flight.send(SetMode(mode))
-    assert not result.accepted and result.reason == reason
+    assert not result.accepted and result.refusal is Refusal.NEEDS_ITS_OWN_COMMAND
+    # The operator reads which command to send.
+    assert result.reason == f"mode {mode.name} refused: send {instead} instead"
     assert flight.mode == FlightMode.HOVER
 
 
@@ -340,7 +353,7 @@ def test_velocity_mode_flies_the_reference_and_integrates_the_height_from_the_cl
     assert result.accepted
     output = flight.step()
     assert output.mode == FlightMode.VELOCITY
-    assert output.events == ["VELOCITY: velocity reference"]
+    assert said(output.events) == [(Kind.VELOCITY_REFERENCE, FlightMode.VELOCITY)]
     assert not output.reset_controller  # HOVER -> VELOCITY keeps the wind integrator
     output = flight.run(2.0)
     setpoint = output.control
@@ -364,7 +377,8 @@ def test_hover_brings_velocity_and_position_modes_back_holding_the_place_reached
     result = flight.send(Hover())
     assert result.accepted and result.reason == "hovering"
     output = flight.step()
-    assert output.mode == FlightMode.HOVER and output.events == ["HOVER: commanded"]
+    assert output.mode == FlightMode.HOVER and said(output.events) == [(Kind.COMMANDED, FlightMode.HOVER)]
+    assert output.events[0].previous == mode
     np.testing.assert_array_equal(output.control.position_ne_m, [5.0, 1.0])
     assert output.control.height_m == 1.7
     np.testing.assert_array_equal(output.control.velocity_ne_mps, [0.0, 0.0])
@@ -386,7 +400,7 @@ def test_position_mode_approaches_at_the_speed_limit_then_holds_the_target():
     result = flight.send(SetPosition(np.array([2.0 + 3.0, -1.0 + 4.0]), 1.5, yaw_rad=1.0))
     assert result.accepted
     output = flight.step()
-    assert output.mode == FlightMode.POSITION and output.events == ["POSITION: position reference"]
+    assert said(output.events) == [(Kind.POSITION_REFERENCE, FlightMode.POSITION)]
     # 5 m away at 1 m/s: after 1 s the reference is 1 m along the line, moving at 1 m/s, and the
     # heading has turned at 0.8 rad/s towards 1 rad.
     setpoint = flight.run(1.0 - 0.02).control
@@ -421,8 +435,7 @@ def test_position_command_refused_without_a_position_estimate():
     flight = flight_in(FlightMode.HOVER)
     flight.estimate.position_ne_m = np.full(2, np.nan)
     result = flight.send(SetPosition(np.array([1.0, 0.0]), 1.0))
-    assert not result.accepted
-    assert result.reason == "position command refused: the estimate has no horizontal position"
+    assert not result.accepted and result.refusal is Refusal.NO_HORIZONTAL_POSITION
 
 
 @pytest.mark.parametrize(
@@ -437,7 +450,8 @@ def test_autonomous_commands_refused_on_an_unusable_estimate(command, what):
     flight = flight_in(FlightMode.MANUAL)
     flight.estimate.healthy = False
     result = flight.send(command)
-    assert not result.accepted and result.reason == f"{what} refused: no usable state estimate"
+    assert not result.accepted and result.refusal is Refusal.NO_USABLE_ESTIMATE
+    assert result.reason.startswith(what)
     assert flight.mode == FlightMode.MANUAL
 
 
@@ -449,7 +463,7 @@ def test_land_descends_fast_then_slow_and_disarms_on_touchdown():
     result = flight.send(Land())
     assert result.accepted and result.reason == "landing"
     output = flight.step()
-    assert output.mode == FlightMode.LAND and output.events == ["LAND: commanded"]
+    assert said(output.events) == [(Kind.COMMANDED, FlightMode.LAND)]
     # Above 1 m: 0.5 m/s down on climb-rate control, holding the place.
     setpoint = output.control
     assert setpoint.height_m is None and setpoint.climb_rate_mps == -0.5
@@ -463,7 +477,7 @@ def test_land_descends_fast_then_slow_and_disarms_on_touchdown():
     output = flight.step()
     assert output.mode == FlightMode.DISARMED and not output.armed
     assert isinstance(output.control, MotorsOff)
-    assert output.events == ["DISARMED: touchdown"]
+    assert said(output.events) == [(Kind.TOUCHDOWN, FlightMode.DISARMED)]
 
 
 @pytest.mark.parametrize(
@@ -488,7 +502,8 @@ def test_touchdown_in_velocity_mode_idles_the_motors_then_disarms_after_the_idle
     flight.landed = True
     output = flight.step()
     assert output.mode == FlightMode.IDLE and isinstance(output.control, MotorsIdle)
-    assert output.events == ["IDLE: touchdown in VELOCITY, motors idle"]
+    assert said(output.events) == [(Kind.TOUCHDOWN_MOTORS_IDLE, FlightMode.IDLE)]
+    assert output.events[0].previous == FlightMode.VELOCITY
     assert flight.run(10.0).mode == FlightMode.DISARMED
 
 
@@ -510,7 +525,7 @@ def test_manual_takeover_and_back():
     assert result.accepted and result.reason == "manual control"
     output = flight.step()
     assert output.mode == FlightMode.MANUAL and output.reset_controller
-    assert output.events == ["MANUAL: pilot in control"]
+    assert said(output.events) == [(Kind.PILOT_IN_CONTROL, FlightMode.MANUAL)]
     assert output.flight_estimate == "main"
     # Until the first stick input: level, no yaw rate, hover thrust.
     setpoint = output.control
@@ -530,7 +545,7 @@ def test_manual_takeover_and_back():
     assert flight.send(SetMode(FlightMode.HOVER)).accepted
     output = flight.step()
     assert output.mode == FlightMode.HOVER and output.reset_controller
-    assert output.events == ["HOVER: commanded"]
+    assert said(output.events) == [(Kind.COMMANDED, FlightMode.HOVER)]
 
 
 def test_manual_sticks_are_neutral_again_on_the_next_takeover():
@@ -559,7 +574,7 @@ def test_emergency_land_command_levels_and_descends_on_the_baro_inertial_channel
     assert result.accepted
     output = flight.step()
     assert output.mode == FlightMode.EMERGENCY_LAND
-    assert output.events == ["EMERGENCY_LAND: commanded"]
+    assert said(output.events) == [(Kind.COMMANDED, FlightMode.EMERGENCY_LAND)]
     assert output.flight_estimate == "baro_inertial"
     assert output.reset_controller
     setpoint = output.control
@@ -568,7 +583,7 @@ def test_emergency_land_command_levels_and_descends_on_the_baro_inertial_channel
     assert setpoint.thrust_n is None and setpoint.climb_rate_mps == -0.4
     flight.landed = True
     output = flight.step()
-    assert output.mode == FlightMode.DISARMED and output.events == ["DISARMED: touchdown"]
+    assert said(output.events) == [(Kind.TOUCHDOWN, FlightMode.DISARMED)]
 
 
 AIRBORNE_MODES = [
@@ -593,7 +608,8 @@ def test_link_loss_for_5_s_starts_an_emergency_landing_from_every_airborne_mode(
     output = flight.run(0.1)
     assert output.mode == FlightMode.EMERGENCY_LAND
     assert output.flight_estimate == "baro_inertial"
-    assert flight.events == ["EMERGENCY_LAND: link lost for 5.0 s"]
+    assert said(flight.events) == [(Kind.LINK_LOST, FlightMode.EMERGENCY_LAND)]
+    assert flight.events[0].timeout_s == 5.0 and flight.events[0].previous == mode
     assert isinstance(output.control, AttitudeSetpoint) and output.control.climb_rate_mps == -0.4
 
 
@@ -607,7 +623,7 @@ def test_link_back_keeps_the_emergency_landing_until_the_operator_commands():
     flight.link_up = True
     flight.run(3.0)
     assert flight.mode == FlightMode.EMERGENCY_LAND
-    assert flight.events == ["link restored: continuing emergency landing until commanded"]
+    assert said(flight.events) == [(Kind.LINK_RESTORED, FlightMode.EMERGENCY_LAND)]
     # The operator takes over with a command: back to hovering.
     assert flight.send(Hover()).accepted
     assert flight.step().mode == FlightMode.HOVER
@@ -635,7 +651,7 @@ def test_a_second_link_loss_after_recovery_fails_safe_again():
     flight.link_up = False
     flight.run(5.0)
     assert flight.mode == FlightMode.EMERGENCY_LAND
-    assert flight.events == ["EMERGENCY_LAND: link lost for 5.0 s"]
+    assert said(flight.events) == [(Kind.LINK_LOST, FlightMode.EMERGENCY_LAND)]
 
 
 @pytest.mark.parametrize("armed", [False, True])
@@ -646,7 +662,7 @@ def test_link_loss_on_the_ground_changes_nothing(armed):
     flight.link_up = False
     output = flight.run(9.0)  # under the idle timeout
     assert output.mode == (FlightMode.IDLE if armed else FlightMode.DISARMED)
-    assert not any("link" in event for event in flight.events)
+    assert not {Kind.LINK_LOST, Kind.LINK_RESTORED} & {event.kind for event in flight.events}
 
 
 def test_link_never_heard_on_the_ground_changes_nothing():
@@ -676,13 +692,14 @@ def test_estimator_loss_flies_blind_then_lands_after_5_s(mode):
     output = flight.step()
     # ...the vehicle levels at once and holds its height on the barometer, in the same mode...
     assert output.mode == mode and is_blind(output) and output.reset_controller
-    assert flight.events[-1] == "estimate lost: level on baro, lands in 5.0 s"
+    assert said(flight.events[-1:]) == [(Kind.BLIND_STARTED, mode)] and flight.events[-1].timeout_s == 5.0
     output = flight.run(4.98)
     assert output.mode == mode and is_blind(output)
     # ...and after 5.0 s it lands on the barometer and the IMU.
     output = flight.step()
     assert output.mode == FlightMode.EMERGENCY_LAND
-    assert flight.events[-1] == "EMERGENCY_LAND: state estimate unusable for 5.0 s"
+    assert said(flight.events[-1:]) == [(Kind.ESTIMATE_LOST, FlightMode.EMERGENCY_LAND)]
+    assert flight.events[-1].timeout_s == 5.0 and flight.events[-1].previous == mode
 
 
 def test_blind_hover_holds_the_height_it_was_lost_at():
@@ -706,7 +723,7 @@ def test_blind_take_off_climbs_on_and_resumes_from_the_height_reached():
     flight.estimate.healthy = True
     output = flight.step()
     assert output.mode == FlightMode.TAKEOFF and output.flight_estimate == "main" and output.reset_controller
-    assert flight.events[-1] == "estimate back: TAKEOFF resumed"
+    assert said(flight.events[-1:]) == [(Kind.BLIND_ENDED, FlightMode.TAKEOFF)]
     # The take-off reference goes on from where the vehicle is, not from 0.5 m.
     assert isinstance(output.control, TranslationSetpoint)
     assert output.control.height_m == pytest.approx(1.5, abs=0.02)
@@ -717,7 +734,7 @@ def test_land_without_an_estimate_goes_on_down_level():
     flight.estimate.healthy = False
     output = flight.step()
     assert is_blind(output) and output.control.climb_rate_mps == pytest.approx(-0.5)
-    assert flight.events[-1] == "estimate lost: landing level on baro"
+    assert said(flight.events[-1:]) == [(Kind.BLIND_LANDING, FlightMode.LAND)]
     flight.set_height(0.5)
     output = flight.run(10.0)
     assert output.mode == FlightMode.LAND and output.control.climb_rate_mps == pytest.approx(-0.25)
@@ -734,7 +751,7 @@ def test_a_short_estimator_dropout_is_ridden_through_and_the_mode_resumes():
     assert output.mode == FlightMode.VELOCITY and output.flight_estimate == "main"
     assert isinstance(output.control, TranslationSetpoint)
     np.testing.assert_allclose(output.control.velocity_ne_mps, [1.0, 0.0])
-    assert flight.events[-1] == "estimate back: VELOCITY resumed"
+    assert said(flight.events[-1:]) == [(Kind.BLIND_ENDED, FlightMode.VELOCITY)]
     flight.estimate.healthy = False
     assert flight.run(4.0).mode == FlightMode.VELOCITY
 
@@ -745,7 +762,8 @@ def test_manual_flight_does_not_need_the_estimate():
     flight.estimate.healthy = False
     output = flight.run(8.0)
     assert output.mode == FlightMode.MANUAL and output.flight_estimate == "main"
-    assert not any("estimate" in event for event in flight.events)
+    blind_kinds = {Kind.BLIND_STARTED, Kind.BLIND_LANDING, Kind.BLIND_ENDED, Kind.ESTIMATE_LOST}
+    assert not blind_kinds & {event.kind for event in flight.events}
 
 
 def test_land_accepted_on_an_unusable_estimate_during_an_emergency_landing():
@@ -757,7 +775,7 @@ def test_land_accepted_on_an_unusable_estimate_during_an_emergency_landing():
     assert is_blind(flight.step()) and flight.mode == FlightMode.LAND
     # The autonomous modes that need the estimate stay refused.
     result = flight.send(Hover())
-    assert not result.accepted and result.reason == "hover refused: no usable state estimate"
+    assert not result.accepted and result.refusal is Refusal.NO_USABLE_ESTIMATE
 
 
 # --- the vehicle's thrust ----------------------------------------------------------------------------------
@@ -783,6 +801,61 @@ def test_a_thrust_stick_whose_top_is_not_above_hover_is_refused():
         ModeParams(manual_max_thrust_per_hover=1.0)
     with pytest.raises(ValueError, match="thrust stick"):
         ThrustStick(min_n=7.0, hover_n=6.4, max_n=12.8)
+
+
+# --- the words on the wire ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "event, words",
+    [
+        (
+            ModeEvent(Kind.LINK_LOST, 0, FlightMode.EMERGENCY_LAND, FlightMode.HOVER, timeout_s=5.0),
+            "EMERGENCY_LAND: link lost for 5.0 s",
+        ),
+        (
+            ModeEvent(Kind.ESTIMATE_LOST, 0, FlightMode.EMERGENCY_LAND, FlightMode.HOVER, timeout_s=5.0),
+            "EMERGENCY_LAND: state estimate unusable for 5.0 s",
+        ),
+        (
+            ModeEvent(Kind.TAKEOFF_STARTED, 0, FlightMode.TAKEOFF, FlightMode.IDLE, height_m=1.5),
+            "TAKEOFF: climbing to 1.50 m",
+        ),
+        (
+            ModeEvent(Kind.TOUCHDOWN_MOTORS_IDLE, 0, FlightMode.IDLE, FlightMode.VELOCITY),
+            "IDLE: touchdown in VELOCITY, motors idle",
+        ),
+        (
+            ModeEvent(Kind.IDLE_TIMEOUT, 0, FlightMode.DISARMED, FlightMode.IDLE, timeout_s=10.0),
+            "DISARMED: no take-off within 10 s",
+        ),
+        (
+            ModeEvent(Kind.BLIND_STARTED, 0, FlightMode.HOVER, FlightMode.HOVER, timeout_s=5.0),
+            "estimate lost: level on baro, lands in 5.0 s",
+        ),
+        (ModeEvent(Kind.BLIND_ENDED, 0, FlightMode.HOVER, FlightMode.HOVER), "estimate back: HOVER resumed"),
+        (
+            ModeEvent(Kind.LINK_RESTORED, 0, FlightMode.EMERGENCY_LAND, FlightMode.EMERGENCY_LAND),
+            "link restored: continuing emergency landing until commanded",
+        ),
+    ],
+)
+def test_events_keep_the_statustext_words_stock_ground_stations_show(event, words):
+    assert event.text == words
+
+
+def test_refusals_read_as_the_operator_expects():
+    assert (
+        CommandResult.refused("take-off", Refusal.ARM_FIRST).reason == "take-off refused: disarmed, arm first"
+    )
+    assert (
+        CommandResult.refused("stick input", Refusal.NOT_IN_MANUAL).reason
+        == "stick input ignored: not in MANUAL"
+    )
+    with pytest.raises(ValueError, match="refusal"):
+        CommandResult(True, "hovering", Refusal.NO_USABLE_ESTIMATE)
+    with pytest.raises(ValueError, match="refusal"):
+        CommandResult(False, "no")
 
 
 # --- time --------------------------------------------------------------------------------------------------

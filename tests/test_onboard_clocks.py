@@ -31,6 +31,11 @@ PRESSURE_HPA = 1013.0
 def stand_on_the_ground(offset_us: int, seconds: float) -> OnboardNode:
     """An onboard node fed a level vehicle's IMU and barometer at 50 Hz, stamped ``offset_us`` ahead of
     the node's clock, its control task run at 50 Hz."""
+    return standing_rig(offset_us, seconds)[0]
+
+
+def standing_rig(offset_us: int, seconds: float) -> tuple[OnboardNode, dict[Link, InMemoryBus]]:
+    """:func:`stand_on_the_ground`'s node and its buses."""
     clock = SimClock(START_US)
     topics = Topics("1")
     buses = {link: InMemoryBus(clock) for link in Link}
@@ -54,7 +59,7 @@ def stand_on_the_ground(offset_us: int, seconds: float) -> OnboardNode:
             if task.name == "control":
                 task.callback(now)
         clock.advance_to(now + PERIOD_US)
-    return node
+    return node, buses
 
 
 @pytest.mark.parametrize("offset_s", [-3.0, 0.0, 3.0])

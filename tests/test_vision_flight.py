@@ -16,6 +16,8 @@ import pytest
 
 from ofnav.flight import Flight, FlightResult
 from ofnav.scenarios.spec import parse_scenario
+from onboard.modes.events import ModeEventKind
+from protocol.flight_modes import FlightMode
 
 TAKEOFF = """
 [[commands]]
@@ -315,9 +317,13 @@ def test_a_short_cover_is_flown_blind_and_the_hover_resumes(covered) -> None:
     after = covered.metrics["phases"]["hover_after_uncover"]
     assert after["estimate"]["horizontal_position_max_error_m"] < 0.3
     assert after["max_horizontal_drift_m"] < 0.3
+    blind = [e for e in covered.mode_events if e.kind is ModeEventKind.BLIND_STARTED]
+    back = [e for e in covered.mode_events if e.kind is ModeEventKind.BLIND_ENDED]
+    assert blind[0].mode is FlightMode.HOVER and blind[0].timeout_s == 5.0
+    assert back[0].mode is FlightMode.HOVER and back[0].time_us > blind[0].time_us
+    # The ground was told, in the words of each.
     texts = [text for _, text in covered.metrics["status_texts"]]
-    assert "estimate lost: level on baro, lands in 5.0 s" in texts
-    assert "estimate back: HOVER resumed" in texts
+    assert blind[0].text in texts and back[0].text in texts
 
 
 def test_a_lasting_cover_lands_the_vehicle_on_barometer_and_imu(covered) -> None:
@@ -327,4 +333,7 @@ def test_a_lasting_cover_lands_the_vehicle_on_barometer_and_imu(covered) -> None
     assert second["emergency_after_last_valid_field_s"] == pytest.approx(5.7, abs=0.12)
     assert modes(covered)[-2:] == ["EMERGENCY_LAND", "DISARMED"]
     assert m["landing"]["max_touchdown_vertical_speed_mps"] <= 0.5
-    assert m["status_texts"][-2][1] == "EMERGENCY_LAND: state estimate unusable for 5.0 s"
+    failsafe, touchdown = covered.mode_events[-2:]
+    assert failsafe.kind is ModeEventKind.ESTIMATE_LOST and failsafe.timeout_s == 5.0
+    assert failsafe.previous is FlightMode.HOVER and touchdown.kind is ModeEventKind.TOUCHDOWN
+    assert m["status_texts"][-2][1] == failsafe.text

@@ -18,11 +18,13 @@ MANUAL_CONTROL                                               :class:`ManualInput
 
 Every command validates its fields on construction and raises ``ValueError`` naming the field, so a
 malformed message never reaches the mode machine. The mode machine answers every command with a
-:class:`CommandResult` whose reason is written for the operator.
+:class:`CommandResult` whose reason is written for the operator; a refusal also says why as a
+:class:`Refusal`.
 """
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 
@@ -203,14 +205,54 @@ Command = (
 )
 
 
+class Refusal(enum.Enum):
+    """Why the mode machine refused a command. Each value is the operator's words, a format string over
+    the command's name (``{command}``: "take-off", "hover", ...) and, for a mode that has its own
+    command, that command (``{instead}``)."""
+
+    #: Stick input outside MANUAL.
+    NOT_IN_MANUAL = "{command} ignored: not in MANUAL"
+    #: Land or emergency landing on the ground.
+    ON_THE_GROUND = "{command} refused: on the ground"
+    #: A flight command on the ground.
+    TAKE_OFF_FIRST = "{command} refused: on the ground, take off first"
+    #: Arm in the air.
+    AIRBORNE = "{command} refused: airborne"
+    #: Disarm in the air without the force flag.
+    LAND_FIRST = "{command} refused: airborne, land first (or force to kill the motors)"
+    #: Arm while the land detector does not say landed.
+    NOT_LANDED = "{command} refused: not landed"
+    #: Take-off while disarmed.
+    ARM_FIRST = "{command} refused: disarmed, arm first"
+    #: Take-off in the air.
+    ALREADY_AIRBORNE = "{command} refused: already airborne"
+    #: An autonomous command while the state estimate cannot be flown on.
+    NO_USABLE_ESTIMATE = "{command} refused: no usable state estimate"
+    #: A position command while the estimate has no horizontal position.
+    NO_HORIZONTAL_POSITION = "{command} refused: the estimate has no horizontal position"
+    #: A mode set directly that has its own command.
+    NEEDS_ITS_OWN_COMMAND = "{command} refused: send {instead} instead"
+
+
 @dataclass(frozen=True)
 class CommandResult:
-    """The answer to a command (sent back as COMMAND_ACK, the reason as STATUSTEXT).
+    """The answer to a command (sent back as COMMAND_ACK, a refusal's reason as STATUSTEXT).
 
     Attributes:
         accepted: True when the command was carried out.
         reason: what happened, in words for the operator (e.g. "take-off refused: disarmed, arm first").
+        refusal: why the command was refused, None when it was accepted: what tests and tools match.
     """
 
     accepted: bool
     reason: str
+    refusal: Refusal | None = None
+
+    def __post_init__(self) -> None:
+        if self.accepted == (self.refusal is not None):
+            raise ValueError("a refused CommandResult needs its refusal, an accepted one has none")
+
+    @classmethod
+    def refused(cls, command: str, refusal: Refusal, instead: str = "") -> CommandResult:
+        """The refusal of ``command`` (its name for the operator), in the words of ``refusal``."""
+        return cls(False, refusal.value.format(command=command, instead=instead), refusal)

@@ -53,11 +53,13 @@ from onboard.modes.commands import (
     Hover,
     Land,
     ManualInput,
+    Refusal,
     SetMode,
     SetPosition,
     SetVelocity,
     Takeoff,
 )
+from onboard.modes.events import ModeEvent, ModeEventKind
 from protocol.conventions import us_to_seconds
 from protocol.flight_modes import FlightMode
 from protocol.geometry.rotations import euler_321_from_matrix, wrap_pi
@@ -225,7 +227,7 @@ class ModeOutput:
         flight_estimate: the estimate the controller must read: "main", or "baro_inertial" for
             EMERGENCY_LAND and blind flight, whose vertical channel flies on the barometer-inertial
             filter.
-        events: what happened since the last step, in words for STATUSTEXT (mode changes, failsafes).
+        events: what happened since the last step (mode changes, failsafes, blind flight), in order.
         reset_controller: True when the controller must forget its integrators and held heading
             (on arming, on take-off and when the kind of control changes).
     """
@@ -234,7 +236,7 @@ class ModeOutput:
     armed: bool
     control: ControlCommand
     flight_estimate: FlightEstimate
-    events: list[str] = field(default_factory=list)
+    events: list[ModeEvent] = field(default_factory=list)
     reset_controller: bool = False
 
 
@@ -274,7 +276,7 @@ class ModeMachine:
         self._latest_us: int | None = None
         self._last_step_us: int | None = None
         self._mode_entered_us = 0
-        self._pending_events: list[str] = []
+        self._pending_events: list[ModeEvent] = []
         self._pending_reset = False
         self._unflyable_since_us: int | None = None
         self._blind = False
@@ -322,59 +324,59 @@ class ModeMachine:
                 return self._set_mode(mode, inputs)
             case ManualInput():
                 if self.mode != FlightMode.MANUAL:
-                    return CommandResult(False, "stick input ignored: not in MANUAL")
+                    return CommandResult.refused("stick input", Refusal.NOT_IN_MANUAL)
                 self._sticks = command
                 return CommandResult(True, "stick input")
             case EmergencyLand():
                 if not self.mode.airborne:
-                    return CommandResult(False, "emergency landing refused: on the ground")
+                    return CommandResult.refused("emergency landing", Refusal.ON_THE_GROUND)
                 if self.mode != FlightMode.EMERGENCY_LAND:
-                    self._enter(FlightMode.EMERGENCY_LAND, inputs, "commanded")
+                    self._enter(FlightMode.EMERGENCY_LAND, inputs, ModeEventKind.COMMANDED)
                 return CommandResult(True, "emergency landing")
         raise TypeError(f"unknown command {command!r}")
 
     def _arm(self, inputs: VehicleInputs) -> CommandResult:
         if self.mode.airborne:
-            return CommandResult(False, "arm refused: airborne")
+            return CommandResult.refused("arm", Refusal.AIRBORNE)
         if self.armed:
             return CommandResult(True, "already armed")
         if not inputs.landed:
-            return CommandResult(False, "arm refused: not landed")
-        self._enter(FlightMode.IDLE, inputs, "armed")
+            return CommandResult.refused("arm", Refusal.NOT_LANDED)
+        self._enter(FlightMode.IDLE, inputs, ModeEventKind.ARMED)
         return CommandResult(True, "armed")
 
     def _disarm(self, force: bool, inputs: VehicleInputs) -> CommandResult:
         if not self.armed:
             return CommandResult(True, "already disarmed")
         if self.mode.airborne and not force:
-            return CommandResult(False, "disarm refused: airborne, land first (or force to kill the motors)")
-        reason = "motors killed in the air" if self.mode.airborne else "disarmed"
-        self._enter(FlightMode.DISARMED, inputs, reason)
-        return CommandResult(True, reason)
+            return CommandResult.refused("disarm", Refusal.LAND_FIRST)
+        kind = ModeEventKind.MOTORS_KILLED if self.mode.airborne else ModeEventKind.DISARMED
+        self._enter(FlightMode.DISARMED, inputs, kind)
+        return CommandResult(True, kind.value)
 
     def _takeoff(self, command: Takeoff, inputs: VehicleInputs) -> CommandResult:
         if not self.armed:
-            return CommandResult(False, "take-off refused: disarmed, arm first")
+            return CommandResult.refused("take-off", Refusal.ARM_FIRST)
         if self.mode.airborne:
-            return CommandResult(False, "take-off refused: already airborne")
+            return CommandResult.refused("take-off", Refusal.ALREADY_AIRBORNE)
         if not _estimate_flyable(inputs.estimate):
-            return CommandResult(False, "take-off refused: no usable state estimate")
+            return CommandResult.refused("take-off", Refusal.NO_USABLE_ESTIMATE)
         estimate = inputs.estimate
         self._takeoff_height_m = command.height_m
         self._takeoff_climb_mps = 0.0
         self._height_ref_m = max(0.0, estimate.height_m)
         self._hold_position_ne = self._position_to_hold(estimate)
-        self._enter(FlightMode.TAKEOFF, inputs, f"climbing to {command.height_m:.2f} m")
+        self._enter(FlightMode.TAKEOFF, inputs, ModeEventKind.TAKEOFF_STARTED, height_m=command.height_m)
         return CommandResult(True, f"taking off to {command.height_m:.2f} m")
 
     def _land(self, inputs: VehicleInputs) -> CommandResult:
         if not self.mode.airborne:
-            return CommandResult(False, "land refused: on the ground")
+            return CommandResult.refused("land", Refusal.ON_THE_GROUND)
         if self.mode == FlightMode.LAND:
             return CommandResult(True, "already landing")
         # Without a usable estimate LAND still works: it descends level on the barometer (blind flight).
         self._hold_position_ne = self._position_to_hold(inputs.estimate)
-        self._enter(FlightMode.LAND, inputs, "commanded")
+        self._enter(FlightMode.LAND, inputs, ModeEventKind.COMMANDED)
         return CommandResult(True, "landing")
 
     def _hover(self, inputs: VehicleInputs) -> CommandResult:
@@ -385,7 +387,7 @@ class ModeMachine:
             return CommandResult(True, "already hovering")
         self._hold_position_ne = self._position_to_hold(inputs.estimate)
         self._height_ref_m = inputs.estimate.height_m
-        self._enter(FlightMode.HOVER, inputs, "commanded")
+        self._enter(FlightMode.HOVER, inputs, ModeEventKind.COMMANDED)
         return CommandResult(True, "hovering")
 
     def _set_velocity(self, command: SetVelocity, inputs: VehicleInputs) -> CommandResult:
@@ -394,7 +396,7 @@ class ModeMachine:
             return refusal
         if self.mode != FlightMode.VELOCITY:
             self._height_ref_m = inputs.estimate.height_m
-            self._enter(FlightMode.VELOCITY, inputs, "velocity reference")
+            self._enter(FlightMode.VELOCITY, inputs, ModeEventKind.VELOCITY_REFERENCE)
         self._velocity_ne_mps = np.array(command.velocity_ne_mps)
         self._climb_rate_mps = command.climb_rate_mps
         self._yaw_rate_radps = command.yaw_rate_radps
@@ -406,12 +408,12 @@ class ModeMachine:
             return refusal
         estimate = inputs.estimate
         if not estimate.has_position:
-            return CommandResult(False, "position command refused: the estimate has no horizontal position")
+            return CommandResult.refused("position command", Refusal.NO_HORIZONTAL_POSITION)
         if self.mode != FlightMode.POSITION:
             # The reference starts where the vehicle is, so that the approach speed limit holds.
             self._position_ref = np.array([*estimate.position_ne_m, estimate.height_m])
             self._yaw_ref_rad = euler_321_from_matrix(estimate.R_WB)[2]
-            self._enter(FlightMode.POSITION, inputs, "position reference")
+            self._enter(FlightMode.POSITION, inputs, ModeEventKind.POSITION_REFERENCE)
         self._position_target = np.array([*command.position_ne_m, command.height_m])
         self._yaw_target_rad = command.yaw_rad
         return CommandResult(True, "position reference set")
@@ -425,10 +427,10 @@ class ModeMachine:
             return self.handle(EmergencyLand(), inputs)
         if mode == FlightMode.MANUAL:
             if not self.mode.airborne:
-                return CommandResult(False, "manual refused: on the ground, take off first")
+                return CommandResult.refused("manual", Refusal.TAKE_OFF_FIRST)
             if self.mode != FlightMode.MANUAL:
                 self._sticks = ManualInput(0.0, 0.0, 0.0, 0.5)  # neutral until the first stick input
-                self._enter(FlightMode.MANUAL, inputs, "pilot in control")
+                self._enter(FlightMode.MANUAL, inputs, ModeEventKind.PILOT_IN_CONTROL)
             return CommandResult(True, "manual control")
         instead = {
             FlightMode.DISARMED: "a disarm command",
@@ -437,13 +439,13 @@ class ModeMachine:
             FlightMode.VELOCITY: "a velocity command",
             FlightMode.POSITION: "a position command",
         }[mode]
-        return CommandResult(False, f"mode {mode.name} refused: send {instead} instead")
+        return CommandResult.refused(f"mode {mode.name}", Refusal.NEEDS_ITS_OWN_COMMAND, instead)
 
     def _autonomous_refusal(self, what: str, inputs: VehicleInputs) -> CommandResult | None:
         if not self.mode.airborne:
-            return CommandResult(False, f"{what} refused: on the ground, take off first")
+            return CommandResult.refused(what, Refusal.TAKE_OFF_FIRST)
         if not _estimate_flyable(inputs.estimate):
-            return CommandResult(False, f"{what} refused: no usable state estimate")
+            return CommandResult.refused(what, Refusal.NO_USABLE_ESTIMATE)
         return None
 
     def _position_to_hold(self, estimate: StateEstimate) -> np.ndarray | None:
@@ -469,17 +471,19 @@ class ModeMachine:
         # Touchdown comes first: a vehicle on the ground has nothing left to fail safe from. TAKEOFF
         # ignores it, as the land detector still says landed until the thrust rises above hover.
         if inputs.landed and self.mode in (FlightMode.LAND, FlightMode.EMERGENCY_LAND):
-            self._enter(FlightMode.DISARMED, inputs, "touchdown")
+            self._enter(FlightMode.DISARMED, inputs, ModeEventKind.TOUCHDOWN)
         elif inputs.landed and self.mode.airborne and self.mode != FlightMode.TAKEOFF:
-            self._enter(FlightMode.IDLE, inputs, f"touchdown in {self.mode.name}, motors idle")
+            self._enter(FlightMode.IDLE, inputs, ModeEventKind.TOUCHDOWN_MOTORS_IDLE)
 
         link_lost = inputs.uplink_age_s >= p.link_loss_timeout_s
         if self.mode.airborne and self.mode != FlightMode.EMERGENCY_LAND and link_lost:
             self._link_failsafe_active = True
-            self._enter(FlightMode.EMERGENCY_LAND, inputs, f"link lost for {p.link_loss_timeout_s:.1f} s")
+            self._enter(
+                FlightMode.EMERGENCY_LAND, inputs, ModeEventKind.LINK_LOST, timeout_s=p.link_loss_timeout_s
+            )
         elif self.mode == FlightMode.EMERGENCY_LAND and self._link_failsafe_active and not link_lost:
             self._link_failsafe_active = False
-            self._pending_events.append("link restored: continuing emergency landing until commanded")
+            self._report(ModeEventKind.LINK_RESTORED, inputs)
         if (
             self.mode in _AUTONOMOUS_AIRBORNE
             and self.mode != FlightMode.LAND
@@ -489,14 +493,17 @@ class ModeMachine:
             self._enter(
                 FlightMode.EMERGENCY_LAND,
                 inputs,
-                f"state estimate unusable for {p.estimator_loss_timeout_s:.1f} s",
+                ModeEventKind.ESTIMATE_LOST,
+                timeout_s=p.estimator_loss_timeout_s,
             )
 
         if (
             self.mode == FlightMode.IDLE
             and us_to_seconds(inputs.now_us - self._mode_entered_us) >= p.idle_disarm_timeout_s
         ):
-            self._enter(FlightMode.DISARMED, inputs, f"no take-off within {p.idle_disarm_timeout_s:.0f} s")
+            self._enter(
+                FlightMode.DISARMED, inputs, ModeEventKind.IDLE_TIMEOUT, timeout_s=p.idle_disarm_timeout_s
+            )
 
         self._update_blind(inputs)
         control = self._control(inputs, dt_s)
@@ -524,12 +531,13 @@ class ModeMachine:
         if blind:
             self._blind_height_m = inputs.baro_height_m if math.isfinite(inputs.baro_height_m) else 0.0
             if self.mode == FlightMode.LAND:
-                self._pending_events.append("estimate lost: landing level on baro")
+                self._report(ModeEventKind.BLIND_LANDING, inputs)
             else:
-                timeout_s = self.params.estimator_loss_timeout_s
-                self._pending_events.append(f"estimate lost: level on baro, lands in {timeout_s:.1f} s")
+                self._report(
+                    ModeEventKind.BLIND_STARTED, inputs, timeout_s=self.params.estimator_loss_timeout_s
+                )
         elif self._unflyable_since_us is None:  # not when the blind mode was left for another
-            self._pending_events.append(f"estimate back: {self.mode.name} resumed")
+            self._report(ModeEventKind.BLIND_ENDED, inputs)
 
     def _blind_control(self, inputs: VehicleInputs) -> AttitudeSetpoint:
         """Level attitude and a climb rate from the barometer-inertial height: TAKEOFF climbs on to its
@@ -634,7 +642,12 @@ class ModeMachine:
             )
         self._height_ref_m = self._takeoff_height_m
         if abs(inputs.estimate.height_m - self._takeoff_height_m) <= p.takeoff_reached_tolerance_m:
-            self._enter(FlightMode.HOVER, inputs, f"take-off height {self._takeoff_height_m:.2f} m reached")
+            self._enter(
+                FlightMode.HOVER,
+                inputs,
+                ModeEventKind.TAKEOFF_HEIGHT_REACHED,
+                height_m=self._takeoff_height_m,
+            )
             return None
         return self._translation(self._hold_position_ne, self._height_ref_m, 0.0)
 
@@ -668,15 +681,27 @@ class ModeMachine:
 
     # --- helpers ----------------------------------------------------------------------------------
 
-    def _enter(self, mode: FlightMode, inputs: VehicleInputs, reason: str) -> None:
-        """Switch to ``mode``, record the event and flag a controller reset where one is due."""
+    def _enter(
+        self,
+        mode: FlightMode,
+        inputs: VehicleInputs,
+        why: ModeEventKind,
+        height_m: float = math.nan,
+        timeout_s: float = math.nan,
+    ) -> None:
+        """Switch to ``mode`` for the reason ``why`` (with its figures), record the event and flag a
+        controller reset where one is due."""
         if mode != FlightMode.EMERGENCY_LAND:
             self._link_failsafe_active = False
         if _CONTROL_KIND[mode] != _CONTROL_KIND[self.mode] or mode == FlightMode.TAKEOFF:
             self._pending_reset = True
-        self._pending_events.append(f"{mode.name}: {reason}")
+        self._pending_events.append(ModeEvent(why, inputs.now_us, mode, self.mode, height_m, timeout_s))
         self.mode = mode
         self._mode_entered_us = inputs.now_us
+
+    def _report(self, kind: ModeEventKind, inputs: VehicleInputs, timeout_s: float = math.nan) -> None:
+        """Record an event that leaves the mode as it is."""
+        self._pending_events.append(ModeEvent(kind, inputs.now_us, self.mode, self.mode, timeout_s=timeout_s))
 
     def _check_time(self, now_us: int) -> None:
         if self._latest_us is not None and now_us < self._latest_us:
