@@ -65,10 +65,12 @@ def test_the_update_does_not_change_the_prior() -> None:
     np.testing.assert_array_equal(P, before)
 
 
-def test_an_update_info_of_a_measurement_not_used_has_no_gain() -> None:
-    info = UpdateInfo(0, np.zeros(3), np.eye(3), np.array([0.5]), np.array([[2.0]]), nis=0.125)
-    assert info.gain.size == 0 and not info.accepted and not info.forced
-    assert info.dof == 1
+def test_a_scalar_update_info_has_the_shapes_of_any_other() -> None:
+    rejected = UpdateInfo.of_scalar(0, np.zeros(3), np.eye(3), 0.5, 2.0, 0.125)
+    assert rejected.gain.size == 0 and not rejected.accepted and not rejected.forced
+    assert rejected.dof == 1 and rejected.innovation_cov.shape == (1, 1)
+    used = UpdateInfo.of_scalar(0, np.zeros(3), np.eye(3), 0.5, 2.0, 0.125, np.array([0.5, 0.0, 0.0]), True)
+    assert used.accepted and used.forced and used.gain.shape == (3, 1)
 
 
 def test_the_barometric_height_filter_keeps_a_consistent_nis() -> None:

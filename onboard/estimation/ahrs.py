@@ -489,7 +489,7 @@ class Ahrs:
         nis = y * y / S
         verdict = self._mag_gate.check(nis, time_us)
         if verdict is GateVerdict.REJECT:
-            self.last_mag = UpdateInfo(time_us, _ZERO_ERROR, self._P, np.array([y]), np.array([[S]]), nis=nis)
+            self.last_mag = UpdateInfo.of_scalar(time_us, _ZERO_ERROR, self._P, y, S, nis)
             self.mag_rejected_nis += 1
             return
         if verdict is GateVerdict.FORCE:
@@ -505,16 +505,8 @@ class Ahrs:
         K[3:6, 0] = vertical_B * float(vertical_B @ K[3:6, 0])
         self._apply_correction(K[:, 0] * y)
         self._P = joseph_update(P_prior, K, H, R)
-        self.last_mag = UpdateInfo(
-            time_us,
-            _ZERO_ERROR,
-            P_prior,
-            np.array([y]),
-            np.array([[S]]),
-            K,
-            nis,
-            accepted=True,
-            forced=verdict is GateVerdict.FORCE,
+        self.last_mag = UpdateInfo.of_scalar(
+            time_us, _ZERO_ERROR, P_prior, y, S, nis, K, forced=verdict is GateVerdict.FORCE
         )
         self.mag_updates += 1
 

@@ -199,7 +199,7 @@ class BaroHeightFilter:
         nis = y * y / S
         verdict = self._gate.check(nis, time_us)
         if verdict is GateVerdict.REJECT:
-            self.last_update = UpdateInfo(time_us, self._x, self._P, np.array([y]), np.array([[S]]), nis=nis)
+            self.last_update = UpdateInfo.of_scalar(time_us, self._x, self._P, y, S, nis)
             self.outliers_rejected += 1
             return False
         if verdict is GateVerdict.FORCE:
@@ -213,16 +213,8 @@ class BaroHeightFilter:
         self._x = x_prior + K * y
         # The Joseph form, valid for any gain (onboard.estimation.kalman_update).
         self._P = joseph_update(P_prior, K, H, R)
-        self.last_update = UpdateInfo(
-            time_us,
-            x_prior,
-            P_prior,
-            np.array([y]),
-            np.array([[S]]),
-            K[:, None],
-            nis,
-            accepted=True,
-            forced=verdict is GateVerdict.FORCE,
+        self.last_update = UpdateInfo.of_scalar(
+            time_us, x_prior, P_prior, y, S, nis, K, forced=verdict is GateVerdict.FORCE
         )
         self.updates += 1
         return True

@@ -103,6 +103,32 @@ class UpdateInfo:
     accepted: bool = False
     forced: bool = False
 
+    @classmethod
+    def of_scalar(
+        cls,
+        time_us: int,
+        x_prior: np.ndarray,
+        P_prior: np.ndarray,
+        innovation: float,
+        innovation_var: float,
+        nis: float,
+        gain: np.ndarray | None = None,
+        forced: bool = False,
+    ) -> UpdateInfo:
+        """The info of a scalar measurement: its innovation as (1,), its variance as (1, 1) and its
+        gain, (n,) or (n, 1), as (n, 1); accepted when it has a gain (None: the gate rejected it)."""
+        return cls(
+            time_us,
+            x_prior,
+            P_prior,
+            np.array([innovation]),
+            np.array([[innovation_var]]),
+            _no_rows_2d() if gain is None else gain.reshape(-1, 1),
+            nis,
+            accepted=gain is not None,
+            forced=forced,
+        )
+
     @property
     def dof(self) -> int:
         """The innovation's dimension m, the NIS's degrees of freedom."""

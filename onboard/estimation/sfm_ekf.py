@@ -828,10 +828,9 @@ class SfmEkf:
         R = p.baro_noise_m**2
         S = float(H @ PHt) + R
         nis = nu * nu / S
-        info = UpdateInfo(self._time_us, x, P, np.array([nu]), np.array([[S]]), nis=nis)
-        self.last_baro = info
         verdict = self._baro_gate.check(nis, self._time_us)
         if verdict is GateVerdict.REJECT:
+            info = self.last_baro = UpdateInfo.of_scalar(self._time_us, x, P, nu, S, nis)
             self.baro_rejected += 1
             return info
         if verdict is GateVerdict.FORCE:
@@ -839,15 +838,16 @@ class SfmEkf:
             P[BARO_BIAS, BARO_BIAS] += nu * nu
             PHt = P @ H
             S = float(H @ PHt) + R
-            info.P_prior, info.innovation_cov, info.forced = P, np.array([[S]]), True
             self.baro_forced += 1
         K = PHt / S
         x_new = x + K * nu
         np.maximum(x_new[DEPTHS], p.min_depth_m, out=x_new[DEPTHS])
-        # New arrays, not in-place changes: the info above keeps the prior by reference. The Joseph form
-        # for one scalar measurement (onboard.estimation.kalman_update).
+        # New arrays, not in-place changes: the info keeps the prior by reference. The Joseph form for
+        # one scalar measurement (onboard.estimation.kalman_update).
         self._x, self._P = x_new, joseph_update(P, K, H, R)
-        info.gain, info.accepted = K[:, None], True
+        info = self.last_baro = UpdateInfo.of_scalar(
+            self._time_us, x, P, nu, S, nis, K, forced=verdict is GateVerdict.FORCE
+        )
         self.baro_updates += 1
         return info
 
