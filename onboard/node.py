@@ -53,6 +53,7 @@ from onboard.modes.commands import (
     SetVelocity,
     Takeoff,
 )
+from onboard.modes.events import ModeEvent
 from onboard.modes.land_detector import LandDetector, LandDetectorParams
 from onboard.modes.link_monitor import LinkMonitor
 from onboard.modes.machine import ModeMachine, ModeOutput, ModeParams, VehicleInputs
@@ -105,6 +106,7 @@ class OnboardConfig:
     Attributes:
         system_id, component_id: the vehicle's MAVLink identity.
         gcs_system_id: the ground station whose messages count as uplink.
+        imu_rate_hz: the IMU's sample rate (the paper: 50 Hz); the vision estimator's EKF is set to it.
         control_rate_hz: AHRS-fed control loop rate (the paper: 50 Hz).
         telemetry_rate_hz: ATTITUDE, LOCAL_POSITION_NED and POSITION_TARGET_LOCAL_NED rate.
         heartbeat_rate_hz: HEARTBEAT and EXTENDED_SYS_STATE rate (>= 1 Hz).
@@ -121,6 +123,7 @@ class OnboardConfig:
     system_id: int = 1
     component_id: int = mavlink.MAV_COMP_ID_AUTOPILOT1
     gcs_system_id: int = 255
+    imu_rate_hz: float = 50.0
     control_rate_hz: float = 50.0
     telemetry_rate_hz: float = 10.0
     heartbeat_rate_hz: float = 1.0
@@ -219,9 +222,12 @@ class OnboardNode:
         self.clock = clock
         self.topics = topics
         if estimator is None:
-            estimator = VisionEstimator(
-                replace(config.vision, resting_height_m=config.resting_height_m), config.camera
+            vision = replace(
+                config.vision,
+                ekf=replace(config.vision.ekf, imu_rate_hz=config.imu_rate_hz),
+                resting_height_m=config.resting_height_m,
             )
+            estimator = VisionEstimator(vision, config.camera)
         self.estimator = estimator
         #: The estimator when it is the vision estimator (the node then feeds it), else None.
         self.vision: VisionEstimator | None = estimator if isinstance(estimator, VisionEstimator) else None
@@ -248,7 +254,7 @@ class OnboardNode:
         self.wiring = MavlinkCodec(config.system_id, config.component_id)
         self.ahrs = Ahrs(config.ahrs)
         self.baro = BaroHeightFilter(config.baro_height)
-        self.modes = ModeMachine(config.modes)
+        self.modes = ModeMachine(config.modes, config.controller)
         self.controller = FlightController(config.controller)
         self.land_detector = LandDetector(config.land_detector)
         self.link = LinkMonitor(config.modes.link_loss_timeout_s)
@@ -259,6 +265,9 @@ class OnboardNode:
         self._reported_mode: FlightMode | None = None
         self._status_id = 0
         self.commands_handled = 0
+        #: Called with each mode event the node reports, after its STATUSTEXT (the real-time process
+        #: logs them, the lockstep flight keeps them).
+        self.mode_event_listeners: list[Callable[[ModeEvent], None]] = []
         self._radio_bus.subscribe(topics.uplink, self._on_uplink)
         self._wiring_bus.subscribe(topics.sensors, self._on_sensor)
 
@@ -372,7 +381,7 @@ class OnboardNode:
         estimate = self.estimate(now_us)
         output = self.modes.step(self._inputs(now_us, estimate))
         for event in output.events:
-            self.status_text(event, mavlink.MAV_SEVERITY_NOTICE)
+            self._report_event(event)
         if output.reset_controller:
             self.controller.reset()
         flown = estimate if output.flight_estimate == "main" else self._baro_inertial_estimate(estimate)
@@ -423,6 +432,12 @@ class OnboardNode:
         elif kind == "OFNAV_FLOW_FIELD" and self.vision is not None:
             _flow_field_to(self.vision, message)
             self._send_flow_prediction()
+
+    def _report_event(self, event: ModeEvent) -> None:
+        """A mode event to the ground, in its words, and to the listeners, as it is."""
+        self.status_text(event.text, mavlink.MAV_SEVERITY_NOTICE)
+        for listener in self.mode_event_listeners:
+            listener(event)
 
     def _send_flow_prediction(self) -> None:
         """OFNAV_FLOW_PREDICTION for the ground's next flow field (the 3NKF loop, section 3.1)."""

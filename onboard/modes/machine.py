@@ -38,10 +38,10 @@ import numpy as np
 from onboard.control.controller import (
     AttitudeSetpoint,
     ControlCommand,
+    ControllerParams,
     MotorsIdle,
     MotorsOff,
     TranslationSetpoint,
-    wrap_pi,
 )
 from onboard.estimation.estimate import StateEstimate
 from onboard.modes.commands import (
@@ -53,14 +53,16 @@ from onboard.modes.commands import (
     Hover,
     Land,
     ManualInput,
+    Refusal,
     SetMode,
     SetPosition,
     SetVelocity,
     Takeoff,
 )
-from protocol.conventions import GRAVITY_MPS2, us_to_seconds
+from onboard.modes.events import ModeEvent, ModeEventKind
+from protocol.conventions import us_to_seconds
 from protocol.flight_modes import FlightMode
-from protocol.geometry.rotations import euler_321_from_matrix
+from protocol.geometry.rotations import euler_321_from_matrix, wrap_pi
 
 FlightEstimate = Literal["main", "baro_inertial"]
 
@@ -117,10 +119,10 @@ class ModeParams:
             zero velocity (the paper's velocity-based hover, 6.2).
         manual_max_tilt_rad: roll/pitch at full stick [rad].
         manual_max_yaw_rate_radps: yaw rate at full stick [rad/s].
-        hover_thrust_n: thrust at the centre of the thrust stick, m g of the 0.65 kg vehicle [N].
-        manual_min_thrust_n: thrust at the bottom of the stick, the rotor idle [N].
-        manual_max_thrust_n: thrust at the top of the stick [N] (2 m g: a brisk but controllable climb;
-            the full 18 N is left to the controller).
+        manual_max_thrust_per_hover: thrust at the top of the thrust stick, in hover thrusts (2: 2 m g,
+            a brisk but controllable climb; the rest up to the rotors' full thrust is left to the
+            controller). The bottom of the stick is the rotor idle and its centre the hover thrust, both
+            the vehicle's (:class:`ThrustStick`).
     """
 
     takeoff_climb_rate_mps: float = 0.5
@@ -140,9 +142,7 @@ class ModeParams:
     hover_uses_position: bool = True
     manual_max_tilt_rad: float = 0.35
     manual_max_yaw_rate_radps: float = 1.5
-    hover_thrust_n: float = 0.65 * GRAVITY_MPS2
-    manual_min_thrust_n: float = 0.5
-    manual_max_thrust_n: float = 2 * 0.65 * GRAVITY_MPS2
+    manual_max_thrust_per_hover: float = 2.0
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
@@ -150,17 +150,49 @@ class ModeParams:
                 continue
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be positive and finite, got {value}")
-        if not self.manual_min_thrust_n < self.hover_thrust_n < self.manual_max_thrust_n:
-            raise ValueError("hover_thrust_n must lie between manual_min_thrust_n and manual_max_thrust_n")
         if self.manual_max_tilt_rad >= math.pi / 2:
             raise ValueError(f"manual_max_tilt_rad must be below pi/2, got {self.manual_max_tilt_rad}")
+        if not self.manual_max_thrust_per_hover > 1.0:
+            raise ValueError(
+                f"manual_max_thrust_per_hover must be above 1 (more than the hover thrust), "
+                f"got {self.manual_max_thrust_per_hover}"
+            )
 
-    def manual_thrust_n(self, stick: float) -> float:
+
+@dataclass(frozen=True)
+class ThrustStick:
+    """The pilot's thrust stick in newtons: the rotor idle at the bottom, the hover thrust at the
+    centre, ``max_n`` at the top.
+
+    Attributes:
+        min_n: thrust at the bottom of the stick [N].
+        hover_n: thrust at its centre [N], m g.
+        max_n: thrust at its top [N].
+    """
+
+    min_n: float
+    hover_n: float
+    max_n: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_n) and 0.0 <= self.min_n < self.hover_n < self.max_n):
+            raise ValueError(
+                f"the thrust stick needs 0 <= min_n < hover_n < max_n, got {self.min_n}, {self.hover_n}, "
+                f"{self.max_n} N"
+            )
+
+    @classmethod
+    def of(cls, vehicle: ControllerParams, modes: ModeParams) -> ThrustStick:
+        """The stick of ``vehicle`` (its rotor idle and hover thrust, m g) with the top of ``modes``."""
+        hover_n = vehicle.hover_thrust_n
+        return cls(vehicle.min_thrust_n, hover_n, modes.manual_max_thrust_per_hover * hover_n)
+
+    def thrust_n(self, stick: float) -> float:
         """Thrust for a thrust stick in [0, 1]: linear from min to hover on the lower half, from hover
         to max on the upper half, so that the centre is always the hover thrust [N]."""
         if stick <= 0.5:
-            return self.manual_min_thrust_n + (self.hover_thrust_n - self.manual_min_thrust_n) * stick / 0.5
-        return self.hover_thrust_n + (self.manual_max_thrust_n - self.hover_thrust_n) * (stick - 0.5) / 0.5
+            return self.min_n + (self.hover_n - self.min_n) * stick / 0.5
+        return self.hover_n + (self.max_n - self.hover_n) * (stick - 0.5) / 0.5
 
 
 @dataclass
@@ -195,7 +227,7 @@ class ModeOutput:
         flight_estimate: the estimate the controller must read: "main", or "baro_inertial" for
             EMERGENCY_LAND and blind flight, whose vertical channel flies on the barometer-inertial
             filter.
-        events: what happened since the last step, in words for STATUSTEXT (mode changes, failsafes).
+        events: what happened since the last step (mode changes, failsafes, blind flight), in order.
         reset_controller: True when the controller must forget its integrators and held heading
             (on arming, on take-off and when the kind of control changes).
     """
@@ -204,7 +236,7 @@ class ModeOutput:
     armed: bool
     control: ControlCommand
     flight_estimate: FlightEstimate
-    events: list[str] = field(default_factory=list)
+    events: list[ModeEvent] = field(default_factory=list)
     reset_controller: bool = False
 
 
@@ -225,19 +257,26 @@ def _move_toward(current: np.ndarray, target: np.ndarray, max_step: float) -> np
 class ModeMachine:
     """The flight modes, the operator commands and the failsafes.
 
+    Args:
+        params: rates, timeouts and limits.
+        vehicle: the vehicle as the controller knows it (its mass, hence the hover thrust at the centre
+            of the pilot's thrust stick, and its rotor idle at the bottom).
+
     Attributes:
         params: rates, timeouts and limits.
+        thrust_stick: the pilot's thrust stick in newtons.
         mode: the active flight mode.
         armed: True unless DISARMED (derived from the mode).
     """
 
-    def __init__(self, params: ModeParams | None = None) -> None:
+    def __init__(self, params: ModeParams | None = None, vehicle: ControllerParams | None = None) -> None:
         self.params = params or ModeParams()
+        self.thrust_stick = ThrustStick.of(vehicle or ControllerParams(), self.params)
         self.mode = FlightMode.DISARMED
         self._latest_us: int | None = None
         self._last_step_us: int | None = None
         self._mode_entered_us = 0
-        self._pending_events: list[str] = []
+        self._pending_events: list[ModeEvent] = []
         self._pending_reset = False
         self._unflyable_since_us: int | None = None
         self._blind = False
@@ -285,59 +324,59 @@ class ModeMachine:
                 return self._set_mode(mode, inputs)
             case ManualInput():
                 if self.mode != FlightMode.MANUAL:
-                    return CommandResult(False, "stick input ignored: not in MANUAL")
+                    return CommandResult.refused("stick input", Refusal.NOT_IN_MANUAL)
                 self._sticks = command
                 return CommandResult(True, "stick input")
             case EmergencyLand():
                 if not self.mode.airborne:
-                    return CommandResult(False, "emergency landing refused: on the ground")
+                    return CommandResult.refused("emergency landing", Refusal.ON_THE_GROUND)
                 if self.mode != FlightMode.EMERGENCY_LAND:
-                    self._enter(FlightMode.EMERGENCY_LAND, inputs, "commanded")
+                    self._enter(FlightMode.EMERGENCY_LAND, inputs, ModeEventKind.COMMANDED)
                 return CommandResult(True, "emergency landing")
         raise TypeError(f"unknown command {command!r}")
 
     def _arm(self, inputs: VehicleInputs) -> CommandResult:
         if self.mode.airborne:
-            return CommandResult(False, "arm refused: airborne")
+            return CommandResult.refused("arm", Refusal.AIRBORNE)
         if self.armed:
             return CommandResult(True, "already armed")
         if not inputs.landed:
-            return CommandResult(False, "arm refused: not landed")
-        self._enter(FlightMode.IDLE, inputs, "armed")
+            return CommandResult.refused("arm", Refusal.NOT_LANDED)
+        self._enter(FlightMode.IDLE, inputs, ModeEventKind.ARMED)
         return CommandResult(True, "armed")
 
     def _disarm(self, force: bool, inputs: VehicleInputs) -> CommandResult:
         if not self.armed:
             return CommandResult(True, "already disarmed")
         if self.mode.airborne and not force:
-            return CommandResult(False, "disarm refused: airborne, land first (or force to kill the motors)")
-        reason = "motors killed in the air" if self.mode.airborne else "disarmed"
-        self._enter(FlightMode.DISARMED, inputs, reason)
-        return CommandResult(True, reason)
+            return CommandResult.refused("disarm", Refusal.LAND_FIRST)
+        kind = ModeEventKind.MOTORS_KILLED if self.mode.airborne else ModeEventKind.DISARMED
+        self._enter(FlightMode.DISARMED, inputs, kind)
+        return CommandResult(True, kind.value)
 
     def _takeoff(self, command: Takeoff, inputs: VehicleInputs) -> CommandResult:
         if not self.armed:
-            return CommandResult(False, "take-off refused: disarmed, arm first")
+            return CommandResult.refused("take-off", Refusal.ARM_FIRST)
         if self.mode.airborne:
-            return CommandResult(False, "take-off refused: already airborne")
+            return CommandResult.refused("take-off", Refusal.ALREADY_AIRBORNE)
         if not _estimate_flyable(inputs.estimate):
-            return CommandResult(False, "take-off refused: no usable state estimate")
+            return CommandResult.refused("take-off", Refusal.NO_USABLE_ESTIMATE)
         estimate = inputs.estimate
         self._takeoff_height_m = command.height_m
         self._takeoff_climb_mps = 0.0
         self._height_ref_m = max(0.0, estimate.height_m)
         self._hold_position_ne = self._position_to_hold(estimate)
-        self._enter(FlightMode.TAKEOFF, inputs, f"climbing to {command.height_m:.2f} m")
+        self._enter(FlightMode.TAKEOFF, inputs, ModeEventKind.TAKEOFF_STARTED, height_m=command.height_m)
         return CommandResult(True, f"taking off to {command.height_m:.2f} m")
 
     def _land(self, inputs: VehicleInputs) -> CommandResult:
         if not self.mode.airborne:
-            return CommandResult(False, "land refused: on the ground")
+            return CommandResult.refused("land", Refusal.ON_THE_GROUND)
         if self.mode == FlightMode.LAND:
             return CommandResult(True, "already landing")
         # Without a usable estimate LAND still works: it descends level on the barometer (blind flight).
         self._hold_position_ne = self._position_to_hold(inputs.estimate)
-        self._enter(FlightMode.LAND, inputs, "commanded")
+        self._enter(FlightMode.LAND, inputs, ModeEventKind.COMMANDED)
         return CommandResult(True, "landing")
 
     def _hover(self, inputs: VehicleInputs) -> CommandResult:
@@ -348,7 +387,7 @@ class ModeMachine:
             return CommandResult(True, "already hovering")
         self._hold_position_ne = self._position_to_hold(inputs.estimate)
         self._height_ref_m = inputs.estimate.height_m
-        self._enter(FlightMode.HOVER, inputs, "commanded")
+        self._enter(FlightMode.HOVER, inputs, ModeEventKind.COMMANDED)
         return CommandResult(True, "hovering")
 
     def _set_velocity(self, command: SetVelocity, inputs: VehicleInputs) -> CommandResult:
@@ -357,7 +396,7 @@ class ModeMachine:
             return refusal
         if self.mode != FlightMode.VELOCITY:
             self._height_ref_m = inputs.estimate.height_m
-            self._enter(FlightMode.VELOCITY, inputs, "velocity reference")
+            self._enter(FlightMode.VELOCITY, inputs, ModeEventKind.VELOCITY_REFERENCE)
         self._velocity_ne_mps = np.array(command.velocity_ne_mps)
         self._climb_rate_mps = command.climb_rate_mps
         self._yaw_rate_radps = command.yaw_rate_radps
@@ -369,12 +408,12 @@ class ModeMachine:
             return refusal
         estimate = inputs.estimate
         if not estimate.has_position:
-            return CommandResult(False, "position command refused: the estimate has no horizontal position")
+            return CommandResult.refused("position command", Refusal.NO_HORIZONTAL_POSITION)
         if self.mode != FlightMode.POSITION:
             # The reference starts where the vehicle is, so that the approach speed limit holds.
             self._position_ref = np.array([*estimate.position_ne_m, estimate.height_m])
             self._yaw_ref_rad = euler_321_from_matrix(estimate.R_WB)[2]
-            self._enter(FlightMode.POSITION, inputs, "position reference")
+            self._enter(FlightMode.POSITION, inputs, ModeEventKind.POSITION_REFERENCE)
         self._position_target = np.array([*command.position_ne_m, command.height_m])
         self._yaw_target_rad = command.yaw_rad
         return CommandResult(True, "position reference set")
@@ -388,10 +427,10 @@ class ModeMachine:
             return self.handle(EmergencyLand(), inputs)
         if mode == FlightMode.MANUAL:
             if not self.mode.airborne:
-                return CommandResult(False, "manual refused: on the ground, take off first")
+                return CommandResult.refused("manual", Refusal.TAKE_OFF_FIRST)
             if self.mode != FlightMode.MANUAL:
                 self._sticks = ManualInput(0.0, 0.0, 0.0, 0.5)  # neutral until the first stick input
-                self._enter(FlightMode.MANUAL, inputs, "pilot in control")
+                self._enter(FlightMode.MANUAL, inputs, ModeEventKind.PILOT_IN_CONTROL)
             return CommandResult(True, "manual control")
         instead = {
             FlightMode.DISARMED: "a disarm command",
@@ -400,13 +439,13 @@ class ModeMachine:
             FlightMode.VELOCITY: "a velocity command",
             FlightMode.POSITION: "a position command",
         }[mode]
-        return CommandResult(False, f"mode {mode.name} refused: send {instead} instead")
+        return CommandResult.refused(f"mode {mode.name}", Refusal.NEEDS_ITS_OWN_COMMAND, instead)
 
     def _autonomous_refusal(self, what: str, inputs: VehicleInputs) -> CommandResult | None:
         if not self.mode.airborne:
-            return CommandResult(False, f"{what} refused: on the ground, take off first")
+            return CommandResult.refused(what, Refusal.TAKE_OFF_FIRST)
         if not _estimate_flyable(inputs.estimate):
-            return CommandResult(False, f"{what} refused: no usable state estimate")
+            return CommandResult.refused(what, Refusal.NO_USABLE_ESTIMATE)
         return None
 
     def _position_to_hold(self, estimate: StateEstimate) -> np.ndarray | None:
@@ -432,17 +471,19 @@ class ModeMachine:
         # Touchdown comes first: a vehicle on the ground has nothing left to fail safe from. TAKEOFF
         # ignores it, as the land detector still says landed until the thrust rises above hover.
         if inputs.landed and self.mode in (FlightMode.LAND, FlightMode.EMERGENCY_LAND):
-            self._enter(FlightMode.DISARMED, inputs, "touchdown")
+            self._enter(FlightMode.DISARMED, inputs, ModeEventKind.TOUCHDOWN)
         elif inputs.landed and self.mode.airborne and self.mode != FlightMode.TAKEOFF:
-            self._enter(FlightMode.IDLE, inputs, f"touchdown in {self.mode.name}, motors idle")
+            self._enter(FlightMode.IDLE, inputs, ModeEventKind.TOUCHDOWN_MOTORS_IDLE)
 
         link_lost = inputs.uplink_age_s >= p.link_loss_timeout_s
         if self.mode.airborne and self.mode != FlightMode.EMERGENCY_LAND and link_lost:
             self._link_failsafe_active = True
-            self._enter(FlightMode.EMERGENCY_LAND, inputs, f"link lost for {p.link_loss_timeout_s:.1f} s")
+            self._enter(
+                FlightMode.EMERGENCY_LAND, inputs, ModeEventKind.LINK_LOST, timeout_s=p.link_loss_timeout_s
+            )
         elif self.mode == FlightMode.EMERGENCY_LAND and self._link_failsafe_active and not link_lost:
             self._link_failsafe_active = False
-            self._pending_events.append("link restored: continuing emergency landing until commanded")
+            self._report(ModeEventKind.LINK_RESTORED, inputs)
         if (
             self.mode in _AUTONOMOUS_AIRBORNE
             and self.mode != FlightMode.LAND
@@ -452,14 +493,17 @@ class ModeMachine:
             self._enter(
                 FlightMode.EMERGENCY_LAND,
                 inputs,
-                f"state estimate unusable for {p.estimator_loss_timeout_s:.1f} s",
+                ModeEventKind.ESTIMATE_LOST,
+                timeout_s=p.estimator_loss_timeout_s,
             )
 
         if (
             self.mode == FlightMode.IDLE
             and us_to_seconds(inputs.now_us - self._mode_entered_us) >= p.idle_disarm_timeout_s
         ):
-            self._enter(FlightMode.DISARMED, inputs, f"no take-off within {p.idle_disarm_timeout_s:.0f} s")
+            self._enter(
+                FlightMode.DISARMED, inputs, ModeEventKind.IDLE_TIMEOUT, timeout_s=p.idle_disarm_timeout_s
+            )
 
         self._update_blind(inputs)
         control = self._control(inputs, dt_s)
@@ -487,12 +531,13 @@ class ModeMachine:
         if blind:
             self._blind_height_m = inputs.baro_height_m if math.isfinite(inputs.baro_height_m) else 0.0
             if self.mode == FlightMode.LAND:
-                self._pending_events.append("estimate lost: landing level on baro")
+                self._report(ModeEventKind.BLIND_LANDING, inputs)
             else:
-                timeout_s = self.params.estimator_loss_timeout_s
-                self._pending_events.append(f"estimate lost: level on baro, lands in {timeout_s:.1f} s")
+                self._report(
+                    ModeEventKind.BLIND_STARTED, inputs, timeout_s=self.params.estimator_loss_timeout_s
+                )
         elif self._unflyable_since_us is None:  # not when the blind mode was left for another
-            self._pending_events.append(f"estimate back: {self.mode.name} resumed")
+            self._report(ModeEventKind.BLIND_ENDED, inputs)
 
     def _blind_control(self, inputs: VehicleInputs) -> AttitudeSetpoint:
         """Level attitude and a climb rate from the barometer-inertial height: TAKEOFF climbs on to its
@@ -557,7 +602,7 @@ class ModeMachine:
                     roll_rad=sticks.roll * p.manual_max_tilt_rad,
                     pitch_rad=-sticks.pitch * p.manual_max_tilt_rad,  # stick forward = nose down
                     yaw_rate_radps=sticks.yaw * p.manual_max_yaw_rate_radps,
-                    thrust_n=p.manual_thrust_n(sticks.thrust),
+                    thrust_n=self.thrust_stick.thrust_n(sticks.thrust),
                     climb_rate_mps=None,
                 )
             case FlightMode.EMERGENCY_LAND:
@@ -597,7 +642,12 @@ class ModeMachine:
             )
         self._height_ref_m = self._takeoff_height_m
         if abs(inputs.estimate.height_m - self._takeoff_height_m) <= p.takeoff_reached_tolerance_m:
-            self._enter(FlightMode.HOVER, inputs, f"take-off height {self._takeoff_height_m:.2f} m reached")
+            self._enter(
+                FlightMode.HOVER,
+                inputs,
+                ModeEventKind.TAKEOFF_HEIGHT_REACHED,
+                height_m=self._takeoff_height_m,
+            )
             return None
         return self._translation(self._hold_position_ne, self._height_ref_m, 0.0)
 
@@ -631,15 +681,27 @@ class ModeMachine:
 
     # --- helpers ----------------------------------------------------------------------------------
 
-    def _enter(self, mode: FlightMode, inputs: VehicleInputs, reason: str) -> None:
-        """Switch to ``mode``, record the event and flag a controller reset where one is due."""
+    def _enter(
+        self,
+        mode: FlightMode,
+        inputs: VehicleInputs,
+        why: ModeEventKind,
+        height_m: float = math.nan,
+        timeout_s: float = math.nan,
+    ) -> None:
+        """Switch to ``mode`` for the reason ``why`` (with its figures), record the event and flag a
+        controller reset where one is due."""
         if mode != FlightMode.EMERGENCY_LAND:
             self._link_failsafe_active = False
         if _CONTROL_KIND[mode] != _CONTROL_KIND[self.mode] or mode == FlightMode.TAKEOFF:
             self._pending_reset = True
-        self._pending_events.append(f"{mode.name}: {reason}")
+        self._pending_events.append(ModeEvent(why, inputs.now_us, mode, self.mode, height_m, timeout_s))
         self.mode = mode
         self._mode_entered_us = inputs.now_us
+
+    def _report(self, kind: ModeEventKind, inputs: VehicleInputs, timeout_s: float = math.nan) -> None:
+        """Record an event that leaves the mode as it is."""
+        self._pending_events.append(ModeEvent(kind, inputs.now_us, self.mode, self.mode, timeout_s=timeout_s))
 
     def _check_time(self, now_us: int) -> None:
         if self._latest_us is not None and now_us < self._latest_us:
