@@ -23,7 +23,8 @@ import numpy as np
 
 from ground.node import GroundConfig, GroundNode
 from ofnav.recorder import FlightRecord, FlightRecorder, Series
-from ofnav.report import compute_metrics, write_plots
+from ofnav.report import compute_metrics
+from ofnav.report.plots import write_plots
 from ofnav.scenarios.spec import Scenario
 from onboard.estimation.vision_estimator import VisionEstimator, VisionParams
 from onboard.modes.machine import ModeParams

@@ -1,4 +1,5 @@
-"""Flight metrics and plots, from a :class:`ofnav.recorder.FlightRecord` and its scenario.
+"""Flight metrics, from a :class:`ofnav.recorder.FlightRecord` and its scenario (the plots:
+:mod:`ofnav.report.plots`).
 
 Metrics (all against simulator truth unless named otherwise):
 - take-off: time from the take-off command to within 10 cm of the commanded height, 10-90 % rise
@@ -15,10 +16,9 @@ Metrics (all against simulator truth unless named otherwise):
   vision estimator's odometers against truth.
 - landing: vertical speed at each touchdown after take-off.
 - the GPS against truth.
-- the ground's optic flow (OFNAV_FLOW_FIELD) against the true flow of each region, computed from the
-  truth poses at the two frame times (:mod:`sim.truth_flow`): rate and intervals, end-point error of
-  the displacement over each pair, failures, validity, prediction modes, search radii and areas, and
-  the error by prediction mode.
+- the ground's optic flow (OFNAV_FLOW_FIELD) against the true flow of each region
+  (:mod:`ofnav.report.flow_errors`): rate and intervals, end-point error of the displacement over each
+  pair, failures, validity, prediction modes, search radii and areas, and the error by prediction mode.
 - a covered camera (faults ``camera_cover`` / ``camera_uncover``): for each cover, when the vision
   estimate turned unhealthy and came back, how far the vehicle drifted flying blind meanwhile, and when
   the emergency landing began, after the cover and after the middle of the last valid flow field.
@@ -27,29 +27,21 @@ Metrics (all against simulator truth unless named otherwise):
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from ofnav.recorder import FlightRecord, Series
+from ofnav.recorder import FlightRecord
+from ofnav.report.flow_errors import FLOW_FAILURE_PX, flow_errors
 from ofnav.scenarios.spec import Scenario
-from protocol.camera import CENTRE_REGION, CameraModel
+from protocol.camera import CameraModel
 from protocol.flight_modes import FlightMode
 from protocol.mavlink import ofnav as mavlink
-from sim.truth_flow import true_displacement_px
 
 #: Time allowed for a reference change to settle before tracking errors are counted [s].
 SETTLING_S = 3.0
 #: Contacts closer together than this are one landing (the gear settling) [s].
 TOUCHDOWN_GROUP_S = 0.5
-#: A flow vector whose displacement is this far from the truth is a failure [px] (as bench/flow.py).
-FLOW_FAILURE_PX = 5.0
 
 
 @dataclass(frozen=True)
@@ -353,58 +345,6 @@ def _gps_metrics(record: FlightRecord) -> dict:
     }
 
 
-@dataclass(frozen=True, eq=False)
-class FlowErrors:
-    """The ground's flow against truth, per message and region.
-
-    Attributes:
-        t_s: (M,) time of the newer frame [s].
-        dt_s: (M,) the pair's interval [s].
-        measured_px: (M, 9, 2) measured displacement over the pair [px] (NaN where not valid).
-        true_px: (M, 9, 2) true displacement [px] (NaN where the truth is unknown).
-        valid: (M, 9) the vector was flagged valid.
-    """
-
-    t_s: np.ndarray
-    dt_s: np.ndarray
-    measured_px: np.ndarray
-    true_px: np.ndarray
-    valid: np.ndarray
-
-    @property
-    def error_px(self) -> np.ndarray:
-        """(M, 9) end-point error of the valid vectors [px] (NaN elsewhere)."""
-        return np.linalg.norm(self.measured_px - self.true_px, axis=-1)
-
-
-def _poses_at(record: FlightRecord, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(R_WB (M, 3, 3), p_W (M, 3)) from the truth feed at times ``t_s`` (exact at its samples)."""
-    q = record.truth_q_wxyz.at(t_s)
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    R = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_matrix()
-    return R, record.truth_position.at(t_s)
-
-
-def flow_errors(record: FlightRecord, camera: CameraModel) -> FlowErrors | None:
-    """The flow fields of ``record`` against the truth; None without flow or truth."""
-    flow = record.flow
-    if flow is None or not len(flow) or record.truth_q_wxyz is None or len(record.truth_q_wxyz) < 2:
-        return None
-    t2 = flow.time_us / 1e6
-    t1 = flow.time_prev_us / 1e6
-    truth_t = record.truth_position.t_s
-    known = (t1 >= truth_t[0]) & (t2 <= truth_t[-1])
-    R1, p1 = _poses_at(record, t1)
-    R2, p2 = _poses_at(record, t2)
-    true = np.full(flow.positions_px.shape, np.nan)
-    for k in np.flatnonzero(known & (p1[:, 2] < 0) & (p2[:, 2] < 0)):
-        true[k] = true_displacement_px(camera, R1[k], p1[k], R2[k], p2[k], flow.positions_px[k])
-    dt = t2 - t1
-    valid = (flow.flags & mavlink.OFNAV_FLOW_FLAGS_VALID) != 0
-    measured = np.where(valid[..., None], flow.flow_pxps * dt[:, None, None], np.nan)
-    return FlowErrors(t_s=t2, dt_s=dt, measured_px=measured, true_px=true, valid=valid)
-
-
 def _flow_metrics(record: FlightRecord, camera: CameraModel) -> dict:
     flow = record.flow
     if flow is None or not len(flow):
@@ -525,224 +465,3 @@ def compute_metrics(
         "status_texts": [(round(t, 3), text) for t, text in record.status_texts],
     }
     return _clean(metrics)
-
-
-def _mode_spans(record: FlightRecord) -> list[tuple[float, float, str]]:
-    transitions = mode_transitions(record)
-    end = float(record.mode.t_s[-1]) if len(record.mode) else 0.0
-    return [
-        (t, transitions[i + 1][0] if i + 1 < len(transitions) else end, name)
-        for i, (t, name) in enumerate(transitions)
-    ]
-
-
-def _plot_series(ax, series: Series, column: int | None, label: str, **style) -> None:
-    if not len(series):
-        return
-    values = series.values if column is None else series.values[:, column]
-    ax.plot(series.t_s, values, label=label, **style)
-
-
-def write_plots(
-    record: FlightRecord, scenario: Scenario, out_dir, camera: CameraModel | None = None
-) -> list[str]:
-    """Writes the flight's PNG plots into ``out_dir``; returns their file names."""
-    names = []
-    truth = {"color": "black", "linewidth": 1.0}
-    est = {"color": "tab:blue", "linewidth": 1.0}
-    gps = {"color": "tab:orange", "linewidth": 0.8, "alpha": 0.8}
-    title = f"{scenario.name} (seed {scenario.seed})"
-
-    fig, ax = plt.subplots(figsize=(6.5, 6))
-    if len(record.gps_position):
-        ax.plot(
-            record.gps_position.values[:, 1],
-            record.gps_position.values[:, 0],
-            ".",
-            markersize=2,
-            label="GPS",
-            color="tab:orange",
-            alpha=0.5,
-        )
-    if len(record.estimate_position):
-        ax.plot(
-            record.estimate_position.values[:, 1],
-            record.estimate_position.values[:, 0],
-            label="estimate",
-            **est,
-        )
-    if len(record.truth_position):
-        ax.plot(
-            record.truth_position.values[:, 1], record.truth_position.values[:, 0], label="truth", **truth
-        )
-    reference = [c.args["position_ne_m"] for c in scenario.commands if c.do == "position"]
-    if reference:
-        ref = np.array(reference, dtype=float)
-        ax.plot(ref[:, 1], ref[:, 0], "x", markersize=3, color="tab:green", label="position references")
-    ax.set_xlabel("east [m]")
-    ax.set_ylabel("north [m]")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    ax.set_title(f"{title}: trajectory, top view")
-    names.append(_save(fig, out_dir, "trajectory.png"))
-
-    names.append(_position_plot(record, title, out_dir, truth, est, gps))
-
-    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    ax = axes[0]
-    if len(record.truth_position):
-        ax.plot(record.truth_position.t_s, -record.truth_position.values[:, 2], label="truth", **truth)
-    if len(record.estimate_position):
-        ax.plot(record.estimate_position.t_s, -record.estimate_position.values[:, 2], label="estimate", **est)
-    _plot_series(ax, record.baro_height, None, "barometer", color="tab:green", linewidth=0.6, alpha=0.7)
-    if len(record.gps_position):
-        ax.plot(record.gps_position.t_s, -record.gps_position.values[:, 2], label="GPS", **gps)
-    ax.set_ylabel("height [m]")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper right")
-    ax.set_title(f"{title}: height")
-    ax = axes[1]
-    _plot_series(ax, record.thrust, None, "thrust command", color="tab:red", linewidth=0.8)
-    ax.set_ylabel("thrust [N]")
-    ax.set_xlabel("time [s]")
-    ax.grid(True, alpha=0.3)
-    names.append(_save(fig, out_dir, "height.png"))
-
-    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
-    for i, axis_name in enumerate(("north", "east", "down")):
-        ax = axes[i]
-        _plot_series(ax, record.truth_velocity, i, "truth", **truth)
-        _plot_series(ax, record.estimate_velocity, i, "estimate", **est)
-        if i < 2:
-            _plot_series(ax, record.gps_velocity, i, "GPS", **gps)
-        ax.set_ylabel(f"v {axis_name} [m/s]")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="upper right")
-    axes[0].set_title(f"{title}: velocity")
-    axes[-1].set_xlabel("time [s]")
-    names.append(_save(fig, out_dir, "velocity.png"))
-
-    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
-    for i, axis_name in enumerate(("roll", "pitch", "yaw")):
-        ax = axes[i]
-        for series, label, style in (
-            (record.truth_attitude_rpy, "truth", truth),
-            (record.estimate_attitude_rpy, "AHRS", est),
-        ):
-            if len(series):
-                ax.plot(series.t_s, np.degrees(series.values[:, i]), label=label, **style)
-        ax.set_ylabel(f"{axis_name} [deg]")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="upper right")
-    axes[0].set_title(f"{title}: attitude")
-    axes[-1].set_xlabel("time [s]")
-    names.append(_save(fig, out_dir, "attitude.png"))
-
-    fig, ax = plt.subplots(figsize=(10, 3))
-    modes = list(FlightMode)
-    for start, end, name in _mode_spans(record):
-        level = modes.index(FlightMode[name]) if name in FlightMode.__members__ else -1
-        ax.plot([start, end], [level, level], linewidth=6, solid_capstyle="butt")
-        ax.text(start, level + 0.25, name, fontsize=7)
-    ax.set_yticks(range(len(modes)), [m.name for m in modes], fontsize=7)
-    for t, _ in record.status_texts:
-        ax.axvline(t, color="grey", linewidth=0.5, alpha=0.5)
-    ax.set_xlabel("time [s]")
-    ax.set_title(f"{title}: flight modes (grey: status texts)")
-    ax.grid(True, axis="x", alpha=0.3)
-    names.append(_save(fig, out_dir, "modes.png"))
-
-    errors = flow_errors(record, camera if camera is not None else CameraModel())
-    if errors is not None:
-        names.append(_flow_plot(errors, title, out_dir))
-        names.append(_integrated_flow_plot(errors, title, out_dir))
-    return names
-
-
-def _position_plot(record: FlightRecord, title: str, out_dir, truth: dict, est: dict, gps: dict) -> str:
-    """North and east over time: the reported estimate, both odometers when sampled, GPS and truth
-    (the paper's Figs. 7 and 8)."""
-    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    odometer_styles = {
-        "flow": {"color": "tab:purple", "linewidth": 0.8, "linestyle": "--"},
-        "ekf": {"color": "tab:cyan", "linewidth": 0.8, "linestyle": ":"},
-    }
-    for i, axis_name in enumerate(("north", "east")):
-        ax = axes[i]
-        _plot_series(ax, record.gps_position, i, "GPS", **gps)
-        _plot_series(ax, record.truth_position, i, "truth", **truth)
-        _plot_series(ax, record.estimate_position, i, "estimate (flown)", **est)
-        for source, series in record.odometers.items():
-            _plot_series(ax, series, i, f"odometer: {source}", **odometer_styles.get(source, {}))
-        ax.set_ylabel(f"{axis_name} [m]")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[0].set_title(f"{title}: horizontal position")
-    axes[-1].set_xlabel("time [s]")
-    return _save(fig, out_dir, "position.png")
-
-
-def _integrated_flow_plot(errors: FlowErrors, title: str, out_dir) -> str:
-    """The image displacement at the image centre, the flow integrated over the flight, measured
-    against truth (the paper's Fig. 9); a pair without a valid centre vector adds nothing to the
-    measured sum."""
-    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    c = CENTRE_REGION
-    known = np.all(np.isfinite(errors.true_px[:, c]), axis=-1)
-    for i, axis_name in enumerate(("x", "y")):
-        ax = axes[i]
-        true_sum = np.cumsum(np.where(known, errors.true_px[:, c, i], 0.0))
-        measured_sum = np.cumsum(np.nan_to_num(errors.measured_px[:, c, i]))
-        ax.plot(errors.t_s, true_sum, label="truth", color="black", linewidth=1.0)
-        ax.plot(errors.t_s, measured_sum, label="ground optic flow", color="tab:blue", linewidth=1.0)
-        ax.set_ylabel(f"displacement {axis_name} [px]")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="upper right")
-    axes[0].set_title(f"{title}: integrated optic flow at the image centre")
-    axes[-1].set_xlabel("time [s]")
-    return _save(fig, out_dir, "integrated_flow.png")
-
-
-def _flow_plot(errors: FlowErrors, title: str, out_dir) -> str:
-    """The centre region's flow against truth, and every vector's error, over time."""
-    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
-    c = CENTRE_REGION
-    for i, axis_name in enumerate(("x", "y")):
-        ax = axes[i]
-        true_pxps = errors.true_px[:, c, i] / errors.dt_s
-        ax.plot(errors.t_s, true_pxps, label="truth", color="black", linewidth=1.0)
-        ax.plot(
-            errors.t_s,
-            errors.measured_px[:, c, i] / errors.dt_s,
-            ".",
-            markersize=2,
-            label="ground optic flow",
-            color="tab:blue",
-        )
-        ax.set_ylabel(f"flow {axis_name} [px/s]")
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="upper right")
-    axes[0].set_title(f"{title}: optic flow at the image centre, and the error of all 9 vectors")
-    ax = axes[2]
-    err = errors.error_px
-    t = np.repeat(errors.t_s[:, None], err.shape[1], axis=1)
-    shown = np.isfinite(err)
-    ax.semilogy(t[shown], np.maximum(err[shown], 1e-3), ".", markersize=1.5, color="tab:red", alpha=0.5)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # pairs without a valid vector
-        median = np.nanmedian(err, axis=1)
-    ax.semilogy(errors.t_s, median, color="black", linewidth=0.8, label="median")
-    ax.axhline(FLOW_FAILURE_PX, color="grey", linewidth=0.8, linestyle="--", label="failure")
-    ax.set_ylabel("displacement error [px]")
-    ax.set_xlabel("time [s]")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper right")
-    return _save(fig, out_dir, "flow.png")
-
-
-def _save(fig, out_dir, name: str) -> str:
-    fig.tight_layout()
-    fig.savefig(f"{out_dir}/{name}", dpi=110)
-    plt.close(fig)
-    return name
