@@ -53,20 +53,20 @@ def fly(duration_s: float | None, camera: str, profile: bool) -> tuple[dict, str
         stream = io.StringIO()
         pstats.Stats(profiler, stream=stream).sort_stats("tottime").print_stats(25)
         report = stream.getvalue()
-    m = result.metrics
+    run = result.metrics.run
     by_task = {f"{s.node}.{s.task}": s.wall_s for s in flight.runner.stats}
     by_task["message handling"] = flight.runner.delivery_wall_s
     return {
         "camera": camera,
-        "sim_duration_s": m["duration_s"],
-        "wall_time_s": m["wall_time_s"],
-        "real_time_factor": m["real_time_factor"],
-        "frames_rendered": m["frames_rendered"],
+        "sim_duration_s": run.duration_s,
+        "wall_time_s": run.wall_time_s,
+        "real_time_factor": run.real_time_factor,
+        "frames_rendered": run.frames_rendered,
         "wall_s_by_task": by_task,
     }, report
 
 
-def fly_repeated(duration_s: float | None, camera: bool, repeat: int, profile: bool) -> tuple[dict, str]:
+def fly_repeated(duration_s: float | None, camera: str, repeat: int, profile: bool) -> tuple[dict, str]:
     """The run with the median wall time of ``repeat`` runs, with every run's real-time factor.
 
     Profiling slows a run down, so a profiled run is an extra one, not one of the timed runs.

@@ -32,6 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ofnav.report.json_form import to_json
+from ofnav.report.metrics import FlightMetrics, FlowMetrics, HoverPhase, TrajectoryPhase, VelocityPhase
+
 SCENARIOS = ("velocity_hover", "position_hover", "indoor_low_texture", "trajectories_gusts", "camera_covered")
 TARGETS = {
     "velocity_hover_max_drift_m": 0.5,
@@ -42,7 +45,7 @@ TARGETS = {
 }
 
 
-def fly(name: str, seed: int, out: Path | None, **flight_spec) -> dict:
+def fly(name: str, seed: int, out: Path | None, **flight_spec) -> FlightMetrics:
     """One flight; its metrics (written with the tlog and the plots when ``out`` is given)."""
     from ofnav.flight import Flight
     from ofnav.scenarios.spec import load_scenario
@@ -50,62 +53,71 @@ def fly(name: str, seed: int, out: Path | None, **flight_spec) -> dict:
     scenario = load_scenario(name).with_seed(seed)
     if flight_spec:
         scenario = replace(scenario, flight=replace(scenario.flight, **flight_spec))
-    metrics = Flight(scenario, out).run().metrics
-    metrics["flight_spec"] = {
-        "hover_uses_position": scenario.flight.hover_uses_position,
-        "flow_prediction": scenario.flight.flow_prediction,
-        "odometer": scenario.flight.odometer,
-    }
-    return metrics
+    return Flight(scenario, out).run().metrics
 
 
-def summary(name: str, m: dict) -> dict:
-    """The figures the report tabulates for one flight."""
-    estimate = m["estimate_vs_truth"]
-    phases = m["phases"]
+def _first_hover(m: FlightMetrics) -> HoverPhase | None:
+    return next((p for p in m.phases.values() if isinstance(p, HoverPhase)), None)
+
+
+def _flow_of(m: FlightMetrics) -> FlowMetrics:
+    if m.flow is None:
+        raise ValueError(f"{m.run.scenario} seed {m.run.seed}: the ground sent no flow field")
+    return m.flow
+
+
+def summary(name: str, m: FlightMetrics) -> dict:
+    """The figures the report tabulates for one flight (as in metrics.json: rounded, null if missing)."""
+    estimate = m.estimate_vs_truth
+    flow = m.flow
     row: dict = {
-        "velocity_rmse_mps": estimate.get("velocity_rmse_mps"),
-        "horizontal_velocity_rmse_mps": estimate.get("horizontal_velocity_rmse_mps"),
-        "velocity_rmse_vs_gps_mps": estimate.get("horizontal_velocity_rmse_vs_gps_mps"),
-        "height_rmse_m": estimate.get("height_rmse_m"),
-        "position_rmse_m": estimate.get("horizontal_position_rmse_m"),
-        "touchdown_mps": m["landing"].get("max_touchdown_vertical_speed_mps"),
-        "modes": " ".join(mode for _, mode in m["modes"]),
-        "odometer_rmse_m": {k: v["rmse_m"] for k, v in m.get("odometers", {}).items()},
-        "odometer_max_m": {k: v["max_error_m"] for k, v in m.get("odometers", {}).items()},
-        "search_area_px2": m["flow"].get("mean_search_area_px2"),
-        "flow_median_error_px": (m["flow"].get("vs_truth") or {}).get("median_error_px"),
-        "real_time_factor": m["real_time_factor"],
+        "velocity_rmse_mps": estimate.velocity_rmse_mps if estimate else None,
+        "horizontal_velocity_rmse_mps": estimate.horizontal_velocity_rmse_mps if estimate else None,
+        "velocity_rmse_vs_gps_mps": estimate.horizontal_velocity_rmse_vs_gps_mps if estimate else None,
+        "height_rmse_m": estimate.height_rmse_m if estimate else None,
+        "position_rmse_m": estimate.horizontal_position_rmse_m if estimate else None,
+        "touchdown_mps": m.landing.max_touchdown_vertical_speed_mps,
+        "modes": " ".join(m.mode_names),
+        "odometer_rmse_m": {k: v.rmse_m for k, v in m.odometers.items()},
+        "odometer_max_m": {k: v.max_error_m for k, v in m.odometers.items()},
+        "search_area_px2": flow.mean_search_area_px2 if flow else None,
+        "flow_median_error_px": flow.vs_truth.median_error_px if flow and flow.vs_truth else None,
+        "real_time_factor": m.run.real_time_factor,
     }
-    hover = next((p for p in phases.values() if p["kind"] == "hover"), None)
+    hover = _first_hover(m)
     if name == "velocity_hover":
-        hover = phases["hover_200s"]
-        row["flown_height_rmse_m"] = hover["height_rmse_m"]
+        hover = m.phase("hover_200s", HoverPhase)
+        row["flown_height_rmse_m"] = hover.height_rmse_m
         for leg in ("forward", "backward", "right", "left"):
-            row[f"{leg}_tracking_rmse_mps"] = phases[leg]["velocity_rmse_mps"]
-            row[f"{leg}_estimate_velocity_rmse_mps"] = phases[leg]["estimate"]["horizontal_velocity_rmse_mps"]
+            phase = m.phase(leg, VelocityPhase)
+            row[f"{leg}_tracking_rmse_mps"] = phase.velocity_rmse_mps
+            row[f"{leg}_estimate_velocity_rmse_mps"] = (
+                phase.estimate.horizontal_velocity_rmse_mps if phase.estimate else None
+            )
     if hover is not None:
-        row["hover_max_drift_m"] = hover["max_horizontal_drift_m"]
-        row["hover_rms_drift_m"] = hover["rms_horizontal_drift_m"]
-        row["hover_gps_max_drift_m"] = hover.get("gps_max_horizontal_drift_m")
-        row["hover_gps_rms_drift_m"] = hover.get("gps_rms_horizontal_drift_m")
-        row["hover_velocity_rmse_mps"] = hover["estimate"].get("horizontal_velocity_rmse_mps")
-        row["hover_velocity_rmse_vs_gps_mps"] = hover["estimate"].get("horizontal_velocity_rmse_vs_gps_mps")
-        row["hover_height_rmse_m"] = hover["estimate"].get("height_rmse_m")
-        row["hover_position_max_error_m"] = hover["estimate"].get("horizontal_position_max_error_m")
-    for phase_name, phase in phases.items():
-        if phase["kind"] == "trajectory":
-            row[f"{phase_name}_tracking_rmse_m"] = phase.get("tracking_rmse_m")
-            row[f"{phase_name}_tracking_max_m"] = phase.get("tracking_max_error_m")
-    for i, cover in enumerate(m.get("camera_cover", {}).get("covers", []), start=1):
-        row[f"cover{i}_blind_drift_m"] = cover.get("blind_drift_m")
+        row["hover_max_drift_m"] = hover.max_horizontal_drift_m
+        row["hover_rms_drift_m"] = hover.rms_horizontal_drift_m
+        row["hover_gps_max_drift_m"] = hover.gps_max_horizontal_drift_m
+        row["hover_gps_rms_drift_m"] = hover.gps_rms_horizontal_drift_m
+        e = hover.estimate
+        row["hover_velocity_rmse_mps"] = e.horizontal_velocity_rmse_mps if e else None
+        row["hover_velocity_rmse_vs_gps_mps"] = e.horizontal_velocity_rmse_vs_gps_mps if e else None
+        row["hover_height_rmse_m"] = e.height_rmse_m if e else None
+        row["hover_position_max_error_m"] = e.horizontal_position_max_error_m if e else None
+    for phase_name, flown in m.phases.items():
+        if isinstance(flown, TrajectoryPhase):
+            row[f"{phase_name}_tracking_rmse_m"] = flown.tracking_rmse_m
+            row[f"{phase_name}_tracking_max_m"] = flown.tracking_max_error_m
+    covers = m.camera_cover.covers if m.camera_cover is not None else ()
+    for i, cover in enumerate(covers, start=1):
+        row[f"cover{i}_blind_drift_m"] = cover.blind_drift_m
         row[f"cover{i}_vision_back_after_uncover_s"] = (
-            cover["healthy_again_s"] - cover["uncover_s"]
-            if cover.get("healthy_again_s") is not None and cover.get("uncover_s") is not None
+            cover.healthy_again_s - cover.uncover_s
+            if cover.healthy_again_s is not None and cover.uncover_s is not None
             else None
         )
-        row[f"cover{i}_emergency_after_last_valid_field_s"] = cover.get("emergency_after_last_valid_field_s")
-    return row
+        row[f"cover{i}_emergency_after_last_valid_field_s"] = cover.emergency_after_last_valid_field_s
+    return {key: to_json(value) for key, value in row.items()}
 
 
 def mean_of(rows: list[dict]) -> dict:
@@ -114,7 +126,7 @@ def mean_of(rows: list[dict]) -> dict:
     for key in rows[0]:
         values = [r.get(key) for r in rows]
         if all(isinstance(v, dict) for v in values):
-            out[key] = {k: _mean([v.get(k) for v in values]) for k in values[0]}
+            out[key] = {k: _mean([v.get(k) for v in values]) for k in rows[0][key]}
         elif all(isinstance(v, int | float) or v is None for v in values):
             out[key] = _mean(values)
     return out
@@ -147,7 +159,7 @@ def verdicts(means: dict[str, dict]) -> list[tuple[str, float | None, float, boo
     return [(label, v, TARGETS[key], v is not None and v <= TARGETS[key]) for label, v, key in checks]
 
 
-def _job(args: tuple) -> tuple[tuple, dict]:
+def _job(args: tuple) -> tuple[tuple, FlightMetrics]:
     name, seed, out, spec = args
     return args, fly(name, seed, out, **spec)
 
@@ -171,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
             for n in ("position_hover", "trajectories_gusts"):
                 if n in names:
                     jobs.append((n, s, None, {"odometer": "flow"}))
-    results: dict[tuple, dict] = {}
+    results: dict[tuple, FlightMetrics] = {}
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
             for key, metrics in pool.map(_job, jobs):
@@ -199,16 +211,16 @@ def main(argv: list[str] | None = None) -> int:
     ]
     comparisons: dict = {}
     for name in ("velocity_hover", "trajectories_gusts"):
-        off = [results.get((name, s, json.dumps({"flow_prediction": False}))) for s in args.seeds]
-        if name in names and all(off):
+        off = [r for s in args.seeds if (r := results.get((name, s, json.dumps({"flow_prediction": False}))))]
+        if name in names and len(off) == len(args.seeds):
             on = [results[(name, s, "{}")] for s in args.seeds]
             comparisons[f"{name}: prediction on vs off"] = {
                 "on": _flow_figures(on),
                 "off": _flow_figures(off),
             }
     for name in ("position_hover", "trajectories_gusts"):
-        other = [results.get((name, s, json.dumps({"odometer": "flow"}))) for s in args.seeds]
-        if name in names and all(other):
+        other = [r for s in args.seeds if (r := results.get((name, s, json.dumps({"odometer": "flow"}))))]
+        if name in names and len(other) == len(args.seeds):
             flown = [results[(name, s, "{}")] for s in args.seeds]
             comparisons[f"{name}: flown on the ekf vs the flow odometer"] = {
                 "ekf": _odometer_figures(flown),
@@ -222,32 +234,38 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _flow_figures(runs: list[dict]) -> dict:
-    flow = [r["flow"] for r in runs]
+def _flow_figures(runs: list[FlightMetrics]) -> dict:
+    flow = [_flow_of(r) for r in runs]
+    vs_truth = [f.vs_truth for f in flow if f.vs_truth is not None]
     return {
-        "mean_search_area_px2": _mean([f["mean_search_area_px2"] for f in flow]),
-        "mean_search_radius_px": _mean([f["mean_search_radius_px"] for f in flow]),
-        "median_error_px": _mean([f["vs_truth"]["median_error_px"] for f in flow]),
-        "mean_error_px": _mean([f["vs_truth"]["mean_error_px"] for f in flow]),
-        "p95_error_px": _mean([f["vs_truth"]["p95_error_px"] for f in flow]),
-        "failure_rate": _mean([f["vs_truth"]["failure_rate"] for f in flow]),
-        "valid_fraction": _mean([f["valid_fraction"] for f in flow]),
-        "search_enlarged_fraction": _mean([f["search_enlarged_fraction"] for f in flow]),
-        "estimate_velocity_rmse_mps": _mean([r["estimate_vs_truth"]["velocity_rmse_mps"] for r in runs]),
+        "mean_search_area_px2": _mean([f.mean_search_area_px2 for f in flow]),
+        "mean_search_radius_px": _mean([f.mean_search_radius_px for f in flow]),
+        "median_error_px": _mean([v.median_error_px for v in vs_truth]),
+        "mean_error_px": _mean([v.mean_error_px for v in vs_truth]),
+        "p95_error_px": _mean([v.p95_error_px for v in vs_truth]),
+        "failure_rate": _mean([v.failure_rate for v in vs_truth]),
+        "valid_fraction": _mean([f.valid_fraction for f in flow]),
+        "search_enlarged_fraction": _mean([f.search_enlarged_fraction for f in flow]),
+        "estimate_velocity_rmse_mps": _mean(
+            [r.estimate_vs_truth.velocity_rmse_mps for r in runs if r.estimate_vs_truth is not None]
+        ),
     }
 
 
-def _odometer_figures(runs: list[dict]) -> dict:
+def _odometer_figures(runs: list[FlightMetrics]) -> dict:
+    vision = runs[0].run.vision
     out = {
-        "flown": runs[0]["vision"]["position_source"],
-        "estimate_velocity_rmse_mps": _mean([r["estimate_vs_truth"]["velocity_rmse_mps"] for r in runs]),
+        "flown": vision.position_source if vision is not None else None,
+        "estimate_velocity_rmse_mps": _mean(
+            [r.estimate_vs_truth.velocity_rmse_mps for r in runs if r.estimate_vs_truth is not None]
+        ),
     }
     for source in ("flow", "ekf"):
-        out[f"{source}_odometer_rmse_m"] = _mean([r["odometers"][source]["rmse_m"] for r in runs])
-        out[f"{source}_odometer_max_m"] = _mean([r["odometers"][source]["max_error_m"] for r in runs])
-    hover = [next((p for p in r["phases"].values() if p["kind"] == "hover"), None) for r in runs]
-    if all(hover):
-        out["hover_max_drift_m"] = _mean([h["max_horizontal_drift_m"] for h in hover])
+        out[f"{source}_odometer_rmse_m"] = _mean([r.odometers[source].rmse_m for r in runs])
+        out[f"{source}_odometer_max_m"] = _mean([r.odometers[source].max_error_m for r in runs])
+    hover = [_first_hover(r) for r in runs]
+    if all(h is not None for h in hover):
+        out["hover_max_drift_m"] = _mean([h.max_horizontal_drift_m for h in hover if h is not None])
     return out
 
 

@@ -12,6 +12,7 @@ reports the one it flies on).
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import time
@@ -23,7 +24,7 @@ import numpy as np
 
 from ground.node import GroundConfig, GroundNode
 from ofnav.recorder import FlightRecord, FlightRecorder, Series
-from ofnav.report import compute_metrics
+from ofnav.report.metrics import FlightMetrics, LinkMetrics, RunInfo, VisionCounters, compute_metrics
 from ofnav.report.plots import write_plots
 from ofnav.scenarios.spec import Scenario
 from onboard.estimation.vision_estimator import VisionEstimator, VisionParams
@@ -100,30 +101,30 @@ class OdometerProbe:
         }
 
 
-def vision_counters(estimator: VisionEstimator) -> dict:
+def vision_counters(estimator: VisionEstimator) -> VisionCounters:
     """What the vision estimator took and dropped over a flight."""
     ekf = estimator.ekf
-    return {
-        "flow_fields": estimator.flow_fields,
-        "flow_bad": estimator.flow_bad,
-        "flow_too_late": estimator.flow_too_late,
-        "flow_out_of_order": estimator.flow_out_of_order,
-        "flow_before_init": estimator.flow_before_init,
-        "flow_vectors_used": estimator.flow_vectors_used,
-        "flow_vectors_gated": int(ekf.flow_vectors_gated),
-        "flow_updates": int(ekf.flow_updates),
-        "flow_updates_forced": int(ekf.flow_updates_forced),
-        "imu_rejected": estimator.imu_rejected,
-        "baro_rejected": estimator.baro_rejected,
-        "position_source": estimator.params.position_source,
-    }
+    return VisionCounters(
+        flow_fields=estimator.flow_fields,
+        flow_bad=estimator.flow_bad,
+        flow_too_late=estimator.flow_too_late,
+        flow_out_of_order=estimator.flow_out_of_order,
+        flow_before_init=estimator.flow_before_init,
+        flow_vectors_used=estimator.flow_vectors_used,
+        flow_vectors_gated=int(ekf.flow_vectors_gated),
+        flow_updates=int(ekf.flow_updates),
+        flow_updates_forced=int(ekf.flow_updates_forced),
+        imu_rejected=estimator.imu_rejected,
+        baro_rejected=estimator.baro_rejected,
+        position_source=estimator.params.position_source,
+    )
 
 
 @dataclass
 class FlightResult:
     """What a flight produced."""
 
-    metrics: dict
+    metrics: FlightMetrics
     record: FlightRecord
     out_dir: Path | None
     files: list[str] = field(default_factory=list)
@@ -283,29 +284,39 @@ class Flight:
         if self.probe is not None:
             record.odometers = self.probe.series()
         touchdowns = [(td.time_us / 1e6, td.vertical_speed_mps) for td in self.sim.vehicle.touchdowns]
-        metrics = {
-            "scenario": self.scenario.name,
-            "seed": self.scenario.seed,
-            "estimator": self.estimator.name,
-            "duration_s": self.scenario.duration_s,
-            "wall_time_s": round(wall_s, 3),
-            "real_time_factor": round(self.scenario.duration_s / wall_s, 2) if wall_s > 0 else None,
-            "frames_rendered": self.sim.frames_rendered,
-            "frames_received_by_ground": self.ground.frames_received,
-            "flow_stage": self.ground.flow.stats.as_dict() if self.ground.flow is not None else None,
-            "links": {
-                "uplink_received_by_vehicle": self.onboard.radio.stats.as_dict(),
-                "downlink_received_by_ground": self.ground.radio.stats.as_dict(),
-                "radio_emulator": {d: vars(self.radio_link.counters(d)) for d in self.radio_link.directions},
-            },
-            "tasks": {f"{s.node}.{s.task}": s.runs for s in self.runner.stats},
-            "flow_prediction": self.scenario.flight.flow_prediction,
-            "flow_predictions_sent": self.onboard.predictions_sent,
-            "vision": vision_counters(self.onboard.vision) if self.onboard.vision is not None else None,
-        } | compute_metrics(record, self.scenario, touchdowns, self.sim.config.camera)
+        metrics = compute_metrics(
+            self._run_info(wall_s), record, self.scenario, touchdowns, self.sim.config.camera
+        )
         files: list[str] = []
         if self.out_dir is not None:
-            (self.out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+            (self.out_dir / "metrics.json").write_text(json.dumps(metrics.to_json(), indent=2) + "\n")
             plots = write_plots(record, self.scenario, self.out_dir, self.sim.config.camera)
             files = ["metrics.json", "flight.tlog", *plots]
         return FlightResult(metrics, record, self.out_dir, files)
+
+    def _run_info(self, wall_s: float) -> RunInfo:
+        """The run's own figures, and the nodes' counters as they are now (copies: the nodes go on)."""
+        flow = self.ground.flow
+        vision = self.onboard.vision
+        return RunInfo(
+            scenario=self.scenario.name,
+            seed=self.scenario.seed,
+            estimator=self.estimator.name,
+            duration_s=self.scenario.duration_s,
+            wall_time_s=round(wall_s, 3),
+            real_time_factor=round(self.scenario.duration_s / wall_s, 2) if wall_s > 0 else None,
+            frames_rendered=self.sim.frames_rendered,
+            frames_received_by_ground=self.ground.frames_received,
+            flow_stage=copy.deepcopy(flow.stats) if flow is not None else None,
+            links=LinkMetrics(
+                uplink_received_by_vehicle=copy.deepcopy(self.onboard.radio.stats),
+                downlink_received_by_ground=copy.deepcopy(self.ground.radio.stats),
+                radio_emulator={
+                    d: copy.deepcopy(self.radio_link.counters(d)) for d in self.radio_link.directions
+                },
+            ),
+            tasks={f"{s.node}.{s.task}": s.runs for s in self.runner.stats},
+            flow_prediction=self.scenario.flight.flow_prediction,
+            flow_predictions_sent=self.onboard.predictions_sent,
+            vision=vision_counters(vision) if vision is not None else None,
+        )

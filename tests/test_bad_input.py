@@ -64,7 +64,7 @@ def test_garbage_on_every_topic_is_counted_and_the_flight_goes_on() -> None:
     assert flight.ground.radio.stats.dropped == 3 * len(junk)
     assert flight.recorder.codec.stats.dropped >= 3 * len(junk)
     assert flight.ground.frames_malformed == 3 * len(junk)
-    assert result.metrics["modes"][-1][1] == "HOVER"  # and the flight went on regardless
+    assert result.metrics.modes[-1].mode == "HOVER"  # and the flight went on regardless
 
 
 def test_malformed_video_frames_are_counted() -> None:

@@ -17,6 +17,7 @@ from dataclasses import replace
 import pytest
 
 from ofnav.flight import Flight, FlightResult
+from ofnav.report.metrics import HoverPhase, PositionPhase, VelocityPhase
 from ofnav.scenarios.spec import load_scenario
 from protocol.flight_modes import FlightMode
 
@@ -47,33 +48,34 @@ def square() -> tuple[Flight, FlightResult]:
 
 
 def modes(result: FlightResult) -> list[str]:
-    return [name for _, name in result.metrics["modes"]]
+    return result.metrics.mode_names
 
 
 def test_the_flight_records_which_estimator_it_flew_on(hover) -> None:
     _, result = hover
-    assert result.metrics["estimator"] == "truth (test only)"
+    assert result.metrics.run.estimator == "truth (test only)"
 
 
 def test_takeoff_reaches_the_height_quickly_without_overshoot(hover) -> None:
-    takeoff = hover[1].metrics["takeoff"]
-    assert takeoff["target_height_m"] == 1.5
-    assert takeoff["time_to_within_10cm_s"] < 6.0
-    assert takeoff["overshoot_m"] < 0.05
+    takeoff = hover[1].metrics.takeoff
+    assert takeoff is not None
+    assert takeoff.target_height_m == 1.5
+    assert takeoff.time_to_within_10cm_s < 6.0
+    assert takeoff.overshoot_m < 0.05
 
 
 def test_200_s_hover_holds_position_and_height(hover) -> None:
-    phase = hover[1].metrics["phases"]["hover_200s"]
-    assert phase["end_s"] - phase["start_s"] == 200.0
-    assert phase["max_horizontal_drift_m"] < 0.5
-    assert phase["height_rmse_m"] < 0.05
+    phase = hover[1].metrics.phase("hover_200s", HoverPhase)
+    assert phase.end_s - phase.start_s == 200.0
+    assert phase.max_horizontal_drift_m < 0.5
+    assert phase.height_rmse_m is not None and phase.height_rmse_m < 0.05
 
 
 def test_landing_touches_down_softly_and_disarms(hover) -> None:
     flight, result = hover
-    landing = result.metrics["landing"]
-    assert landing["touchdowns"] == 1
-    assert landing["touchdown_vertical_speed_mps"] < 0.5
+    landing = result.metrics.landing
+    assert landing.touchdowns == 1
+    assert landing.touchdown_vertical_speed_mps < 0.5
     assert modes(result)[-2:] == ["LAND", "DISARMED"]
     assert flight.onboard.modes.mode is FlightMode.DISARMED
     assert flight.sim.state.on_ground
@@ -93,8 +95,8 @@ def test_every_command_was_acknowledged_and_accepted(hover) -> None:
 
 def test_tasks_ran_at_their_rates(hover) -> None:
     _, result = hover
-    duration = result.metrics["duration_s"]
-    runs = result.metrics["tasks"]
+    duration = result.metrics.run.duration_s
+    runs = result.metrics.run.tasks
     assert runs["sim.physics"] == pytest.approx(500 * duration, abs=1)
     assert runs["sim.imu"] == pytest.approx(50 * duration, abs=1)
     assert runs["sim.gps"] == pytest.approx(4 * duration, abs=1)
@@ -102,30 +104,30 @@ def test_tasks_ran_at_their_rates(hover) -> None:
 
 
 def test_signed_radio_dropped_nothing(hover) -> None:
-    links = hover[1].metrics["links"]
-    assert links["uplink_received_by_vehicle"]["dropped"] == 0
-    assert links["downlink_received_by_ground"]["dropped"] == 0
-    assert links["uplink_received_by_vehicle"]["received"] > 0
+    links = hover[1].metrics.run.links
+    assert links.uplink_received_by_vehicle.dropped == 0
+    assert links.downlink_received_by_ground.dropped == 0
+    assert links.uplink_received_by_vehicle.received > 0
 
 
 def test_position_hold_rejects_wind_and_gusts(gusts) -> None:
-    phase = gusts[1].metrics["phases"]["hold_in_gusts"]
-    assert phase["max_horizontal_drift_m"] < 0.8
-    assert phase["height_rmse_m"] < 0.05
+    phase = gusts[1].metrics.phase("hold_in_gusts", HoverPhase)
+    assert phase.max_horizontal_drift_m < 0.8
+    assert phase.height_rmse_m is not None and phase.height_rmse_m < 0.05
 
 
 def test_position_step_is_reached(gusts) -> None:
-    phase = gusts[1].metrics["phases"]["position_step"]
-    assert phase["position_rmse_m"] < 0.2
-    assert phase["height_rmse_m"] < 0.1
+    phase = gusts[1].metrics.phase("position_step", PositionPhase)
+    assert phase.position_rmse_m < 0.2
+    assert phase.height_rmse_m is not None and phase.height_rmse_m < 0.1
 
 
 def test_velocity_square_is_tracked(square) -> None:
     _, result = square
     for leg in ("north", "east", "south", "west"):
-        phase = result.metrics["phases"][leg]
-        assert phase["velocity_rmse_mps"] < 0.05, leg
-        assert phase["height_rmse_m"] < 0.05, leg
+        phase = result.metrics.phase(leg, VelocityPhase)
+        assert phase.velocity_rmse_mps < 0.05, leg
+        assert phase.height_rmse_m is not None and phase.height_rmse_m < 0.05, leg
     assert "VELOCITY" in modes(result)
 
 
@@ -133,9 +135,9 @@ def test_link_loss_lands_the_vehicle_five_seconds_after_the_last_uplink() -> Non
     flight, result = fly("link_loss")
     assert modes(result)[-2:] == ["EMERGENCY_LAND", "DISARMED"]
     last_uplink_s = flight.onboard.link.last_uplink_us / 1e6
-    emergency_s = next(t for t, name in result.metrics["modes"] if name == "EMERGENCY_LAND")
+    emergency_s = next(t for t, name in result.metrics.modes if name == "EMERGENCY_LAND")
     assert emergency_s - last_uplink_s == pytest.approx(5.0, abs=0.021)  # one 50 Hz control period
-    assert result.metrics["landing"]["touchdown_vertical_speed_mps"] < 0.5
+    assert result.metrics.landing.touchdown_vertical_speed_mps < 0.5
     assert flight.sim.state.on_ground
 
 

@@ -211,12 +211,14 @@ def test_the_ground_node_sends_the_flow_at_10_hz_over_a_lockstep_run(flown) -> N
     assert stage.fields_published == len(flow)
     assert (stage.frames_bad, stage.frames_late, stage.frames_dropped) == (0, 0, 0)
     # No vehicle prediction yet: every field fell back to NONE.
-    assert result.metrics["flow"]["prediction_modes"] == {"NONE": len(flow)}
+    assert result.metrics.flow is not None
+    assert result.metrics.flow.prediction_modes == {"NONE": len(flow)}
 
 
 def test_the_lockstep_flow_is_accurate_against_truth(flown) -> None:
     _, result = flown
-    vs_truth = result.metrics["flow"]["vs_truth"]
-    assert vs_truth["vectors_compared"] > 900
-    assert vs_truth["median_error_px"] < 0.1
-    assert vs_truth["failure_rate"] < 0.01
+    assert result.metrics.flow is not None and result.metrics.flow.vs_truth is not None
+    vs_truth = result.metrics.flow.vs_truth
+    assert vs_truth.vectors_compared > 900
+    assert vs_truth.median_error_px < 0.1
+    assert vs_truth.failure_rate < 0.01

@@ -120,7 +120,7 @@ def test_in_a_lockstep_vision_flight_only_sensors_and_ground_messages_reach_the_
             topic, lambda payload, link=link: received[link].update([codec.decode(payload).get_type()])
         )
     result = flight.run()
-    assert result.metrics["estimator"] == "vision"
+    assert result.metrics.run.estimator == "vision"
     assert set(received[Link.WIRING]) == {"HIGHRES_IMU", "SCALED_PRESSURE"}
     assert received[Link.RADIO]["OFNAV_FLOW_FIELD"] > 80
     assert not set(received[Link.RADIO]) & {"OFNAV_SIM_TRUTH", "GPS_RAW_INT"}

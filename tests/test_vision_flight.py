@@ -15,6 +15,15 @@ from dataclasses import replace
 import pytest
 
 from ofnav.flight import Flight, FlightResult
+from ofnav.report.metrics import (
+    CoverMetrics,
+    EstimateMetrics,
+    FlowMetrics,
+    FlownPhase,
+    HoverPhase,
+    TrajectoryPhase,
+    VelocityPhase,
+)
 from ofnav.scenarios.spec import parse_scenario
 
 TAKEOFF = """
@@ -199,12 +208,26 @@ def covered() -> FlightResult:
 
 
 def modes(result: FlightResult) -> list[str]:
-    return [name for _, name in result.metrics["modes"]]
+    return result.metrics.mode_names
+
+
+def estimate(phase: FlownPhase) -> EstimateMetrics:
+    assert phase.estimate is not None, "no estimate over the phase"
+    return phase.estimate
+
+
+def flow(result: FlightResult) -> FlowMetrics:
+    assert result.metrics.flow is not None, "no flow field"
+    return result.metrics.flow
+
+
+def covers(result: FlightResult) -> tuple[CoverMetrics, ...]:
+    assert result.metrics.camera_cover is not None, "no camera cover"
+    return result.metrics.camera_cover.covers
 
 
 def landed_softly(result: FlightResult, last_mode_before: str = "LAND") -> None:
-    landing = result.metrics["landing"]
-    assert landing["max_touchdown_vertical_speed_mps"] <= 0.5
+    assert result.metrics.landing.max_touchdown_vertical_speed_mps <= 0.5
     assert modes(result)[-2:] == [last_mode_before, "DISARMED"]
 
 
@@ -213,65 +236,66 @@ def landed_softly(result: FlightResult, last_mode_before: str = "LAND") -> None:
 
 def test_velocity_hover_flies_on_vision_and_holds_without_position_feedback(velocity_hover) -> None:
     m = velocity_hover.metrics
-    assert m["estimator"] == "vision"
-    hover = m["phases"]["hover"]
-    assert hover["max_horizontal_drift_m"] < 0.4
+    assert m.run.estimator == "vision"
+    hover = m.phase("hover", HoverPhase)
+    assert hover.max_horizontal_drift_m < 0.4
     # The GPS the paper judged its drift by sees metres (its error), the truth tenths.
-    assert hover["gps_max_horizontal_drift_m"] > hover["max_horizontal_drift_m"]
-    assert hover["estimate"]["horizontal_velocity_rmse_mps"] <= 0.05
-    assert hover["estimate"]["height_rmse_m"] <= 0.10
-    assert hover["height_rmse_m"] <= 0.10
+    assert hover.gps_max_horizontal_drift_m is not None
+    assert hover.gps_max_horizontal_drift_m > hover.max_horizontal_drift_m
+    assert estimate(hover).horizontal_velocity_rmse_mps <= 0.05
+    assert estimate(hover).height_rmse_m <= 0.10
+    assert hover.height_rmse_m is not None and hover.height_rmse_m <= 0.10
 
 
 def test_velocity_references_are_tracked_on_vision(velocity_hover) -> None:
     m = velocity_hover.metrics
     assert modes(velocity_hover)[:5] == ["DISARMED", "IDLE", "TAKEOFF", "HOVER", "VELOCITY"]
     for leg in ("forward", "left"):
-        phase = m["phases"][leg]
-        assert phase["estimate"]["horizontal_velocity_rmse_mps"] <= 0.05, leg
-        assert phase["velocity_rmse_mps"] < 0.12, leg
-    estimate = m["estimate_vs_truth"]
-    assert estimate["velocity_rmse_mps"] <= 0.05 and estimate["height_rmse_m"] <= 0.10
+        phase = m.phase(leg, VelocityPhase)
+        assert estimate(phase).horizontal_velocity_rmse_mps <= 0.05, leg
+        assert phase.velocity_rmse_mps < 0.12, leg
+    airborne = m.estimate_vs_truth
+    assert airborne is not None
+    assert airborne.velocity_rmse_mps <= 0.05 and airborne.height_rmse_m <= 0.10
     landed_softly(velocity_hover)
 
 
 def test_the_flow_prediction_closes_the_loop(velocity_hover) -> None:
     m = velocity_hover.metrics
-    fields = m["flow"]["fields"]
-    assert m["flow_predictions_sent"] >= fields - 2
+    fields = flow(velocity_hover).fields
+    assert m.run.flow_predictions_sent >= fields - 2
     # Nearly every flow field after the first was searched around the vehicle's prediction.
-    assert m["flow"]["prediction_modes"]["FULL"] >= fields - 3
-    assert m["vision"]["flow_too_late"] == 0 and m["vision"]["flow_bad"] == 0
+    assert flow(velocity_hover).prediction_modes["FULL"] >= fields - 3
+    assert m.run.vision is not None
+    assert m.run.vision.flow_too_late == 0 and m.run.vision.flow_bad == 0
 
 
 def test_without_the_prediction_the_search_is_larger() -> None:
     closed = fly(VELOCITY_HOVER, duration_s=25.0)
     opened = fly(VELOCITY_HOVER, duration_s=25.0, flow_prediction=False)
-    assert opened.metrics["flow_predictions_sent"] == 0
-    assert "FULL" not in opened.metrics["flow"]["prediction_modes"]
-    assert (
-        closed.metrics["flow"]["mean_search_area_px2"] < 0.6 * opened.metrics["flow"]["mean_search_area_px2"]
-    )
+    assert opened.metrics.run.flow_predictions_sent == 0
+    assert "FULL" not in flow(opened).prediction_modes
+    assert flow(closed).mean_search_area_px2 < 0.6 * flow(opened).mean_search_area_px2
 
 
 # --- 2. the paper's 6.3: position hold on the odometer over a poorly textured ground -----------------
 
 
 def test_position_hover_over_low_texture_holds_within_0_2_m(position_hover) -> None:
-    m = position_hover.metrics
-    hover = m["phases"]["hover"]
-    assert hover["max_horizontal_drift_m"] <= 0.2
-    assert hover["estimate"]["horizontal_position_max_error_m"] <= 0.2
-    assert hover["estimate"]["horizontal_velocity_rmse_mps"] <= 0.05
-    assert hover["estimate"]["height_rmse_m"] <= 0.10
+    hover = position_hover.metrics.phase("hover", HoverPhase)
+    assert hover.max_horizontal_drift_m <= 0.2
+    assert estimate(hover).horizontal_position_max_error_m <= 0.2
+    assert estimate(hover).horizontal_velocity_rmse_mps <= 0.05
+    assert estimate(hover).height_rmse_m <= 0.10
     landed_softly(position_hover)
 
 
 def test_both_odometers_are_measured(position_hover) -> None:
-    odometers = position_hover.metrics["odometers"]
+    odometers = position_hover.metrics.odometers
     assert set(odometers) == {"flow", "ekf"}
-    assert all(o["rmse_m"] < 0.2 for o in odometers.values())
-    assert position_hover.metrics["vision"]["position_source"] == "ekf"
+    assert all(o.rmse_m < 0.2 for o in odometers.values())
+    assert position_hover.metrics.run.vision is not None
+    assert position_hover.metrics.run.vision.position_source == "ekf"
 
 
 # --- 3. the paper's 6.4: indoor floor, a few seconds of manual flight --------------------------------
@@ -280,10 +304,10 @@ def test_both_odometers_are_measured(position_hover) -> None:
 def test_indoor_manual_interlude_and_back_to_hover(indoor) -> None:
     m = indoor.metrics
     assert modes(indoor)[:6] == ["DISARMED", "IDLE", "TAKEOFF", "HOVER", "MANUAL", "HOVER"]
-    hover = m["phases"]["hover_after_manual"]
-    assert hover["max_horizontal_drift_m"] < 0.3
-    assert hover["estimate"]["height_rmse_m"] <= 0.10
-    assert m["landing"]["max_touchdown_vertical_speed_mps"] <= 0.5
+    hover = m.phase("hover_after_manual", HoverPhase)
+    assert hover.max_horizontal_drift_m < 0.3
+    assert estimate(hover).height_rmse_m <= 0.10
+    assert m.landing.max_touchdown_vertical_speed_mps <= 0.5
     assert modes(indoor)[-1] == "DISARMED"
 
 
@@ -291,11 +315,10 @@ def test_indoor_manual_interlude_and_back_to_hover(indoor) -> None:
 
 
 def test_a_circle_streamed_as_position_references_is_tracked_in_a_gust(circle) -> None:
-    m = circle.metrics
-    phase = m["phases"]["circle"]
-    assert phase["tracking_rmse_m"] < 0.3
-    assert phase["estimate"]["horizontal_velocity_rmse_mps"] <= 0.05
-    assert phase["estimate"]["height_rmse_m"] <= 0.10
+    phase = circle.metrics.phase("circle", TrajectoryPhase)
+    assert phase.tracking_rmse_m is not None and phase.tracking_rmse_m < 0.3
+    assert estimate(phase).horizontal_velocity_rmse_mps <= 0.05
+    assert estimate(phase).height_rmse_m <= 0.10
     assert "POSITION" in modes(circle)
     landed_softly(circle)
 
@@ -304,27 +327,29 @@ def test_a_circle_streamed_as_position_references_is_tracked_in_a_gust(circle) -
 
 
 def test_a_short_cover_is_flown_blind_and_the_hover_resumes(covered) -> None:
-    first = covered.metrics["camera_cover"]["covers"][0]
-    assert first["emergency_land_s"] is None
+    first = covers(covered)[0]
+    assert first.emergency_land_s is None
+    assert first.unhealthy_s is not None and first.last_valid_flow_field_mid_s is not None
+    assert first.healthy_again_s is not None and first.uncover_s is not None
     # 0.7 s of coasting from the last good flow field (onboard/estimation/sfm_ekf.py), then level flight on
     # the barometer; the flow is back within a flow period or two of the uncover.
-    assert first["unhealthy_s"] - first["last_valid_flow_field_mid_s"] == pytest.approx(0.7, abs=0.12)
-    assert 0.0 < first["healthy_again_s"] - first["uncover_s"] < 0.6
+    assert first.unhealthy_s - first.last_valid_flow_field_mid_s == pytest.approx(0.7, abs=0.12)
+    assert 0.0 < first.healthy_again_s - first.uncover_s < 0.6
     # Level in the 0.6 m/s wind for under 3 s: the vehicle drifts, then flies back to its position.
-    assert first["blind_drift_m"] < 2.0
-    after = covered.metrics["phases"]["hover_after_uncover"]
-    assert after["estimate"]["horizontal_position_max_error_m"] < 0.3
-    assert after["max_horizontal_drift_m"] < 0.3
-    texts = [text for _, text in covered.metrics["status_texts"]]
+    assert first.blind_drift_m is not None and first.blind_drift_m < 2.0
+    after = covered.metrics.phase("hover_after_uncover", HoverPhase)
+    assert estimate(after).horizontal_position_max_error_m < 0.3
+    assert after.max_horizontal_drift_m < 0.3
+    texts = [text for _, text in covered.metrics.status_texts]
     assert "estimate lost: level on baro, lands in 5.0 s" in texts
     assert "estimate back: HOVER resumed" in texts
 
 
 def test_a_lasting_cover_lands_the_vehicle_on_barometer_and_imu(covered) -> None:
     m = covered.metrics
-    second = m["camera_cover"]["covers"][1]
+    second = covers(covered)[1]
     # 0.7 s without an accepted vector, then 5.0 s of blind flight (onboard/modes/machine.py).
-    assert second["emergency_after_last_valid_field_s"] == pytest.approx(5.7, abs=0.12)
+    assert second.emergency_after_last_valid_field_s == pytest.approx(5.7, abs=0.12)
     assert modes(covered)[-2:] == ["EMERGENCY_LAND", "DISARMED"]
-    assert m["landing"]["max_touchdown_vertical_speed_mps"] <= 0.5
-    assert m["status_texts"][-2][1] == "EMERGENCY_LAND: state estimate unusable for 5.0 s"
+    assert m.landing.max_touchdown_vertical_speed_mps <= 0.5
+    assert m.status_texts[-2].text == "EMERGENCY_LAND: state estimate unusable for 5.0 s"

@@ -7,9 +7,12 @@ ofnav run --list
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+from dataclasses import fields
 from pathlib import Path
 
+from ofnav.report.metrics import FlightMetrics, FlownPhase, PhaseMetrics
 from ofnav.scenarios.spec import ScenarioError, load_scenario, shipped_scenarios
 
 
@@ -30,24 +33,54 @@ class ProgressBar:
         print(f"\r{self.label} [{bar}] {done:6.1f}/{total:.0f} s", end=end, file=sys.stderr, flush=True)
 
 
-def _summary(metrics: dict) -> list[str]:
-    lines = [
-        f"estimator: {metrics['estimator']}   real-time factor: {metrics['real_time_factor']}x "
-        f"(wall {metrics['wall_time_s']} s)"
+def _figure(value: float | None, unit: str = "") -> str:
+    """A figure for the summary: three decimals, "n/a" where it is missing."""
+    if value is None or not math.isfinite(value):
+        return "n/a"
+    return f"{value:.3f}{' ' + unit if unit else ''}"
+
+
+#: The fields a phase line leaves out: its kind and window (said before), the estimate (a line of its own)
+#: and the odometers.
+_NOT_ON_THE_PHASE_LINE = frozenset({"kind", "start_s", "end_s", "estimate", "odometers"})
+
+
+def _phase_lines(name: str, phase: PhaseMetrics) -> list[str]:
+    if not isinstance(phase, FlownPhase):
+        return [f"{name} ({phase.kind}): not reached"]
+    figures = [
+        f"{f.name} {_figure(getattr(phase, f.name))}"
+        for f in fields(phase)
+        if f.name not in _NOT_ON_THE_PHASE_LINE and getattr(phase, f.name) is not None
     ]
-    takeoff = metrics.get("takeoff") or {}
-    if takeoff:
+    lines = [f"{name} ({phase.kind}): " + ", ".join(figures)]
+    if phase.estimate is not None:
+        e = phase.estimate
         lines.append(
-            f"take-off: within 10 cm of {takeoff['target_height_m']} m after "
-            f"{takeoff['time_to_within_10cm_s']} s, overshoot {takeoff['overshoot_m']} m"
+            f"  estimate: velocity RMSE {_figure(e.velocity_rmse_mps, 'm/s')}, "
+            f"height RMSE {_figure(e.height_rmse_m, 'm')}, "
+            f"position RMSE {_figure(e.horizontal_position_rmse_m, 'm')}"
         )
-    for name, phase in metrics.get("phases", {}).items():
-        figures = ", ".join(f"{k} {v}" for k, v in phase.items() if k not in ("kind", "start_s", "end_s"))
-        lines.append(f"{name} ({phase['kind']}): {figures}")
-    landing = metrics.get("landing") or {}
-    if landing.get("touchdowns"):
-        lines.append(f"touchdown vertical speed: {landing['touchdown_vertical_speed_mps']} m/s")
-    lines.append("modes: " + " -> ".join(name for _, name in metrics.get("modes", [])))
+    return lines
+
+
+def _summary(metrics: FlightMetrics) -> list[str]:
+    run = metrics.run
+    lines = [
+        f"estimator: {run.estimator}   real-time factor: {run.real_time_factor}x (wall {run.wall_time_s} s)"
+    ]
+    takeoff = metrics.takeoff
+    if takeoff is not None:
+        lines.append(
+            f"take-off: within 10 cm of {takeoff.target_height_m} m after "
+            f"{_figure(takeoff.time_to_within_10cm_s, 's')}, overshoot {_figure(takeoff.overshoot_m, 'm')}"
+        )
+    for name, phase in metrics.phases.items():
+        lines.extend(_phase_lines(name, phase))
+    landing = metrics.landing
+    if landing.touchdowns:
+        lines.append(f"touchdown vertical speed: {_figure(landing.touchdown_vertical_speed_mps, 'm/s')}")
+    lines.append("modes: " + " -> ".join(metrics.mode_names))
     return lines
 
 

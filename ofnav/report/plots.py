@@ -15,8 +15,8 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from ofnav.recorder import FlightRecord, Series
-from ofnav.report import mode_transitions
 from ofnav.report.flow_errors import FLOW_FAILURE_PX, FlowErrors, flow_errors
+from ofnav.report.metrics import mode_transitions
 from ofnav.scenarios.spec import Scenario
 from protocol.camera import CENTRE_REGION, CameraModel
 from protocol.flight_modes import FlightMode
