@@ -42,6 +42,8 @@ sys.path.insert(0, str(ROOT))
 import msgspec  # noqa: E402  (viser's own dependencies)
 import zstandard  # noqa: E402
 
+from protocol.runtime.json_dataclass import to_json  # noqa: E402
+from protocol.runtime.operator_requests import Hover, NamedTrajectory  # noqa: E402
 from tests.e2e_system import System  # noqa: E402
 from tests.gcs_browser import chromium, chromium_available, free_tcp_port, mode_heading  # noqa: E402
 
@@ -208,7 +210,7 @@ def measure(system: System, duration_s: float, tabs: list[TabRecorder], profile:
     browser1 = browser_cpu_s(profile) if profile else 0.0
     time.sleep(1.2)  # the status line after the window's end
     status1 = system.ctl.ground_status()
-    panel0, panel1 = status0.get("gcs") or {}, status1.get("gcs") or {}
+    panel0, panel1 = status0.gcs or {}, status1.gcs or {}
     panel_cpu = None
     if "thread_cpu_s" in panel0 and "thread_cpu_s" in panel1:
         span = panel1["uptime_s"] - panel0["uptime_s"]
@@ -220,7 +222,7 @@ def measure(system: System, duration_s: float, tabs: list[TabRecorder], profile:
         "panel_thread_cpu_pct": None if panel_cpu is None else round(panel_cpu, 1),
         "browser_cpu_pct": round(100.0 * (browser1 - browser0) / elapsed_s, 1) if profile else None,
         "clients": panel1.get("clients"),
-        "flow": status1["flow"],
+        "flow": to_json(status1.flow),
         "tabs": [tab.rates(elapsed_s) for tab in tabs],
     }
 
@@ -254,10 +256,10 @@ def run(phase_s: float, baseline: bool, out_dir: Path) -> dict:
             page.wait_for_timeout(SETTLE_S * 1000)
             result["phases"][f"{n} tab{'s' if n > 1 else ''}"] = measure(system, phase_s, tabs, profile)
         # In motion (the circle, 21 s): every pose goes out, the trails grow, the flow is not zero.
-        system.ctl.command("trajectory", name="circle")
+        system.ctl.command(NamedTrajectory("circle"))
         tabs[0].page.wait_for_timeout(2000)
         result["phases"]["2 tabs, circle"] = measure(system, min(phase_s, 17.0), tabs, profile)
-        system.ctl.command("hover")
+        system.ctl.command(Hover())
     result["machine"]["load_average_after"] = os.getloadavg()
     return result
 

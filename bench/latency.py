@@ -39,6 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 from ofnav.launch import Controls, Launcher  # noqa: E402
 from protocol.runtime.config import SIGNING_KEY_BYTES, load_config, write_signing_key  # noqa: E402
+from protocol.runtime.operator_requests import Arm, Hover, Land, Takeoff  # noqa: E402
 
 FLOW_TARGET_MS = 10.0
 CPU_TARGET_PCT = 50.0
@@ -88,20 +89,20 @@ def run(duration_s: float, out_dir: Path) -> dict:
             "a flyable estimate at the onboard",
         )
         start = time.monotonic_ns()
-        controls.command("arm")
+        controls.command(Arm())
         launcher.wait_for("onboard", "mode", lambda e: e["mode"] == "IDLE", 15.0, start)
-        controls.command("takeoff", height_m=1.5)
+        controls.command(Takeoff(1.5))
         launcher.wait_for("onboard", "mode", lambda e: e["mode"] == "HOVER", 30.0, start)
         window_start = time.monotonic_ns()
         acks_before = len(launcher.children["ground"].find("ack"))
         end = time.monotonic() + duration_s
         while time.monotonic() < end:
-            controls.command("hover")
+            controls.command(Hover())
             time.sleep(0.5)
         window_end = time.monotonic_ns()
         cpu = {name: _cpu_between(launcher, name, window_start, window_end) for name in launcher.children}
         ground_status = controls.ground_status()
-        controls.command("land")
+        controls.command(Land())
         launcher.wait_for("onboard", "mode", lambda e: e["mode"] == "DISARMED", 30.0, window_end)
         launcher.stop()
         stopped = {name: child.last("stopped") for name, child in launcher.children.items()}
@@ -116,8 +117,8 @@ def run(duration_s: float, out_dir: Path) -> dict:
         "p99_ms": round(float(np.percentile(round_trips, 99)), 3),
         "max_ms": round(float(round_trips.max()), 3),
     }
-    video = ground_status["video"]
-    frames_total = video["frames_received"] + video["frames_missing"]
+    video = ground_status.video
+    frames_total = video.frames_received + video.frames_missing
     return {
         "duration_s": duration_s,
         "machine": {
@@ -128,11 +129,11 @@ def run(duration_s: float, out_dir: Path) -> dict:
         "latency_ms": latency,
         "cpu_pct_of_one_core": {k: round(v, 1) if v is not None else None for k, v in cpu.items()},
         "video": {
-            "frames_received": video["frames_received"],
-            "frames_missing": video["frames_missing"],
-            "frames_malformed": video["frames_malformed"],
+            "frames_received": video.frames_received,
+            "frames_missing": video.frames_missing,
+            "frames_malformed": video.frames_malformed,
             "frames_superseded": stopped["ground"]["runner"]["superseded"].get("ofnav/1/video", 0),
-            "delivery_rate": round(video["frames_received"] / frames_total, 5) if frames_total else None,
+            "delivery_rate": round(video.frames_received / frames_total, 5) if frames_total else None,
         },
         "missed_deadlines": {n: s["runner"]["missed_deadlines"] for n, s in stopped.items() if "runner" in s},
         "missed_by_task": {

@@ -6,25 +6,31 @@ the vision estimator's state, its flow prediction, acknowledgements, status text
 packet loss), the simulator's truth, GPS and ground map (truth link, evaluation and display only) and
 the video frames (video link). Its flow
 stage (:mod:`ground.flow_stage`) computes the optic flow from the frames at 10 Hz, centred on the
-vehicle's OFNAV_FLOW_PREDICTION, and sends OFNAV_FLOW_FIELD over the radio uplink.
+vehicle's OFNAV_FLOW_PREDICTION, and sends OFNAV_FLOW_FIELD over the radio uplink. Its operator core
+(:mod:`ground.operator`) turns the operator's commands into MAVLink, retries them and plays
+trajectories, on this node's tasks: the same code under the lockstep and the real-time runner.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
+from ground.flow_rate import FlowRate
 from ground.flow_stage import FlowStage, FlowStageConfig
 from ground.link_quality import SequenceLoss
 from ground.operator.commander import Acknowledgement, Commander
+from ground.operator.operator import Operator, OperatorConfig
 from protocol.camera import CameraModel
 from protocol.conventions import period_us
 from protocol.flight_modes import FlightMode
 from protocol.ground_map import GroundMap, GroundMapError, decode_ground_map
 from protocol.mavlink import ofnav as mavlink
-from protocol.mavlink.codec import MavlinkCodec, wall_signing_timestamp
+from protocol.mavlink.codec import LinkStats, MavlinkCodec, wall_signing_timestamp
 from protocol.runtime.bus import Bus
 from protocol.runtime.clock import Clock
+from protocol.runtime.ground_status import CodecStatus, GroundStatus, TruthStatus, VehicleStatus, VideoStatus
 from protocol.runtime.node import PeriodicTask
 from protocol.topics import Link, Topics
 from protocol.video import FrameError, VideoFrame, decode_frame
@@ -45,6 +51,7 @@ class GroundConfig:
         flow_enabled: compute the optic flow from the video and send it to the vehicle.
         flow: the flow stage's settings.
         camera: the vehicle's camera (frame size, focal length, mounting).
+        operator: the operator core's retries and task periods.
     """
 
     vehicle_system_id: int = 1
@@ -54,6 +61,11 @@ class GroundConfig:
     flow_enabled: bool = True
     flow: FlowStageConfig = field(default_factory=FlowStageConfig)
     camera: CameraModel = field(default_factory=CameraModel)
+    operator: OperatorConfig = field(default_factory=OperatorConfig)
+
+
+#: STATUSTEXTs kept in the vehicle view (the process's event log has them all).
+STATUS_TEXTS_KEPT = 200
 
 
 @dataclass
@@ -66,7 +78,8 @@ class VehicleView:
             take-off point).
         vision_state, flow_prediction: the vision estimator's OFNAV_VISION_STATE and
             OFNAV_FLOW_PREDICTION, when it sends them.
-        status_texts: (arrival time [us], severity, text).
+        status_texts: (arrival time [us], severity, text), the latest :data:`STATUS_TEXTS_KEPT`.
+        status_texts_received: all that came (the texts' count, though old ones are dropped).
         downlink_loss: packet loss of the downlink, from the MAVLink sequence numbers.
     """
 
@@ -83,7 +96,8 @@ class VehicleView:
     vision_state: mavlink.MAVLink_ofnav_vision_state_message | None = None
     flow_prediction: mavlink.MAVLink_ofnav_flow_prediction_message | None = None
     flow_prediction_us: int | None = None
-    status_texts: list[tuple[int, int, str]] = field(default_factory=list)
+    status_texts: deque[tuple[int, int, str]] = field(default_factory=lambda: deque(maxlen=STATUS_TEXTS_KEPT))
+    status_texts_received: int = 0
     downlink_loss: SequenceLoss = field(default_factory=SequenceLoss)
 
 
@@ -130,13 +144,19 @@ class GroundNode:
         self.latest_frame: VideoFrame | None = None
         self.frames_received = 0
         self.frames_malformed = 0
+        #: Frames the camera numbered that never came (gaps in the sequence numbers).
+        self.frames_missing = 0
         self.frame_listeners: list[Callable[[VideoFrame], None]] = []
-        #: The pilot's sticks (roll, pitch, yaw, thrust), streamed as MANUAL_CONTROL while not None.
-        self.manual_sticks: tuple[float, float, float, float] | None = None
         self.ack_listeners: list[Callable[[Acknowledgement], None]] = []
+        self.operator = Operator(config.operator, self.commander, self.vehicle, self.send)
+        self.ack_listeners.append(self.operator.on_ack)
         self.flow: FlowStage | None = (
             FlowStage(config.flow, config.camera, publish=self.send) if config.flow_enabled else None
         )
+        #: The rate of the flow fields sent, on this node's clock.
+        self.flow_rate = FlowRate()
+        if self.flow is not None:
+            self.flow.field_listeners.append(lambda _: self.flow_rate.on_field(self.clock.now_us()))
         self._radio.subscribe(topics.downlink, self._on_downlink)
         if Link.TRUTH in buses:
             buses[Link.TRUTH].subscribe(topics.truth, self._on_truth)
@@ -150,6 +170,7 @@ class GroundNode:
             PeriodicTask(
                 "manual_control", period_us(self.config.manual_control_rate_hz), self._manual_control
             ),
+            *self.operator.periodic_tasks(),
         ]
 
     def send(self, message: mavlink.MAVLink_message) -> None:
@@ -164,8 +185,9 @@ class GroundNode:
         )
 
     def _manual_control(self, now_us: int) -> None:
-        if self.manual_sticks is not None:
-            self.send(self.commander.manual(*self.manual_sticks))
+        sticks = self.operator.manual_sticks
+        if sticks is not None:
+            self.send(self.commander.manual(*sticks.as_tuple()))
 
     def _on_downlink(self, payload: bytes) -> None:
         message = self.radio.decode(payload)
@@ -198,6 +220,8 @@ class GroundNode:
             view.vision_state = message
         elif kind == "STATUSTEXT":
             view.status_texts.append((now, message.severity, message.text))
+            view.status_texts_received += 1
+            self.operator.on_status_text(message.text, now)
         elif kind == "OFNAV_FLOW_PREDICTION":
             view.flow_prediction, view.flow_prediction_us = message, now
             if self.flow is not None:
@@ -230,8 +254,65 @@ class GroundNode:
             self.frames_malformed += 1
             return
         self.frames_received += 1
+        last = self.latest_frame
+        if last is not None and frame.seq > last.seq + 1:
+            self.frames_missing += frame.seq - last.seq - 1
         self.latest_frame = frame
         for listener in self.frame_listeners:
             listener(frame)
         if self.flow is not None:
             self.flow.on_frame(frame)
+
+    # --- what the ground knows ---------------------------------------------------------------------
+
+    def status(self, now_us: int) -> GroundStatus:
+        """What the ground knows at ``now_us`` (the process adds its links and its panel's figures)."""
+        view, truth, flow = self.vehicle, self.truth, self.flow
+        position = view.local_position
+        ned = None if position is None else (round(position.x, 3), round(position.y, 3), round(position.z, 3))
+        sticks = self.operator.manual_sticks
+        return GroundStatus(
+            vehicle=VehicleStatus(
+                mode=view.mode.name if view.mode is not None else None,
+                armed=view.armed,
+                landed_state=view.landed_state,
+                heartbeat_age_s=None
+                if view.heartbeat_us is None
+                else round((now_us - view.heartbeat_us) / 1e6, 3),
+                height_m=None if position is None else round(-position.z, 3),
+                position_ned_m=ned,
+                last_text=view.status_texts[-1][2] if view.status_texts else None,
+            ),
+            truth=None
+            if truth is None
+            else TruthStatus(
+                height_m=round(-truth.position_ned_m[2], 3),
+                position_ned_m=(
+                    round(float(truth.position_ned_m[0]), 3),
+                    round(float(truth.position_ned_m[1]), 3),
+                    round(float(truth.position_ned_m[2]), 3),
+                ),
+                on_ground=bool(truth.on_ground),
+            ),
+            radio=codec_status(self.radio.stats),
+            truth_link=codec_status(self.truth_codec.stats),
+            video=VideoStatus(
+                frames_received=self.frames_received,
+                frames_malformed=self.frames_malformed,
+                frames_missing=self.frames_missing,
+                last_frame_time_us=None if self.latest_frame is None else self.latest_frame.time_us,
+            ),
+            commands=self.operator.commands_status(),
+            manual_sticks=None if sticks is None else sticks.as_tuple(),
+            flow=replace(
+                self.flow_rate.status(now_us),
+                fields_published=None if flow is None else flow.stats.fields_published,
+                pairs_failed=None if flow is None else flow.stats.pairs_failed,
+            ),
+            trajectory=self.operator.trajectory_status(now_us),
+        )
+
+
+def codec_status(stats: LinkStats) -> CodecStatus:
+    """A codec's counts as the status carries them."""
+    return CodecStatus(**asdict(stats), dropped=stats.dropped)

@@ -29,13 +29,15 @@ from onboard.estimation.vision_estimator import VisionEstimator, VisionParams
 from onboard.modes.machine import ModeParams
 from onboard.node import OnboardConfig, OnboardNode, flight_vision_params
 from onboard.testing.truth_estimator import TruthEstimator
-from protocol.flight_modes import FlightMode
 from protocol.mavlink.codec import SIGNING_EPOCH_UNIX_S
 from protocol.mavlink.tlog import SIM_EPOCH_UNIX_US
+from protocol.runtime.arguments import RequestError
 from protocol.runtime.bus import FixedLatency, InMemoryBus
 from protocol.runtime.clock import SimClock
+from protocol.runtime.link_requests import LinkDirection, LinkRequest
 from protocol.runtime.lockstep import LockstepRunner
 from protocol.runtime.node import PeriodicTask
+from protocol.runtime.operator_requests import OperatorCommand
 from protocol.topics import Link, Topics
 from sim.link import LinkEmulator
 from sim.node import SimConfig, SimNode
@@ -157,7 +159,8 @@ class Flight:
         self.topics = Topics("1")
         seeds = np.random.SeedSequence([scenario.seed, 1]).spawn(1)
         self.radio_link = LinkEmulator(
-            np.random.default_rng(seeds[0]), [self.topics.uplink, self.topics.downlink]
+            np.random.default_rng(seeds[0]),
+            {LinkDirection.UPLINK: self.topics.uplink, LinkDirection.DOWNLINK: self.topics.downlink},
         )
         self.radio_link.configure(latency_ms=scenario.links.radio_latency_ms)
         self.buses = {
@@ -201,8 +204,10 @@ class Flight:
         if self.probe is not None:
             nodes.append(self.probe)
         self.runner = LockstepRunner(self.clock, nodes, list(self.buses.values()))
-        for command in scenario.commands:
-            self.runner.at(round(command.at_s * 1e6), lambda now, c=command: self._send(c.do, c.args, now))
+        #: Scenario commands the ground's operator core refused: (time [s], word, why).
+        self.refused: list[tuple[float, str, str]] = []
+        for scheduled in scenario.commands:
+            self.runner.at(round(scheduled.at_s * 1e6), lambda now, c=scheduled.command: self._send(c, now))
         for fault in scenario.faults:
             self.runner.at(round(fault.at_s * 1e6), lambda now, f=fault: self._inject(f.kind))
 
@@ -221,41 +226,19 @@ class Flight:
         self.buses[Link.TRUTH].subscribe(self.topics.truth, estimator.on_truth_payload)
         return estimator
 
-    def _send(self, do: str, args: dict, now_us: int) -> None:
-        g, c = self.ground, self.ground.commander
-        if do != "manual":
-            g.manual_sticks = None
-        if do == "arm":
-            g.send(c.arm(now_us))
-        elif do == "disarm":
-            g.send(c.disarm(now_us, force=args["force"]))
-        elif do == "takeoff":
-            g.send(c.takeoff(now_us, args["height_m"]))
-        elif do == "land":
-            g.send(c.land(now_us))
-        elif do == "hover":
-            g.send(c.hover(now_us))
-        elif do == "velocity":
-            g.send(
-                c.velocity(now_us, args["velocity_ne_mps"], args["climb_rate_mps"], args["yaw_rate_radps"])
-            )
-        elif do == "position":
-            yaw = None if args["yaw_deg"] is None else np.radians(args["yaw_deg"])
-            g.send(c.position(now_us, args["position_ne_m"], args["height_m"], yaw))
-        elif do == "manual_mode":
-            g.send(c.set_mode(now_us, FlightMode.MANUAL))
-        elif do == "manual":
-            g.manual_sticks = (args["roll"], args["pitch"], args["yaw"], args["thrust"])
-        elif do == "emergency_land":
-            g.send(c.set_mode(now_us, FlightMode.EMERGENCY_LAND))
-        else:
-            raise ValueError(f"unknown scenario command {do!r}")
+    def _send(self, command: OperatorCommand, now_us: int) -> None:
+        """A scenario command, through the ground's operator core as the panel's would go; a refusal
+        is kept (and shows in the metrics), as an operator would read it on the panel."""
+        try:
+            self.ground.operator.dispatch(command, now_us)
+        except RequestError as error:
+            self.refused.append((now_us / 1e6, command.DO, str(error)))
 
     def _inject(self, kind: str) -> None:
         if kind == "radio_cut":
-            self.radio_link.cut()
+            self.radio_link.apply(LinkRequest.cut())
         elif kind == "radio_restore":
-            self.radio_link.restore()
+            self.radio_link.apply(LinkRequest.restore())
         elif kind in ("camera_cover", "camera_uncover"):
             self.sim.camera_covered = kind == "camera_cover"
         else:

@@ -32,6 +32,9 @@ from typing import Any
 
 from protocol.runtime.config import OfnavConfig
 from protocol.runtime.control import ControlClient, gcs_command_key, gcs_status_key, linkemu_control_key
+from protocol.runtime.ground_status import GroundStatus
+from protocol.runtime.link_requests import LinkRequest, LinkStatus
+from protocol.runtime.operator_requests import CommandReply, OperatorCommand
 from protocol.topics import Topics
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -343,16 +346,16 @@ class Controls:
         self.gcs = ControlClient(config.links.gcs_control.connect, config.zenoh)
         self.linkemu = ControlClient(config.links.linkemu_control.connect, config.zenoh)
 
-    def command(self, do: str, timeout_s: float = 5.0, **args: Any) -> dict[str, Any]:
+    def command(self, command: OperatorCommand, timeout_s: float = 5.0) -> CommandReply:
         """Send an operator command through the ground process (see :mod:`ground.process`)."""
-        return self.gcs.request(gcs_command_key(self.topics), {"do": do, **args}, timeout_s)
+        return self.gcs.ask(gcs_command_key(self.topics), command.to_json(), CommandReply, timeout_s)
 
-    def ground_status(self, timeout_s: float = 5.0) -> dict[str, Any]:
-        return self.gcs.request(gcs_status_key(self.topics), {}, timeout_s)
+    def ground_status(self, timeout_s: float = 5.0) -> GroundStatus:
+        return self.gcs.ask(gcs_status_key(self.topics), {}, GroundStatus, timeout_s)
 
-    def link(self, op: str, timeout_s: float = 5.0, **args: Any) -> dict[str, Any]:
+    def link(self, request: LinkRequest, timeout_s: float = 5.0) -> LinkStatus:
         """A link emulator request (see :mod:`sim.linkemu`); returns its status."""
-        return self.linkemu.request(linkemu_control_key(self.topics), {"op": op, **args}, timeout_s)
+        return self.linkemu.ask(linkemu_control_key(self.topics), request.to_json(), LinkStatus, timeout_s)
 
     def close(self) -> None:
         self.gcs.close()

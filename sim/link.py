@@ -2,57 +2,25 @@
 
 A pure core used by the lockstep runner as the radio bus's delivery model, and by the link emulator
 process on the real UDP path. Each direction (a topic: uplink or downlink) has its own settings and
-counters; randomness comes from the generator it is given.
+counters; randomness comes from the generator it is given. Its settings change by the link
+emulator's typed requests (:class:`protocol.runtime.link_requests.LinkRequest`), whichever way they
+come: the control link of the real-time emulator, or a scenario's faults in lockstep.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-
-@dataclass
-class DirectionSettings:
-    """Impairments of one direction of the link.
-
-    Attributes:
-        cut: drop everything (an outage).
-        loss_pct: independent random loss [%].
-        latency_ms: fixed one-way delay [ms].
-        jitter_ms: standard deviation of an extra, non-negative (half-normal) delay [ms].
-        bandwidth_bps: serialisation rate [bit/s]; None for unlimited.
-    """
-
-    cut: bool = False
-    loss_pct: float = 0.0
-    latency_ms: float = 0.0
-    jitter_ms: float = 0.0
-    bandwidth_bps: float | None = None
-
-    def validate(self) -> None:
-        if not 0.0 <= self.loss_pct <= 100.0:
-            raise ValueError(f"loss_pct must be in [0, 100], got {self.loss_pct}")
-        if self.latency_ms < 0 or self.jitter_ms < 0:
-            raise ValueError(
-                f"latency_ms and jitter_ms must be >= 0, got {self.latency_ms}, {self.jitter_ms}"
-            )
-        if self.bandwidth_bps is not None and self.bandwidth_bps <= 0:
-            raise ValueError(f"bandwidth_bps must be positive or None, got {self.bandwidth_bps}")
-
-
-@dataclass
-class DirectionCounters:
-    passed: int = 0
-    dropped_cut: int = 0
-    dropped_loss: int = 0
-    bytes_passed: int = 0
+from protocol.runtime.link_requests import LinkCounters, LinkDirection, LinkRequest, LinkSettings
 
 
 @dataclass
 class _Direction:
-    settings: DirectionSettings = field(default_factory=DirectionSettings)
-    counters: DirectionCounters = field(default_factory=DirectionCounters)
+    settings: LinkSettings = field(default_factory=LinkSettings)
+    counters: LinkCounters = field(default_factory=LinkCounters)
     line_free_us: int = 0
 
 
@@ -61,12 +29,14 @@ class LinkEmulator:
 
     Args:
         rng: the generator for loss and jitter.
-        directions: the names of the directions (topics) this link carries.
+        routes: the name each direction goes by on this link (the topic, in lockstep; the direction's
+            own name in the link emulator process).
     """
 
-    def __init__(self, rng: np.random.Generator, directions: list[str]) -> None:
+    def __init__(self, rng: np.random.Generator, routes: Mapping[LinkDirection, str]) -> None:
         self._rng = rng
-        self._directions = {name: _Direction() for name in directions}
+        self._routes = dict(routes)
+        self._directions = {name: _Direction() for name in routes.values()}
 
     def _get(self, direction: str) -> _Direction:
         try:
@@ -80,19 +50,31 @@ class LinkEmulator:
     def directions(self) -> list[str]:
         return list(self._directions)
 
-    def settings(self, direction: str) -> DirectionSettings:
+    def route(self, direction: LinkDirection) -> str:
+        """The name ``direction`` goes by on this link."""
+        return self._routes[direction]
+
+    def settings(self, direction: str) -> LinkSettings:
         return self._get(direction).settings
 
-    def counters(self, direction: str) -> DirectionCounters:
+    def counters(self, direction: str) -> LinkCounters:
         return self._get(direction).counters
 
+    def apply(self, request: LinkRequest) -> None:
+        """Carry out a request's changes on its direction (both when it names none); a bad value
+        raises RequestError and changes nothing."""
+        names = [self.route(request.direction)] if request.direction is not None else list(self._directions)
+        changed = {name: request.applied_to(self._get(name).settings) for name in names}
+        for name, settings in changed.items():
+            self._get(name).settings = settings
+
     def configure(self, direction: str | None = None, **changes: object) -> None:
-        """Change settings of one direction (or of all when ``direction`` is None), e.g. ``cut=True``."""
-        targets = [self._get(direction)] if direction is not None else list(self._directions.values())
-        for target in targets:
-            candidate = DirectionSettings(**{**target.settings.__dict__, **changes})
-            candidate.validate()
-            target.settings = candidate
+        """Change settings of one direction by its name (all when ``direction`` is None), e.g.
+        ``cut=True``; a bad value raises RequestError and changes nothing."""
+        names = [direction] if direction is not None else list(self._directions)
+        changed = {name: replace(self._get(name).settings, **changes) for name in names}
+        for name, settings in changed.items():
+            self._get(name).settings = settings
 
     def cut(self, direction: str | None = None) -> None:
         self.configure(direction, cut=True)

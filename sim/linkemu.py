@@ -9,9 +9,10 @@ loss, latency, jitter, bandwidth and outage, each direction (``uplink`` ground -
 ``downlink`` onboard -> ground) on its own.
 
 Control: JSON requests on ``ofnav/<vehicle>/linkemu/control`` over the control link (``ofnav link cut |
-restore | loss PCT | delay MS | status``, or the GCS): ``{"op": "cut" | "restore" | "loss" | "delay" |
-"bandwidth" | "set" | "status", "direction": "uplink" | "downlink" | null (both), ...}``; every reply is
-the status. The status is also published every second on ``ofnav/<vehicle>/linkemu/status``.
+restore | loss PCT | delay MS | status``, or the GCS), read as
+:class:`protocol.runtime.link_requests.LinkRequest`; every reply is the
+:class:`protocol.runtime.link_requests.LinkStatus`, which is also published every second on
+``ofnav/<vehicle>/linkemu/status``.
 
 Logged: ``link_settings`` (every change), ``dropped`` (per direction and period: datagrams dropped by
 the outage, by random loss, and those the network refused, e.g. an interface down), ``client``
@@ -30,26 +31,38 @@ import socket
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
 from protocol.runtime.config import DirectionSection, OfnavConfig, endpoint_host_port
 from protocol.runtime.control import ControlServer, encode, linkemu_control_key, linkemu_status_key
+from protocol.runtime.json_dataclass import to_json
+from protocol.runtime.link_requests import (
+    DirectionStatus,
+    LinkDirection,
+    LinkOp,
+    LinkRequest,
+    LinkSettings,
+    LinkStatus,
+    RelayStatus,
+    parse_link_request,
+)
 from protocol.runtime.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
 from protocol.runtime.realtime import install_stop_signals
-from sim.link import DirectionSettings, LinkEmulator
+from sim.link import LinkEmulator
 
-UPLINK = "uplink"
-DOWNLINK = "downlink"
+UPLINK = LinkDirection.UPLINK.value
+DOWNLINK = LinkDirection.DOWNLINK.value
 DIRECTIONS = (UPLINK, DOWNLINK)
-_ALIASES = {"up": UPLINK, "uplink": UPLINK, "down": DOWNLINK, "downlink": DOWNLINK, None: None, "both": None}
+#: The relay's names for the directions are their own.
+ROUTES = {direction: direction.value for direction in LinkDirection}
 _MAX_DATAGRAM = 65_535
 
 
-def direction_settings(section: DirectionSection) -> DirectionSettings:
-    return DirectionSettings(
+def direction_settings(section: DirectionSection) -> LinkSettings:
+    """A direction's initial settings from the configuration (``linkemu.uplink``, ``linkemu.downlink``)."""
+    return LinkSettings(
         cut=section.cut,
         loss_pct=section.loss_pct,
         latency_ms=section.latency_ms,
@@ -224,13 +237,6 @@ class RadioRelay:
         self.selector.close()
 
 
-def _float_arg(body: dict[str, Any], name: str) -> float:
-    value = body.get(name)
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{body.get('op')}: {name} must be a number, got {value!r}")
-    return float(value)
-
-
 class LinkEmulatorControl:
     """The control requests, applied to the fault model (on the emulator's loop thread)."""
 
@@ -239,58 +245,30 @@ class LinkEmulatorControl:
         self.emulator = relay.emulator
         self._log = log
 
-    def handle(self, body: dict[str, Any]) -> dict[str, Any]:
-        op = body.get("op")
-        raw_direction = body.get("direction")
-        if raw_direction not in _ALIASES:
-            raise ValueError(f"direction must be uplink, downlink or absent (both), got {raw_direction!r}")
-        direction = _ALIASES[raw_direction]
-        if op == "status":
+    def handle(self, request: LinkRequest) -> LinkStatus:
+        """Carry out ``request`` (RequestError for a bad value: nothing changes); the reply is the status."""
+        if request.op is LinkOp.STATUS:
             return self.status()
-        if op == "cut":
-            self.emulator.cut(direction)
-        elif op == "restore":
-            self.emulator.restore(direction)
-        elif op == "loss":
-            self.emulator.configure(direction, loss_pct=_float_arg(body, "pct"))
-        elif op == "delay":
-            changes = {"latency_ms": _float_arg(body, "ms")}
-            if "jitter_ms" in body:
-                changes["jitter_ms"] = _float_arg(body, "jitter_ms")
-            self.emulator.configure(direction, **changes)
-        elif op == "bandwidth":
-            bps = _float_arg(body, "bps")
-            self.emulator.configure(direction, bandwidth_bps=bps if bps > 0 else None)
-        elif op == "set":
-            settings = body.get("settings")
-            if not isinstance(settings, dict):
-                raise ValueError("set: settings must be an object of DirectionSettings fields")
-            known = set(DirectionSettings.__dataclass_fields__)
-            unknown = set(settings) - known
-            if unknown:
-                raise ValueError(f"set: unknown settings {sorted(unknown)}; known: {sorted(known)}")
-            self.emulator.configure(direction, **settings)
-        else:
-            raise ValueError(f"unknown op {op!r}; known: status, cut, restore, loss, delay, bandwidth, set")
+        self.emulator.apply(request)
         self._log(
             "link_settings",
-            op=op,
-            direction=direction,
-            **{d: vars(self.emulator.settings(d)) for d in DIRECTIONS},
+            op=request.op.value,
+            direction=None if request.direction is None else request.direction.value,
+            **{d: asdict(self.emulator.settings(d)) for d in DIRECTIONS},
         )
         return self.status()
 
-    def status(self) -> dict[str, Any]:
-        return {
-            "directions": {
-                d: {"settings": vars(self.emulator.settings(d)), "counters": vars(self.emulator.counters(d))}
+    def status(self) -> LinkStatus:
+        return LinkStatus(
+            directions={
+                d: DirectionStatus(self.emulator.settings(d), replace(self.emulator.counters(d)))
                 for d in DIRECTIONS
             },
-            "relay": vars(self.relay.counters) | {"clients": len(self.relay.clients)},
-            "clients": {f"{c.address[0]}:{c.address[1]}": c.datagrams for c in self.relay.clients.values()},
-            "listen": list(self.relay.address),
-            "upstream": list(self.relay.upstream_address),
-        }
+            relay=RelayStatus(**asdict(self.relay.counters), clients=len(self.relay.clients)),
+            clients={f"{c.address[0]}:{c.address[1]}": c.datagrams for c in self.relay.clients.values()},
+            listen=self.relay.address,
+            upstream=self.relay.upstream_address,
+        )
 
 
 class DropLog:
@@ -334,9 +312,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def run(process: RealtimeProcess, config: OfnavConfig, duration_s: float | None) -> int:
     log = process.log.event
-    emulator = LinkEmulator(np.random.default_rng(config.linkemu.seed), list(DIRECTIONS))
-    emulator.configure(UPLINK, **vars(direction_settings(config.linkemu.uplink)))
-    emulator.configure(DOWNLINK, **vars(direction_settings(config.linkemu.downlink)))
+    emulator = LinkEmulator(np.random.default_rng(config.linkemu.seed), ROUTES)
+    emulator.configure(UPLINK, **asdict(direction_settings(config.linkemu.uplink)))
+    emulator.configure(DOWNLINK, **asdict(direction_settings(config.linkemu.downlink)))
     radio = config.links.radio
     try:
         relay = RadioRelay(
@@ -364,7 +342,12 @@ def run(process: RealtimeProcess, config: OfnavConfig, duration_s: float | None)
     control = LinkEmulatorControl(relay, log)
     session = process.open_session("linkemu_control", listen=[config.links.linkemu_control.listen])
     server = ControlServer(
-        session, linkemu_control_key(process.topics), control.handle, enqueue, accept_puts=True
+        session,
+        linkemu_control_key(process.topics),
+        parse_link_request,
+        control.handle,
+        enqueue,
+        accept_puts=True,
     )
     status_publisher = session.declare_publisher(linkemu_status_key(process.topics))
     drops = DropLog(relay, log)
@@ -385,7 +368,7 @@ def run(process: RealtimeProcess, config: OfnavConfig, duration_s: float | None)
         pid=os.getpid(),
         listen=radio.relay_listen,
         upstream=radio.connect,
-        **{d: vars(emulator.settings(d)) for d in DIRECTIONS},
+        **{d: asdict(emulator.settings(d)) for d in DIRECTIONS},
     )
     try:
         while not stopping:
@@ -417,15 +400,21 @@ def run(process: RealtimeProcess, config: OfnavConfig, duration_s: float | None)
                 next_drop_log += drop_period
             if now_s >= next_status:
                 relay.forget_idle(now_s)
-                status = control.status() | {"control": server.counts()}
-                log("status", **status, cpu_s=round(time.process_time(), 3), links=process.links_up())
+                status = to_json(control.status())
+                log(
+                    "status",
+                    **status,
+                    control=server.counts(),
+                    cpu_s=round(time.process_time(), 3),
+                    links=process.links_up(),
+                )
                 with contextlib.suppress(Exception):
-                    status_publisher.put(encode(status))
+                    status_publisher.put(encode(status | {"control": server.counts()}))
                 next_status += config.realtime.status_period_s
     finally:
         restore()
         drops.flush()
-        log("stopped", **control.status(), cpu_s=round(time.process_time(), 3))
+        log("stopped", **to_json(control.status()), cpu_s=round(time.process_time(), 3))
         relay.close()
         wake_read.close()
         wake_write.close()

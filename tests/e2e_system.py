@@ -17,6 +17,7 @@ from typing import Any
 
 from ofnav.launch import Controls, Launcher
 from protocol.runtime.config import SIGNING_KEY_BYTES, OfnavConfig, load_config, write_signing_key
+from protocol.runtime.operator_requests import Arm, Land, Takeoff
 from tests.udp_ports import free_udp_ports
 
 #: Generous: the tests run on a loaded 2-core machine.
@@ -85,16 +86,16 @@ class FlyingSystem(ABC):
 
         self.wait_status("onboard", flyable, timeout_s)
         deadline = time.monotonic() + timeout_s
-        while self.ctl.ground_status()["vehicle"]["mode"] is None:
+        while self.ctl.ground_status().vehicle.mode is None:
             assert time.monotonic() < deadline, "the ground never heard the vehicle's heartbeat"
             time.sleep(0.1)
 
     def take_off(self, height_m: float = 1.5, wait_for_hover: bool = True) -> dict:
         """Arm and take off; returns the onboard's TAKEOFF (or, waiting, HOVER) mode event."""
         start = time.monotonic_ns()
-        self.ctl.command("arm")
+        self.ctl.command(Arm())
         self.wait_mode("IDLE", 15.0, start)
-        self.ctl.command("takeoff", height_m=height_m)
+        self.ctl.command(Takeoff(height_m))
         event = self.wait_mode("TAKEOFF", 15.0, start)
         if wait_for_hover:
             event = self.wait_mode("HOVER", 20.0 + 2.0 * height_m, start)
@@ -103,7 +104,7 @@ class FlyingSystem(ABC):
     def land(self) -> dict:
         """Land and wait for the disarm; returns the onboard's DISARMED mode event."""
         start = time.monotonic_ns()
-        self.ctl.command("land")
+        self.ctl.command(Land())
         return self.wait_mode("DISARMED", 30.0, start)
 
 

@@ -23,6 +23,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from protocol.runtime.link_requests import LinkRequest
 from tests.compose_system import NETWORKS, SERVICES, ComposeSystem, Docker, DockerUnavailableError
 from tests.e2e_figures import record
 
@@ -87,7 +88,7 @@ def test_up_runs_each_process_in_its_container_on_its_links_networks(
     assert not ground & onboard
     # The ground's radio session reaches the emulator over the ground's radio network, not another.
     radio_ip = system.address("ground", "radio_ground")
-    clients = system.ctl.link("status")["clients"]
+    clients = system.ctl.link(LinkRequest.status()).clients
     assert clients and all(address.split(":")[0] == radio_ip for address in clients), clients
     onboard_ready = system.logs["onboard"].last("ready")
     assert onboard_ready["estimator"] == "vision"
@@ -116,16 +117,16 @@ def test_gcs_answers_on_localhost(system: ComposeSystem) -> None:
 
 def test_take_off_hover_land_over_the_radio(system: ComposeSystem) -> None:
     start = time.monotonic_ns()
-    relayed_before = system.ctl.link("status")["directions"]["uplink"]["counters"]["passed"]
+    relayed_before = system.ctl.link(LinkRequest.status()).directions["uplink"].counters.passed
     hover = system.take_off(1.5)
     assert hover["previous"] == "TAKEOFF"
     time.sleep(3.0)
     ground = system.ctl.ground_status()
-    assert ground["vehicle"]["mode"] == "HOVER" and ground["vehicle"]["armed"]
-    assert ground["vehicle"]["heartbeat_age_s"] < 2.5
-    assert ground["vehicle"]["height_m"] == pytest.approx(1.5, abs=0.2)
-    assert ground["truth"]["height_m"] == pytest.approx(1.5, abs=0.25)
-    assert ground["video"]["frames_received"] > 100 and ground["video"]["frames_malformed"] == 0
+    assert ground.vehicle.mode == "HOVER" and ground.vehicle.armed
+    assert ground.vehicle.heartbeat_age_s < 2.5
+    assert ground.vehicle.height_m == pytest.approx(1.5, abs=0.2)
+    assert ground.truth.height_m == pytest.approx(1.5, abs=0.25)
+    assert ground.video.frames_received > 100 and ground.video.frames_malformed == 0
     disarmed = system.land()
     assert disarmed["previous"] == "LAND"
     touchdown = system.wait_event("sim", "touchdown", timeout_s=10.0, after_mono_ns=start)
@@ -133,13 +134,13 @@ def test_take_off_hover_land_over_the_radio(system: ComposeSystem) -> None:
     motors = system.wait_event("sim", "motors", lambda e: not e["armed"], 10.0, start)
     assert motors["height_m"] < 0.2
     # Every command went over the radio, through the link emulator.
-    relayed = system.ctl.link("status")["directions"]["uplink"]["counters"]["passed"]
+    relayed = system.ctl.link(LinkRequest.status()).directions["uplink"].counters.passed
     assert relayed > relayed_before
     record(
         "compose_flight",
         touchdown_vertical_speed_mps=touchdown["vertical_speed_mps"],
         uplink_datagrams_relayed=relayed - relayed_before,
-        frames_received=ground["video"]["frames_received"],
+        frames_received=ground.video.frames_received,
     )
 
 

@@ -15,6 +15,8 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from protocol.runtime.link_requests import LinkRequest
+from protocol.runtime.operator_requests import ManualMode, ManualSticks
 from tests.e2e_figures import record
 from tests.e2e_system import System
 
@@ -41,9 +43,9 @@ def fly_into(system: System, case: str) -> dict:
     if case == "hover":
         return hover
     start = time.monotonic_ns()
-    system.ctl.command("manual_mode")
+    system.ctl.command(ManualMode())
     entered = system.wait_mode("MANUAL", 10.0, start)
-    system.ctl.command("manual", thrust=0.5)  # sticks centred: level, hover thrust
+    system.ctl.command(ManualSticks(thrust=0.5))  # sticks centred: level, hover thrust
     return entered
 
 
@@ -62,9 +64,9 @@ def test_radio_cut_lands_the_vehicle_5_s_after_the_last_uplink(
     assert entered["mode"] == mode
     time.sleep(cut_after_s)
     cut_mono_ns = time.monotonic_ns()
-    system.ctl.link("cut")
+    system.ctl.link(LinkRequest.cut())
     cut_done_ns = time.monotonic_ns()
-    dropped_at_cut = system.ctl.link("status")["directions"]["uplink"]["counters"]["dropped_cut"]
+    dropped_at_cut = system.ctl.link(LinkRequest.status()).directions["uplink"].counters.dropped_cut
 
     failsafe = system.wait_mode("EMERGENCY_LAND", 15.0, cut_mono_ns)
     assert failsafe["previous"] == mode
@@ -82,7 +84,7 @@ def test_radio_cut_lands_the_vehicle_5_s_after_the_last_uplink(
     if restore_in_descent:
         time.sleep(1.0)
         restored_ns = time.monotonic_ns()
-        system.ctl.link("restore")
+        system.ctl.link(LinkRequest.restore())
         said = system.wait_event(
             "onboard", "statustext", lambda e: e["text"].startswith("link restored"), 10.0, restored_ns
         )
@@ -99,10 +101,10 @@ def test_radio_cut_lands_the_vehicle_5_s_after_the_last_uplink(
         # Nothing from the ground got through while the radio was cut: the uplink count did not move
         # from the failsafe to the disarm, although the ground kept sending (the emulator dropped it).
         assert disarmed["uplink_messages"] == failsafe["uplink_messages"]
-        status = system.ctl.link("status")["directions"]["uplink"]["counters"]
-        assert status["dropped_cut"] > dropped_at_cut
+        status = system.ctl.link(LinkRequest.status()).directions["uplink"].counters
+        assert status.dropped_cut > dropped_at_cut
         restored_ns = time.monotonic_ns()
-        system.ctl.link("restore")
+        system.ctl.link(LinkRequest.restore())
     else:
         # The link came back in the descent: the vehicle kept landing, no mode change in between.
         modes = system.events("onboard", "mode", after_mono_ns=failsafe["mono_ns"])

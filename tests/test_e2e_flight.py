@@ -11,6 +11,7 @@ from collections.abc import Iterator
 
 import pytest
 
+from protocol.runtime.link_requests import LinkRequest
 from tests.e2e_figures import record
 from tests.e2e_system import System
 
@@ -35,15 +36,15 @@ def test_take_off_hover_land_on_vision_with_telemetry_at_the_ground(system: Syst
     time.sleep(5.0)
     ground = system.ctl.ground_status()
     # Telemetry: the ground sees the mode, a fresh heartbeat and the height the vehicle reports.
-    assert ground["vehicle"]["mode"] == "HOVER" and ground["vehicle"]["armed"]
-    assert ground["vehicle"]["heartbeat_age_s"] < 2.5
-    assert ground["vehicle"]["height_m"] == pytest.approx(1.5, abs=0.2)
-    assert ground["truth"]["height_m"] == pytest.approx(1.5, abs=0.25)
-    assert ground["radio"]["dropped"] == 0
+    assert ground.vehicle.mode == "HOVER" and ground.vehicle.armed
+    assert ground.vehicle.heartbeat_age_s < 2.5
+    assert ground.vehicle.height_m == pytest.approx(1.5, abs=0.2)
+    assert ground.truth.height_m == pytest.approx(1.5, abs=0.25)
+    assert ground.radio.dropped == 0
     # Video: 76,824-byte frames at 25 Hz over UDP, each arriving whole or not at all.
-    video = ground["video"]
-    assert video["frames_received"] > before["video"]["frames_received"] + 100
-    assert video["frames_malformed"] == 0
+    video = ground.video
+    assert video.frames_received > before.video.frames_received + 100
+    assert video.frames_malformed == 0
     # The 3NKF loop over the real links: flow fields in, predictions out, the estimate healthy.
     vision = system.wait_status("onboard", lambda e: True, 5.0, time.monotonic_ns())["vision"]
     assert vision["healthy"] and vision["flow_fields"] > 50 and vision["predictions_sent"] > 50
@@ -58,9 +59,9 @@ def test_take_off_hover_land_on_vision_with_telemetry_at_the_ground(system: Syst
     record(
         "flight",
         estimator="vision",
-        frames_received=final["video"]["frames_received"],
-        frames_missing_in_sequence=final["video"]["frames_missing"],
-        frames_malformed=final["video"]["frames_malformed"],
+        frames_received=final.video.frames_received,
+        frames_missing_in_sequence=final.video.frames_missing,
+        frames_malformed=final.video.frames_malformed,
         flow_fields_at_vehicle=vision["flow_fields"],
         flow_too_late=vision["flow_too_late"],
         predictions_sent=vision["predictions_sent"],
@@ -73,7 +74,7 @@ def test_a_radio_cut_in_a_vision_hover_flies_blind_then_fails_safe_at_5_s(system
     system.take_off(1.5)
     time.sleep(2.0)
     cut_ns = time.monotonic_ns()
-    system.ctl.link("cut")
+    system.ctl.link(LinkRequest.cut())
     failsafe = system.wait_mode("EMERGENCY_LAND", 15.0, cut_ns)
     assert failsafe["previous"] == "HOVER"
     delay_s = (failsafe["t_us"] - failsafe["last_uplink_us"]) / 1e6
@@ -92,7 +93,7 @@ def test_a_radio_cut_in_a_vision_hover_flies_blind_then_fails_safe_at_5_s(system
     touchdown = system.wait_event("sim", "touchdown", timeout_s=10.0, after_mono_ns=cut_ns)
     assert abs(touchdown["vertical_speed_mps"]) < 0.6
     restored_ns = time.monotonic_ns()
-    system.ctl.link("restore")
+    system.ctl.link(LinkRequest.restore())
     system.wait_event("onboard", "uplink_back", timeout_s=20.0, after_mono_ns=restored_ns)
     record(
         "vision_loss_radio_cut",

@@ -32,6 +32,8 @@ from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
 from protocol.runtime.config import endpoint_host_port
 from protocol.runtime.control import ControlError, gcs_command_key, linkemu_control_key
+from protocol.runtime.json_dataclass import to_json
+from protocol.runtime.link_requests import LinkRequest
 from protocol.runtime.zenoh_bus import open_session
 from tests.e2e_figures import record
 from tests.e2e_system import System
@@ -172,12 +174,12 @@ def test_random_and_mutated_datagrams_to_every_endpoint(hovering: System) -> Non
     for child in system.launcher.children.values():
         assert child.alive(), child.why()
     # Each datagram that reached the relay was counted against its sender.
-    clients = system.ctl.link("status")["clients"]
+    clients = system.ctl.link(LinkRequest.status()).clients
     assert {a: clients.get(a) for a in relay_senders} == relay_senders
     # Still flying, still talking.
     assert [m["mode"] for m in system.events("onboard", "mode", start)] == []
     ground = system.ctl.ground_status()
-    assert ground["vehicle"]["mode"] == "HOVER" and ground["vehicle"]["heartbeat_age_s"] < 2.0
+    assert ground.vehicle.mode == "HOVER" and ground.vehicle.heartbeat_age_s < 2.0
     assert all(
         system.launcher.link_states()[(p, link)] for p, link in [("ground", "radio"), ("onboard", "wiring")]
     )
@@ -287,23 +289,25 @@ def test_bad_payloads_are_each_counted_by_reason(hovering: System) -> None:
         for client, k in ((system.ctl.gcs, gcs_key), (system.ctl.linkemu, emu_key)):
             replies = list(client.session.get(k, payload=body, timeout=3.0))
             assert replies and not json.loads(replies[0].ok.payload.to_bytes())["ok"]
-    for request in ({"do": "self-destruct"}, {"do": "takeoff", "height_m": "high"}, {"do": "velocity"}):
-        with pytest.raises(ControlError):
-            system.ctl.command(**request)
-    with pytest.raises(ControlError):
-        system.ctl.link("explode")
+    # JSON objects whose requests do not parse: refused with the reason, counted as bad requests.
+    bad_commands = [{"do": "self-destruct"}, {"do": "takeoff", "height_m": "high"}, {"do": "velocity"}]
+    for request in bad_commands:
+        with pytest.raises(ControlError, match=r"do|height_m|velocity_ne_mps"):
+            system.ctl.gcs.request(gcs_key, request)
+    with pytest.raises(ControlError, match="unknown op 'explode'"):
+        system.ctl.linkemu.request(emu_key, {"op": "explode"})
     ground_after = system.ctl.ground_status()
-    emu_after = system.ctl.link("status")
+    emu_after = system.ctl.link(LinkRequest.status())
     now = time.monotonic_ns()
     gcs_counts = system.wait_status("ground", lambda e: True, 5.0, now)["control"][gcs_key]
     emu_counts = system.wait_status("linkemu", lambda e: True, 5.0, now)["control"]
     emu_counts_before = system.launcher.children["linkemu"].find("status")[0]["control"]
-    assert gcs_counts["bad_requests"] == len(bad_requests) and gcs_counts["failed"] == 3
-    assert emu_counts["bad_requests"] - emu_counts_before["bad_requests"] == len(bad_requests)
-    assert emu_counts["failed"] - emu_counts_before["failed"] == 1
+    assert gcs_counts["bad_requests"] == len(bad_requests) + len(bad_commands) and gcs_counts["failed"] == 0
+    assert emu_counts["bad_requests"] - emu_counts_before["bad_requests"] == len(bad_requests) + 1
+    assert emu_counts["failed"] - emu_counts_before["failed"] == 0
     # Still hovering, nothing crashed, no handler raised.
     assert [m["mode"] for m in system.events("onboard", "mode", start)] == []
-    assert ground_after["vehicle"]["mode"] == "HOVER"
+    assert ground_after.vehicle.mode == "HOVER"
     for name in ("sim", "onboard", "ground"):
         status = system.wait_status(name, lambda e: True, 5.0, time.monotonic_ns())
         errors = {t: m["errors"] for t, m in status["runner"]["messages"].items() if m["errors"]}
@@ -314,7 +318,7 @@ def test_bad_payloads_are_each_counted_by_reason(hovering: System) -> None:
         sim_actuators_dropped=sim_delta,
         ground_control=gcs_counts,
         linkemu_control=emu_counts,
-        ground_radio_dropped=ground_after["radio"]["dropped"] - ground_before["radio"]["dropped"],
-        linkemu_relay=emu_after["relay"],
+        ground_radio_dropped=ground_after.radio.dropped - ground_before.radio.dropped,
+        linkemu_relay=to_json(emu_after.relay),
     )
     system.land()

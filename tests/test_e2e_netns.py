@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from protocol.runtime.link_requests import LinkRequest
 from tests.e2e_figures import record
 from tests.e2e_system import System
 
@@ -113,8 +114,8 @@ def test_hard_cut_of_the_onboard_radio_interface(tmp_path: Path, namespace: Name
         system.wait_event("sim", "motors", lambda e: not e["armed"], 10.0, cut_ns)
         touchdown = system.wait_event("sim", "touchdown", timeout_s=10.0, after_mono_ns=cut_ns)
         # The relay could not send to the dead interface: counted, not fatal.
-        relay = system.ctl.link("status")["relay"]
-        assert relay["unreachable_uplink"] > 0
+        relay = system.ctl.link(LinkRequest.status()).relay
+        assert relay.unreachable_uplink > 0
         # Past the 10 s lease the radio session is gone on both ends.
         system.wait_event(
             "onboard", "link", lambda e: e["link"] == "radio" and e["state"] == "down", 20.0, cut_ns
@@ -126,7 +127,7 @@ def test_hard_cut_of_the_onboard_radio_interface(tmp_path: Path, namespace: Name
         )
         back = system.wait_event("onboard", "uplink_back", timeout_s=20.0, after_mono_ns=up_ns)
         time.sleep(1.5)
-        assert system.ctl.ground_status()["vehicle"]["heartbeat_age_s"] < 2.0
+        assert system.ctl.ground_status().vehicle.heartbeat_age_s < 2.0
         record(
             "hard_cut_netns",
             failsafe_after_last_uplink_s=delay_s,

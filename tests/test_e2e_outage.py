@@ -12,6 +12,7 @@ from collections.abc import Iterator
 
 import pytest
 
+from protocol.runtime.link_requests import LinkRequest
 from tests.e2e_figures import record
 from tests.e2e_system import System
 
@@ -28,10 +29,10 @@ def hovering(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
 def test_a_4_s_outage_does_not_trigger_the_failsafe(hovering: System) -> None:
     system = hovering
     start = time.monotonic_ns()
-    system.ctl.link("cut")
+    system.ctl.link(LinkRequest.cut())
     time.sleep(4.0)
     restored = time.monotonic_ns()
-    system.ctl.link("restore")
+    system.ctl.link(LinkRequest.restore())
     gap = system.wait_event("onboard", "uplink_gap", timeout_s=10.0, after_mono_ns=restored)
     downlink = system.wait_event("ground", "downlink_gap", timeout_s=10.0, after_mono_ns=restored)
     time.sleep(2.0)
@@ -52,16 +53,16 @@ def test_30_percent_loss_for_60_s_does_not_trigger_the_failsafe(hovering: System
     system = hovering
     start = time.monotonic_ns()
     before = system.ctl.ground_status()
-    at_start = system.ctl.link("loss", pct=30.0)["directions"]
+    at_start = system.ctl.link(LinkRequest.loss(30.0)).directions
     time.sleep(60.0)
-    status = system.ctl.link("loss", pct=0.0)
+    status = system.ctl.link(LinkRequest.loss(0.0))
     after = system.ctl.ground_status()
     assert not system.events("onboard", "uplink_lost", start)
     assert [m["mode"] for m in system.events("onboard", "mode", start)] == []
-    assert after["vehicle"]["mode"] == "HOVER"
+    assert after.vehicle.mode == "HOVER"
     up, down = (
         {
-            k: status["directions"][d]["counters"][k] - at_start[d]["counters"][k]
+            k: getattr(status.directions[d].counters, k) - getattr(at_start[d].counters, k)
             for k in ("passed", "dropped_loss")
         }
         for d in ("uplink", "downlink")
@@ -69,9 +70,9 @@ def test_30_percent_loss_for_60_s_does_not_trigger_the_failsafe(hovering: System
     lost_fraction = down["dropped_loss"] / (down["dropped_loss"] + down["passed"])
     assert 0.2 < lost_fraction < 0.4  # the loss was in force: 30 % of the downlink's datagrams
     gaps = [e["silence_s"] for e in system.events("onboard", "uplink_gap", start)]
-    telemetry = after["radio"]["received"] - before["radio"]["received"]
+    telemetry = after.radio.received - before.radio.received
     assert telemetry > 0.5 * 60 * 20  # ATTITUDE and LOCAL_POSITION_NED at 10 Hz, 30 % lost
-    assert after["radio"]["dropped"] == 0  # lost is lost, but nothing arrived broken
+    assert after.radio.dropped == 0  # lost is lost, but nothing arrived broken
     record(
         "loss_30pct_60s",
         longest_uplink_silence_s=max(gaps, default=None),

@@ -44,8 +44,8 @@ def test_ground_restart_in_flight_within_5_s(tmp_path: Path) -> None:
         # Telemetry at the new ground (the control client's session reconnects by itself).
         time.sleep(2.0)
         ground = system.ctl.ground_status()
-        assert ground["vehicle"]["mode"] == "HOVER" and ground["vehicle"]["height_m"] is not None
-        assert ground["video"]["frames_received"] > 0
+        assert ground.vehicle.mode == "HOVER" and ground.vehicle.height_m is not None
+        assert ground.video.frames_received > 0
         flows_after = flows_at_onboard(system, time.monotonic_ns())
         assert flows_after > flows_before
         # A silence of the uplink over 1 s is logged when it ends; a quicker restart leaves none.

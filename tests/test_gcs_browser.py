@@ -27,6 +27,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from protocol.runtime.json_dataclass import to_json
+from protocol.runtime.link_requests import LinkDirection, LinkRequest
+from protocol.runtime.operator_requests import Land
 from tests.e2e_figures import record
 from tests.e2e_system import System
 from tests.gcs_browser import (
@@ -97,21 +100,21 @@ def input_after(page: object, label: str, n: int = 1) -> object:
 
 
 def truth_ned_m(system: System) -> np.ndarray:
-    truth = system.ctl.ground_status()["truth"]
+    truth = system.ctl.ground_status().truth
     assert truth is not None, "the ground has no truth"
-    return np.array(truth["position_ned_m"])
+    return np.array(truth.position_ned_m)
 
 
 def estimated_ned_m(system: System) -> np.ndarray:
     """The vehicle's own position estimate (LOCAL_POSITION_NED at the ground) [m]."""
-    position = system.ctl.ground_status()["vehicle"]["position_ned_m"]
+    position = system.ctl.ground_status().vehicle.position_ned_m
     assert position is not None, "the ground has no position from the vehicle"
     return np.array(position)
 
 
 def truth_height_m(system: System) -> float | None:
-    truth = system.ctl.ground_status()["truth"]
-    return None if truth is None else truth["height_m"]
+    truth = system.ctl.ground_status().truth
+    return None if truth is None else truth.height_m
 
 
 def take_off(system: System, page: object) -> None:
@@ -123,12 +126,12 @@ def take_off(system: System, page: object) -> None:
 
 def hovering(system: System, page: object) -> None:
     """Hovering, from wherever the last step left the vehicle (taking off when it is not flying)."""
-    mode = system.ctl.ground_status()["vehicle"]["mode"]
+    mode = system.ctl.ground_status().vehicle.mode
     if mode in ("VELOCITY", "POSITION"):
         click(page, "Hover here")
     elif mode != "HOVER":
         if mode != "DISARMED":
-            system.ctl.command("land")
+            system.ctl.command(Land())
             mode_heading(page, "DISARMED").wait_for(timeout=40_000)
         take_off(system, page)
     mode_heading(page, "HOVER").wait_for(timeout=10_000)
@@ -170,7 +173,7 @@ def camera_markers(page: object) -> tuple[np.ndarray, int, int, int]:
 def test_a_refused_take_off_shows_the_vehicle_s_reason(system: System, page: object) -> None:
     click(page, "Take off")
     page.get_by_text(re.compile("take-off refused: disarmed, arm first")).first.wait_for()  # type: ignore[attr-defined]
-    assert system.ctl.ground_status()["vehicle"]["mode"] == "DISARMED"
+    assert system.ctl.ground_status().vehicle.mode == "DISARMED"
 
 
 def test_take_off_from_the_browser_hovers_at_the_commanded_height(system: System, page: object) -> None:
@@ -242,7 +245,7 @@ def test_go_to_position_then_a_square_trajectory_stopped_by_a_click(system: Syst
     )
     click(page, "Stop trajectory (hover)")
     mode_heading(page, "HOVER").wait_for(timeout=10_000)
-    assert system.ctl.ground_status()["trajectory"] is None
+    assert system.ctl.ground_status().trajectory is None
     stopped = [e for e in system.events("ground", "trajectory") if e.get("state") == "stopped"]
     assert stopped and stopped[-1]["name"] == "square", stopped
 
@@ -262,12 +265,12 @@ def test_manual_takeover_climbs_on_the_thrust_key_and_back_to_autonomous_hovers(
     # 0.5 -> 0.52: +4 % thrust, a gentle climb (MANUAL holds no height).
     page.keyboard.press("ArrowRight")  # type: ignore[attr-defined]
     wait_until(lambda: (truth_height_m(system) or 0.0) > height + 0.15, 10.0, "a manual climb")
-    sticks = system.ctl.ground_status()["manual_sticks"]
+    sticks = system.ctl.ground_status().manual_sticks
     page.keyboard.press("ArrowLeft")  # type: ignore[attr-defined]  # the hover thrust again at once
     assert sticks is not None and sticks[3] > 0.5, sticks
     click(page, "Back to autonomous (hover)")
     mode_heading(page, "HOVER").wait_for(timeout=10_000)
-    assert system.ctl.ground_status()["manual_sticks"] is None
+    assert system.ctl.ground_status().manual_sticks is None
     # The climb stopped: HOVER holds the height it finds (a slow browser's clicks let it coast).
     assert (truth_height_m(system) or 0.0) < height + 3.0
 
@@ -276,7 +279,7 @@ def test_manual_takeover_climbs_on_the_thrust_key_and_back_to_autonomous_hovers(
     page.get_by_text("Kill the motors?").wait_for()  # type: ignore[attr-defined]
     click(page, "Cancel")
     page.get_by_text("Kill the motors?").wait_for(state="hidden")  # type: ignore[attr-defined]
-    assert system.ctl.ground_status()["vehicle"]["mode"] == "HOVER"
+    assert system.ctl.ground_status().vehicle.mode == "HOVER"
 
 
 def test_two_tabs_keep_the_flow_at_its_10_hz(system: System, page: object, browser: object) -> None:
@@ -289,33 +292,33 @@ def test_two_tabs_keep_the_flow_at_its_10_hz(system: System, page: object, brows
     start = system.ctl.ground_status()
     time.sleep(10.0)
     status, after = system.ctl.ground_status(), system.last_status("ground")
-    flow, panel = status["flow"], status["gcs"]
+    flow, panel = status.flow, status.gcs
     cpu_pct = 100.0 * (after["cpu_s"] - before["cpu_s"]) / (after["uptime_s"] - before["uptime_s"])
     # The video the simulator managed to send in the window sets the rate the flow can reach
     # (25 Hz gives 10 Hz); on a loaded machine the simulator's camera may miss frames.
-    frames = status["video"]["frames_received"] - start["video"]["frames_received"]
+    frames = status.video.frames_received - start.video.frames_received
     record(
         "gcs_two_tabs",
-        flow_one_tab=one_tab["flow"],
-        flow_two_tabs=flow,
+        flow_one_tab=to_json(one_tab.flow),
+        flow_two_tabs=to_json(flow),
         video_rate_hz=frames / 10.0,
         panel=panel,
         ground_cpu_pct_two_tabs=cpu_pct,
     )
     second.close()
-    assert panel["clients"] >= 2
+    assert panel is not None and panel["clients"] >= 2
     # The ground keeps up: each field goes out within a flow period of its frame, and every pair of
     # the video that came makes its field.
-    assert flow["frame_to_flow_p99_ms"] < 100.0, flow
-    assert flow["rate_hz"] >= 0.95 * (frames / 10.0) / 2.5, (flow, frames)
-    assert flow["rate_hz"] >= 8.0, flow
+    assert flow.frame_to_flow_p99_ms is not None and flow.frame_to_flow_p99_ms < 100.0, flow
+    assert flow.rate_hz is not None and flow.rate_hz >= 0.95 * (frames / 10.0) / 2.5, (flow, frames)
+    assert flow.rate_hz >= 8.0, flow
 
 
 def test_land_from_the_browser_lands_and_disarms(system: System, page: object) -> None:
     hovering(system, page)
     click(page, "Land")
     wait_landed_and_disarmed(page)
-    assert system.ctl.ground_status()["truth"]["on_ground"]
+    assert system.ctl.ground_status().truth.on_ground
 
 
 def test_link_loss_and_latency_set_from_the_panel_are_shown(system: System, page: object) -> None:
@@ -330,11 +333,11 @@ def test_link_loss_and_latency_set_from_the_panel_are_shown(system: System, page
     click(page, "Set loss")
     click(page, "Set latency")
     page.get_by_text(re.compile(r"uplink.* open, loss 20 %, delay 100 ms")).wait_for(timeout=10_000)  # type: ignore[attr-defined]
-    uplink = system.ctl.link("status")["directions"]["uplink"]["settings"]
-    assert uplink["loss_pct"] == 20 and uplink["latency_ms"] == 100, uplink
+    uplink = system.ctl.link(LinkRequest.status()).directions["uplink"].settings
+    assert uplink.loss_pct == 20 and uplink.latency_ms == 100, uplink
     # Back to a clean link for the next step (through the control link: the panel shows it).
-    system.ctl.link("loss", direction="uplink", pct=0.0)
-    system.ctl.link("delay", direction="uplink", ms=0.0)
+    system.ctl.link(LinkRequest.loss(0.0, LinkDirection.UPLINK))
+    system.ctl.link(LinkRequest.delay(0.0, direction=LinkDirection.UPLINK))
     page.get_by_text(re.compile(r"uplink.* open, loss 0 %, delay 0 ms")).wait_for(timeout=10_000)  # type: ignore[attr-defined]
     page.get_by_role("tab", name="Fly").click()  # type: ignore[attr-defined]
 
@@ -354,6 +357,6 @@ def test_cut_link_in_flight_counts_down_lands_and_restore_brings_telemetry_back(
     page.get_by_role("heading", name=re.compile(r"^DISARMED$")).wait_for(timeout=40_000)  # type: ignore[attr-defined]
     page.get_by_text(re.compile("landed state on the ground")).wait_for()  # type: ignore[attr-defined]
     status = system.ctl.ground_status()
-    assert status["vehicle"]["heartbeat_age_s"] < 3.0 and status["truth"]["on_ground"]
+    assert status.vehicle.heartbeat_age_s < 3.0 and status.truth.on_ground
     modes = [e["mode"] for e in system.events("onboard", "mode")]
     assert modes[-2:] == ["EMERGENCY_LAND", "DISARMED"], modes

@@ -1,15 +1,20 @@
-"""The radio link's fault model: cut, loss, latency, jitter, bandwidth, per direction."""
+"""The radio link's fault model: cut, loss, latency, jitter, bandwidth, per direction; its typed
+requests, as the link emulator's control link and a scenario's faults give them."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from protocol.runtime.arguments import RequestError
+from protocol.runtime.link_requests import LinkDirection, LinkOp, LinkRequest, parse_link_request
 from sim.link import LinkEmulator
 
 
 def emulator() -> LinkEmulator:
-    return LinkEmulator(np.random.default_rng(1), ["up", "down"])
+    return LinkEmulator(
+        np.random.default_rng(1), {LinkDirection.UPLINK: "up", LinkDirection.DOWNLINK: "down"}
+    )
 
 
 def test_cut_drops_everything_in_that_direction_only() -> None:
@@ -50,3 +55,48 @@ def test_bad_settings_are_refused() -> None:
     with pytest.raises(ValueError, match="unknown link direction"):
         link.cut("sideways")
     assert link.settings("up").loss_pct == 0.0  # unchanged by the refused change
+
+
+def test_requests_change_the_direction_they_name_or_both() -> None:
+    link = emulator()
+    link.apply(LinkRequest.loss(25.0, LinkDirection.UPLINK))
+    assert link.settings("up").loss_pct == 25.0 and link.settings("down").loss_pct == 0.0
+    link.apply(LinkRequest.cut())
+    assert link.settings("up").cut and link.settings("down").cut
+    link.apply(parse_link_request({"op": "set", "direction": "down", "settings": {"cut": False}}))
+    assert link.settings("up").cut and not link.settings("down").cut
+    with pytest.raises(RequestError, match="loss_pct"):
+        link.apply(LinkRequest(LinkOp.LOSS, None, (("loss_pct", 101.0),)))
+    assert link.settings("up").loss_pct == 25.0  # unchanged by the refused request
+
+
+@pytest.mark.parametrize(
+    ("body", "message"),
+    [
+        ({"op": "explode"}, "op: unknown op 'explode'"),
+        ({"op": "loss"}, "loss.pct: missing (required)"),
+        ({"op": "loss", "pct": 300}, "loss.pct: must be <= 100"),
+        ({"op": "delay", "ms": -1}, "delay.ms: must be >= 0"),
+        ({"op": "cut", "direction": "sideways"}, "direction: must be uplink, downlink or absent"),
+        ({"op": "set", "settings": {"colour": 1}}, "set.colour: unknown argument"),
+        ({"op": "set", "settings": {"jitter_ms": -2.0}}, "set.jitter_ms: must be a number >= 0"),
+        ({"op": "cut", "pct": 3}, "cut.pct: unknown argument"),
+    ],
+)
+def test_bad_requests_name_the_argument(body: dict, message: str) -> None:
+    with pytest.raises(RequestError) as refused:
+        parse_link_request(body)
+    assert message in str(refused.value)
+
+
+def test_a_request_travels_as_json_and_comes_back_the_same() -> None:
+    for request in (
+        LinkRequest.status(),
+        LinkRequest.cut(LinkDirection.DOWNLINK),
+        LinkRequest.restore(),
+        LinkRequest.loss(12.5, LinkDirection.UPLINK),
+        LinkRequest.delay(40.0, 5.0),
+        LinkRequest(LinkOp.BANDWIDTH, None, (("bandwidth_bps", 9600.0),)),
+        LinkRequest(LinkOp.SET, LinkDirection.UPLINK, (("cut", True), ("latency_ms", 3.0))),
+    ):
+        assert parse_link_request(request.to_json()) == request

@@ -3,6 +3,7 @@ explicitly (the relay's own clock is not read here)."""
 
 from __future__ import annotations
 
+import json
 import socket
 import time
 from collections.abc import Iterator
@@ -10,8 +11,10 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from protocol.runtime.json_dataclass import from_json, to_json
+from protocol.runtime.link_requests import LinkRequest, LinkStatus, parse_link_request
 from sim.link import LinkEmulator
-from sim.linkemu import DOWNLINK, UPLINK, DropLog, LinkEmulatorControl, RadioRelay
+from sim.linkemu import DOWNLINK, ROUTES, UPLINK, DropLog, LinkEmulatorControl, RadioRelay
 from tests.udp_ports import free_udp_ports
 
 
@@ -29,7 +32,7 @@ def rig() -> Iterator[tuple[RadioRelay, socket.socket, socket.socket]]:
     relay = RadioRelay(
         ("127.0.0.1", port),
         onboard.getsockname(),
-        LinkEmulator(np.random.default_rng(3), [UPLINK, DOWNLINK]),
+        LinkEmulator(np.random.default_rng(3), ROUTES),
         max_clients=2,
     )
     ground = udp()
@@ -120,26 +123,20 @@ def test_control_requests(rig) -> None:
     relay, _, _ = rig
     logged: list[tuple[str, dict]] = []
     control = LinkEmulatorControl(relay, lambda event, **fields: logged.append((event, fields)))
-    status = control.handle({"op": "loss", "pct": 30, "direction": "up"})
-    assert status["directions"][UPLINK]["settings"]["loss_pct"] == 30.0
-    assert status["directions"][DOWNLINK]["settings"]["loss_pct"] == 0.0
-    control.handle({"op": "delay", "ms": 20, "jitter_ms": 5})
-    control.handle({"op": "cut"})
+    status = control.handle(parse_link_request({"op": "loss", "pct": 30, "direction": "up"}))
+    assert status.directions[UPLINK].settings.loss_pct == 30.0
+    assert status.directions[DOWNLINK].settings.loss_pct == 0.0
+    control.handle(parse_link_request({"op": "delay", "ms": 20, "jitter_ms": 5}))
+    control.handle(parse_link_request({"op": "cut"}))
     assert all(relay.emulator.settings(d).cut for d in (UPLINK, DOWNLINK))
-    control.handle({"op": "bandwidth", "bps": 0, "direction": "downlink"})
-    control.handle({"op": "set", "direction": "uplink", "settings": {"cut": False}})
+    control.handle(parse_link_request({"op": "bandwidth", "bps": 0, "direction": "downlink"}))
+    control.handle(parse_link_request({"op": "set", "direction": "uplink", "settings": {"cut": False}}))
     assert not relay.emulator.settings(UPLINK).cut and relay.emulator.settings(DOWNLINK).latency_ms == 20.0
     assert [e for e, _ in logged] == ["link_settings"] * 5
-    assert control.handle({"op": "status"})["relay"]["clients"] == 0
-    for bad, message in [
-        ({"op": "explode"}, "unknown op"),
-        ({"op": "loss"}, "pct must be a number"),
-        ({"op": "loss", "pct": 300}, "loss_pct must be in"),
-        ({"op": "cut", "direction": "sideways"}, "direction must be"),
-        ({"op": "set", "settings": {"colour": 1}}, "unknown settings"),
-    ]:
-        with pytest.raises(ValueError, match=message):
-            control.handle(bad)
+    status = control.handle(LinkRequest.status())
+    assert status.relay.clients == 0
+    # What travels is what the client reads back.
+    assert from_json(LinkStatus, json.loads(json.dumps(to_json(status)))) == status
 
 
 def test_drops_are_logged_as_counts_per_period(rig) -> None:

@@ -6,7 +6,15 @@ import math
 
 import pytest
 
-from ofnav.scenarios.spec import ScenarioError, load_scenario, parse_scenario, shipped_scenarios
+from ofnav.scenarios.spec import (
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    parse_scenario,
+    sent_commands,
+    shipped_scenarios,
+)
+from protocol.runtime.operator_requests import PathTrajectory, Position, Velocity
 
 MINIMAL = """
 name = "t"
@@ -31,12 +39,12 @@ def test_every_shipped_scenario_flies_on_vision() -> None:
         assert load_scenario(name).estimator == "vision", name
 
 
-def test_the_issue_4_scenarios_are_shipped() -> None:
+def test_the_papers_flights_are_shipped_as_scenarios() -> None:
     velocity = load_scenario("velocity_hover")
     assert not velocity.flight.hover_uses_position
     hover = next(p for p in velocity.phases if p.name == "hover_200s")
     assert hover.end_s - hover.start_s == 200.0
-    assert [c.args["velocity_ne_mps"] for c in velocity.commands if c.do == "velocity"] == [
+    assert [c.command.velocity_ne_mps for c in velocity.commands if isinstance(c.command, Velocity)] == [
         (0.5, 0.0),
         (-0.5, 0.0),
         (0.0, 0.5),
@@ -82,22 +90,34 @@ height_m = 1.5
 )
 
 
+def positions(scenario: Scenario) -> list[tuple[float, Position]]:
+    """(time [s], position command) of what the operator core sends for the scenario."""
+    return [(c.at_s, c.command) for c in sent_commands(scenario) if isinstance(c.command, Position)]
+
+
+def test_a_trajectory_is_one_command_for_the_operator_core() -> None:
+    scenario = parse_scenario(TRAJECTORY.format(shape="circle"))
+    (trajectory,) = [c for c in scenario.commands if c.do == "trajectory"]
+    assert trajectory.at_s == 2.0
+    assert trajectory.command == PathTrajectory("circle", (1.0, 2.0), 2.0, 0.5, 1.5)
+
+
 def test_a_circle_becomes_position_references_along_it_at_the_speed() -> None:
     scenario = parse_scenario(TRAJECTORY.format(shape="circle"))
-    points = [c for c in scenario.commands if c.do == "position"]
+    points = positions(scenario)
     duration = 2 * math.pi * 2.0 / 0.5
     assert len(points) == math.ceil(duration * 10) + 1
-    assert points[0].at_s == 2.0 and points[-1].at_s == pytest.approx(2.0 + duration)
-    assert points[0].args["position_ne_m"] == pytest.approx((3.0, 2.0))  # the north point
-    quarter = next(c for c in points if c.at_s == pytest.approx(2.0 + duration / 4, abs=0.05))
-    assert quarter.args["position_ne_m"] == pytest.approx((1.0, 4.0), abs=0.05)  # clockwise: then east
-    assert points[-1].args["position_ne_m"] == pytest.approx((3.0, 2.0))
-    assert all(c.args["height_m"] == 1.5 and c.args["yaw_deg"] is None for c in points)
+    assert points[0][0] == 2.0 and points[-1][0] == pytest.approx(2.0 + duration)
+    assert points[0][1].position_ne_m == pytest.approx((3.0, 2.0))  # the north point
+    quarter = next(p for t, p in points if t == pytest.approx(2.0 + duration / 4, abs=0.05))
+    assert quarter.position_ne_m == pytest.approx((1.0, 4.0), abs=0.05)  # clockwise: then east
+    assert points[-1][1].position_ne_m == pytest.approx((3.0, 2.0))
+    assert all(p.height_m == 1.5 and p.yaw_deg is None for _, p in points)
 
 
 def test_a_square_starts_at_its_north_west_corner_and_turns_clockwise() -> None:
     scenario = parse_scenario(TRAJECTORY.format(shape="square"))
-    points = {round(c.at_s, 3): c.args["position_ne_m"] for c in scenario.commands if c.do == "position"}
+    points = {round(t, 3): p.position_ne_m for t, p in positions(scenario)}
     assert points[2.0] == pytest.approx((2.0, 1.0))
     assert points[6.0] == pytest.approx((2.0, 3.0))  # 2 m east at 0.5 m/s
     assert points[10.0] == pytest.approx((0.0, 3.0))
@@ -134,7 +154,7 @@ kind = "camera_uncover"
         ('name = "t"\n', r"duration_s: missing \(required\)"),
         ('name = "t"\nduration_s = -1\n', r"duration_s: must be a positive number, got -1"),
         ('name = "t"\nduration_s = 1\n', r"commands: a scenario needs at least one command"),
-        (MINIMAL + 'colour = "red"\n', r"colour: unknown key"),
+        (MINIMAL + 'colour = "red"\n', r"commands\[0\].colour: unknown argument"),
         (MINIMAL + '[world]\nground = "moon"\n', r"world.ground: must be one of .*; got 'moon'"),
         (
             MINIMAL + "[wind]\nsteady_ned_mps = [1, 2]\n",
@@ -146,11 +166,14 @@ kind = "camera_uncover"
             r"commands\[1\].height_m: must be a positive number, got -1",
         ),
         (MINIMAL + '[[commands]]\nat_s = 2\ndo = "takeoff"\n', r"commands\[1\].height_m: missing"),
-        (MINIMAL + '[[commands]]\nat_s = 2\ndo = "fly"\n', r"commands\[1\].do: must be one of"),
+        (
+            MINIMAL + '[[commands]]\nat_s = 2\ndo = "fly"\n',
+            r"commands\[1\].do: unknown command 'fly'",
+        ),
         (MINIMAL + '[[commands]]\nat_s = 20\ndo = "land"\n', r"commands\[1\].at_s: 20.0 s is after the end"),
         (
             MINIMAL + '[[commands]]\nat_s = 2\ndo = "land"\nheight_m = 3\n',
-            r"commands\[1\].height_m: unknown key",
+            r"commands\[1\].height_m: unknown argument \(known: at_s, do\)",
         ),
         (
             MINIMAL + '[[commands]]\nat_s = 2\ndo = "manual"\nthrust = 1.5\n',

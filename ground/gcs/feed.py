@@ -8,7 +8,7 @@ its own thread at its own rate, and never touches node code. Two ways cross betw
   each flow field with its frame into a :class:`CameraView`. They go into bounded deques, which the
   panel drains (a deque's append and popleft are atomic: no lock, and a stalled panel costs the node
   nothing, the oldest copies fall off).
-- **in, requests**: :meth:`PanelFeed.post` puts a request (an operator command) on the runner's inbox,
+- **in, requests**: :meth:`PanelFeed.post` puts an operator command on the runner's inbox,
   to be carried out on the runner's thread between its tasks, and returns a Future with the reply.
 
 The cost on the runner's thread: one snapshot of a few hundred numbers per 100 ms, and one 77 KB copy
@@ -22,17 +22,17 @@ from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from ground.flow import FlowField, VehiclePrediction
+from ground.node import GroundNode
 from protocol.geometry.geodesy import GeodeticOrigin, ned_from_geodetic
 from protocol.ground_map import GroundMap
 from protocol.mavlink import ofnav as mavlink
-
-if TYPE_CHECKING:  # the station is the process's; the feed only reads it on the runner's thread
-    from ground.process import GroundStation
+from protocol.runtime.ground_status import TrajectoryStatus
+from protocol.runtime.operator_requests import CommandReply, OperatorCommand
 
 #: Snapshots kept for a panel that fell behind (6 s at 10 Hz).
 SNAPSHOTS_KEPT = 64
@@ -82,7 +82,7 @@ class Snapshot:
         downlink_loss_pct: the downlink's recent packet loss (MAVLink sequence numbers).
         texts: the vehicle's latest STATUSTEXTs: (arrival time [us], severity, text).
         commands: the latest operator commands, newest last.
-        trajectory: (name, elapsed [s], duration [s]) while one is flown.
+        trajectory: the trajectory being flown, if any.
         manual_sticks: the sticks streamed as MANUAL_CONTROL, when they are.
         flow_rate_hz, flow_max_gap_ms: the ground's optic flow over the last 10 s.
         frames_received: video frames received.
@@ -119,7 +119,7 @@ class Snapshot:
     downlink_loss_pct: float | None
     texts: tuple[tuple[int, int, str], ...]
     commands: tuple[CommandView, ...]
-    trajectory: tuple[str, float, float] | None
+    trajectory: TrajectoryStatus | None
     manual_sticks: tuple[float, float, float, float] | None
     flow_rate_hz: float | None
     flow_max_gap_ms: float | None
@@ -181,13 +181,13 @@ class PanelFeed:
     """The runner-side half of the panel (see the module docstring).
 
     Args:
-        station: the ground process's operator interface (with its node).
+        node: the ground node (read on the runner's thread only): the vehicle as it reports itself,
+            its operator core, the flow's rate.
         enqueue: runs a function on the runner's thread (the process's inbox).
     """
 
-    def __init__(self, station: GroundStation, enqueue: Enqueue) -> None:
-        self.station = station
-        self.node = station.node
+    def __init__(self, node: GroundNode, enqueue: Enqueue) -> None:
+        self.node = node
         self._enqueue = enqueue
         self.snapshots: deque[Snapshot] = deque(maxlen=SNAPSHOTS_KEPT)
         self.camera_views: deque[CameraView] = deque(maxlen=2)
@@ -203,17 +203,17 @@ class PanelFeed:
 
     # --- in: requests, from any thread --------------------------------------------------------------
 
-    def post(self, body: dict[str, Any]) -> Future[dict[str, Any]]:
+    def post(self, command: OperatorCommand) -> Future[CommandReply]:
         """Carry out an operator command on the runner's thread; the Future gets its reply (or the
-        ValueError saying why it was refused)."""
-        future: Future[dict[str, Any]] = Future()
+        RequestError saying why it was refused)."""
+        future: Future[CommandReply] = Future()
 
         def run() -> None:
             if not future.set_running_or_notify_cancel():
                 return
             try:
-                future.set_result(self.station.command(body))
-            except Exception as error:  # the station's refusal, or a bug: the panel shows it
+                future.set_result(self.node.operator.dispatch(command, self.node.clock.now_us()))
+            except Exception as error:  # the operator's refusal, or a bug: the panel shows it
                 future.set_exception(error)
 
         self._enqueue(run)
@@ -252,7 +252,7 @@ class PanelFeed:
                 prediction_mode="none" if f is None else f.prediction_mode.name,
             )
         )
-        self._last_view_us = self.station.process.clock.now_us()
+        self._last_view_us = self.node.clock.now_us()
 
     def capture(self, now_us: int) -> None:
         """The periodic task: one snapshot of what the panel shows."""
@@ -281,7 +281,7 @@ class PanelFeed:
         self._gps_ned = (float(ned[0]), float(ned[1]), float(ned[2]))
 
     def _snapshot(self, now_us: int) -> Snapshot:
-        node, view, station = self.node, self.node.vehicle, self.station
+        node, view, operator = self.node, self.node.vehicle, self.node.operator
         self._gps()
         a, p, t, alt = view.attitude, view.local_position, view.position_target, view.altitude
         truth, gps = node.truth, node.gps
@@ -301,7 +301,7 @@ class PanelFeed:
         if gps is not None and self._gps_ned is not None:
             speed, course = gps.vel / 100.0, math.radians(gps.cog / 100.0)
             gps_velocity = (speed * math.cos(course), speed * math.sin(course))
-        flow = station.flow_rate(now_us)
+        flow = node.flow_rate.status(now_us)
         commands = tuple(
             CommandView(
                 r.number,
@@ -311,7 +311,7 @@ class PanelFeed:
                 r.answered_us is None and r.command is not None,
                 r.sent_us,
             )
-            for r in station.command_log.records
+            for r in operator.command_log.records
         )
         return Snapshot(
             time_us=now_us,
@@ -348,12 +348,12 @@ class PanelFeed:
             radio=node.radio.stats.as_dict(),
             signed=node.radio.signed,
             downlink_loss_pct=view.downlink_loss.recent_loss_pct(),
-            texts=tuple(view.status_texts[-8:]),
+            texts=tuple(view.status_texts)[-8:],
             commands=commands,
-            trajectory=station.trajectory_progress(now_us),
-            manual_sticks=node.manual_sticks,
-            flow_rate_hz=flow["rate_hz"],
-            flow_max_gap_ms=flow["max_gap_ms"],
+            trajectory=operator.trajectory_status(now_us),
+            manual_sticks=None if operator.manual_sticks is None else operator.manual_sticks.as_tuple(),
+            flow_rate_hz=flow.rate_hz,
+            flow_max_gap_ms=flow.max_gap_ms,
             frames_received=node.frames_received,
             ground_map=node.ground_map,
         )

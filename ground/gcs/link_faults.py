@@ -12,17 +12,18 @@ import contextlib
 import threading
 from collections.abc import Callable
 from dataclasses import replace
-from typing import Any
 
 from ground.gcs.status import LinkEmulatorView
 from protocol.runtime.config import ZenohSection
 from protocol.runtime.control import ControlClient, ControlError, linkemu_control_key
+from protocol.runtime.link_requests import LinkDirection, LinkOp, LinkRequest, LinkStatus
 from protocol.topics import Topics
 
 #: The emulator's status is asked for this often [s].
 POLL_PERIOD_S = 1.0
 #: A request that gets no answer in this long fails [s].
 REQUEST_TIMEOUT_S = 2.0
+#: The panel's choices of direction (both: None).
 DIRECTIONS = ("uplink", "downlink", "both")
 
 
@@ -63,33 +64,25 @@ class LinkFaults:
                     self._client.close()
                 self._client = None
 
-    def request(self, op: str, direction: str = "both", **args: Any) -> None:
-        """One request (``cut``, ``restore``, ``loss`` with ``pct``, ``delay`` with ``ms``); the view
-        takes the emulator's answer, or the error."""
-        if direction not in DIRECTIONS:
-            raise ValueError(f"direction must be one of {DIRECTIONS}, got {direction!r}")
-        body: dict[str, Any] = {"op": op, **args}
-        if direction != "both":
-            body["direction"] = direction
-        self._ask(body)
-
-    def _ask(self, body: dict[str, Any]) -> None:
+    def request(self, request: LinkRequest) -> None:
+        """One request; the view takes the emulator's answer, or the error."""
         with self._lock:
+            op = request.op.value
             try:
                 if self._client is None:
                     self._client = ControlClient(self._endpoint, self._zenoh)
-                status = self._client.request(self._key, body, REQUEST_TIMEOUT_S)
+                status = self._client.ask(self._key, request.to_json(), LinkStatus, REQUEST_TIMEOUT_S)
             except (ControlError, OSError, RuntimeError) as error:
                 error_text = str(error)
-                if body.get("op") == "status":
+                if request.op is LinkOp.STATUS:
                     self.view = LinkEmulatorView(None, self.view.uplink_cut_since_us, error_text)
                 else:
-                    self.view = replace(self.view, error=f"{body.get('op')}: {error_text}")
+                    self.view = replace(self.view, error=f"{op}: {error_text}")
                 return
-            self._take(status, "" if body.get("op") == "status" else f"{body.get('op')}: done")
+            self._take(status, "" if request.op is LinkOp.STATUS else f"{op}: done")
 
-    def _take(self, status: dict[str, Any], note: str) -> None:
-        cut = bool(status["directions"]["uplink"]["settings"]["cut"])
+    def _take(self, status: LinkStatus, note: str) -> None:
+        cut = status.direction(LinkDirection.UPLINK).settings.cut
         since = self.view.uplink_cut_since_us
         if cut and since is None:
             since = self._clock_us()
@@ -99,5 +92,5 @@ class LinkFaults:
 
     def _poll(self) -> None:
         while not self._stop.is_set():
-            self._ask({"op": "status"})
+            self.request(LinkRequest.status())
             self._stop.wait(POLL_PERIOD_S)

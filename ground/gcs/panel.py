@@ -47,8 +47,24 @@ from ground.gcs.status import (
     status_html,
     status_markdown,
 )
-from ground.operator.trajectories import TRAJECTORY_NAMES
 from protocol.camera import N_REGIONS, CameraModel
+from protocol.runtime.link_requests import LinkDirection, LinkOp, LinkRequest
+from protocol.runtime.operator_requests import (
+    TRAJECTORY_NAMES,
+    Arm,
+    CommandReply,
+    Disarm,
+    EmergencyLand,
+    Hover,
+    Land,
+    ManualMode,
+    ManualSticks,
+    NamedTrajectory,
+    OperatorCommand,
+    Position,
+    Takeoff,
+    Velocity,
+)
 
 #: A jog button whose hold messages stopped this long ago without a click (the pointer left the
 #: page, the tab died) counts as released [s]. The browser's hold timer runs late on a busy machine
@@ -221,30 +237,35 @@ class GcsPanel:
             self._build_view(gui)
 
     def _button(
-        self, gui: Any, name: str, label: str, body: dict[str, Any] | Callable[[], dict], **kw: Any
+        self,
+        gui: Any,
+        name: str,
+        label: str,
+        command: OperatorCommand | Callable[[], OperatorCommand],
+        **kw: Any,
     ) -> Any:
         button = self._control(name, gui.add_button(label, **kw))
 
         @button.on_click
         def _(event: viser.GuiEvent) -> None:
-            self._send(body() if callable(body) else body, event)
+            self._send(command() if callable(command) else command, event)
 
         return button
 
     def _build_commands(self, gui: Any) -> None:
         with gui.add_folder("Commands"):
-            self._button(gui, "arm", "Arm", {"do": "arm"})
-            self._button(gui, "disarm", "Disarm", {"do": "disarm"})
+            self._button(gui, "arm", "Arm", Arm())
+            self._button(gui, "disarm", "Disarm", Disarm())
             self.takeoff_height = gui.add_number("take-off height [m]", 1.5, min=0.3, max=5.0, step=0.1)
             self._button(
                 gui,
                 "takeoff",
                 "Take off",
-                lambda: {"do": "takeoff", "height_m": float(self.takeoff_height.value)},
+                lambda: Takeoff(height_m=float(self.takeoff_height.value)),
             )
-            self._button(gui, "land", "Land", {"do": "land"})
-            self._button(gui, "hover", "Hover here", {"do": "hover"})
-            self._button(gui, "emergency_land", "Emergency land", {"do": "emergency_land"}, color="orange")
+            self._button(gui, "land", "Land", Land())
+            self._button(gui, "hover", "Hover here", Hover())
+            self._button(gui, "emergency_land", "Emergency land", EmergencyLand(), color="orange")
             kill = self._control("kill", gui.add_button("Kill motors", color="red"))
             kill.on_click(self._confirm_kill)
         with gui.add_folder("Jog (hold; release: hover)"):
@@ -256,16 +277,16 @@ class GcsPanel:
         with gui.add_folder("Go to position", expand_by_default=False):
             self.goto_ne_h = gui.add_vector3("north, east, height [m]", (0.0, 0.0, 1.5), step=0.1)
             self.goto_yaw = gui.add_number("yaw [deg]", 0.0, min=-180.0, max=180.0, step=5.0)
-            self._button(gui, "goto", "Go to position", self._goto_body)
+            self._button(gui, "goto", "Go to position", self._goto_command)
         with gui.add_folder("Trajectories (from the ground, every 0.1 s)", expand_by_default=False):
             self.trajectory_name = gui.add_dropdown("trajectory", TRAJECTORY_NAMES, initial_value="square")
             self._button(
                 gui,
                 "trajectory",
                 "Start trajectory",
-                lambda: {"do": "trajectory", "name": self.trajectory_name.value},
+                lambda: NamedTrajectory(name=str(self.trajectory_name.value)),
             )
-            self._button(gui, "stop_trajectory", "Stop trajectory (hover)", {"do": "hover"})
+            self._button(gui, "stop_trajectory", "Stop trajectory (hover)", Hover())
         with gui.add_folder("Manual", expand_by_default=False):
             takeover = self._control("manual_takeover", gui.add_button("Manual takeover", color="yellow"))
             takeover.on_click(self._manual_takeover)
@@ -282,9 +303,7 @@ class GcsPanel:
                 slider.on_update(self._on_stick)
             centre = self._control("manual_sticks", gui.add_button("Centre sticks"))
             centre.on_click(lambda event: self._centre_sticks())
-            self._button(
-                gui, "back_to_autonomous", "Back to autonomous (hover)", {"do": "hover"}, color="green"
-            )
+            self._button(gui, "back_to_autonomous", "Back to autonomous (hover)", Hover(), color="green")
 
     def _build_link(self, gui: Any) -> None:
         if self.link_faults is None:
@@ -293,12 +312,18 @@ class GcsPanel:
         self.link_direction = gui.add_dropdown(
             "direction", DIRECTIONS, initial_value="uplink", hint="uplink: the telemetry keeps coming"
         )
-        gui.add_button("Cut link", color="red").on_click(lambda e: self._link("cut"))
-        gui.add_button("Restore link", color="green").on_click(lambda e: self._link("restore"))
+        gui.add_button("Cut link", color="red").on_click(lambda e: self._link(LinkOp.CUT, cut=True))
+        gui.add_button("Restore link", color="green").on_click(
+            lambda e: self._link(LinkOp.RESTORE, cut=False)
+        )
         self.loss = gui.add_slider("loss [%]", min=0.0, max=100.0, step=1.0, initial_value=0.0)
-        gui.add_button("Set loss").on_click(lambda e: self._link("loss", pct=float(self.loss.value)))
+        gui.add_button("Set loss").on_click(
+            lambda e: self._link(LinkOp.LOSS, loss_pct=float(self.loss.value))
+        )
         self.latency = gui.add_number("added latency [ms]", 0.0, min=0.0, max=2000.0, step=10.0)
-        gui.add_button("Set latency").on_click(lambda e: self._link("delay", ms=float(self.latency.value)))
+        gui.add_button("Set latency").on_click(
+            lambda e: self._link(LinkOp.DELAY, latency_ms=float(self.latency.value))
+        )
 
     def _build_view(self, gui: Any) -> None:
         for what, label in (
@@ -316,28 +341,26 @@ class GcsPanel:
 
     # --- clicks (viser's worker threads) -------------------------------------------------------------
 
-    def _send(self, body: dict[str, Any], event: viser.GuiEvent | None = None) -> dict[str, Any] | None:
-        """Post ``body`` to the ground node and wait until it is sent; a refusal is shown."""
+    def _send(self, command: OperatorCommand, event: viser.GuiEvent | None = None) -> CommandReply | None:
+        """Post ``command`` to the ground node and wait until it is sent; a refusal is shown."""
         try:
-            reply = self.feed.post(body).result(POST_TIMEOUT_S)
+            reply = self.feed.post(command).result(POST_TIMEOUT_S)
         except Exception as error:
-            self._panel_message = f"{body.get('do')}: {error}"
-            self._log("gcs_refused", do=body.get("do"), reason=str(error))
+            self._panel_message = f"{command.DO}: {error}"
+            self._log("gcs_refused", do=command.DO, reason=str(error))
             if event is not None and event.client is not None:
                 event.client.add_notification("Not sent", str(error), color="red", auto_close_seconds=6.0)
             return None
         self._panel_message = ""
-        self._log("gcs_click", do=body.get("do"), sent=reply.get("sent"))
+        self._log("gcs_click", do=command.DO, sent=reply.sent)
         return reply
 
-    def _goto_body(self) -> dict[str, Any]:
+    def _goto_command(self) -> Position:
         north, east, height = self.goto_ne_h.value
-        return {
-            "do": "position",
-            "position_ne_m": [north, east],
-            "height_m": height,
-            "yaw_deg": float(self.goto_yaw.value),
-        }
+        return Position((float(north), float(east)), float(height), float(self.goto_yaw.value))
+
+    def _sticks_command(self) -> ManualSticks:
+        return ManualSticks(**{name: float(s.value) for name, s in self.sticks.items()})
 
     def _jog_handler(self, direction: str) -> Callable[[viser.GuiEvent], None]:
         def hold(event: viser.GuiEvent) -> None:
@@ -351,32 +374,29 @@ class GcsPanel:
             horizontal = {"forward": forward, "back": -forward, "right": right, "left": -right}
             v = horizontal.get(direction, np.zeros(2)) * speed
             climb = {"up": speed, "down": -speed}.get(direction, 0.0)
-            self._send(
-                {"do": "velocity", "velocity_ne_mps": [float(v[0]), float(v[1])], "climb_rate_mps": climb},
-                event,
-            )
+            self._send(Velocity((float(v[0]), float(v[1])), climb_rate_mps=climb), event)
 
         return hold
 
     def _jog_release(self, event: viser.GuiEvent | None) -> None:
         if self._jog_active is not None:
             self._jog_active = None
-            self._send({"do": "hover"}, event)
+            self._send(Hover(), event)
 
     def _manual_takeover(self, event: viser.GuiEvent) -> None:
         """MANUAL, then the sticks streamed once the vehicle is in it (sticks before are refused)."""
-        if self._send({"do": "manual_mode"}, event) is None:
+        if self._send(ManualMode(), event) is None:
             return
         deadline = time.monotonic() + 3.0
         while time.monotonic() < deadline:
             if self.snapshot is not None and self.snapshot.mode == "MANUAL":
-                self._send({"do": "manual", **{name: float(s.value) for name, s in self.sticks.items()}})
+                self._send(self._sticks_command())
                 return
             time.sleep(0.05)
 
     def _on_stick(self, event: viser.GuiEvent) -> None:
         if self._enabled.get("manual_sticks"):
-            self._send({"do": "manual", **{name: float(s.value) for name, s in self.sticks.items()}})
+            self._send(self._sticks_command())
 
     def _centre_sticks(self) -> None:
         for name, slider in self.sticks.items():
@@ -394,15 +414,16 @@ class GcsPanel:
         @kill.on_click
         def _(e: viser.GuiEvent) -> None:
             modal.close()
-            self._send({"do": "disarm", "force": True}, e)
+            self._send(Disarm(force=True), e)
 
         cancel.on_click(lambda e: modal.close())
 
-    def _link(self, op: str, **args: Any) -> None:
+    def _link(self, op: LinkOp, **changes: float | bool) -> None:
         assert self.link_faults is not None
-        direction = str(self.link_direction.value)
-        self._log("gcs_link", op=op, direction=direction, **args)
-        self.link_faults.request(op, direction, **args)
+        chosen = str(self.link_direction.value)
+        direction = None if chosen == "both" else LinkDirection(chosen)
+        self._log("gcs_link", op=op.value, direction=chosen, **changes)
+        self.link_faults.request(LinkRequest(op, direction, tuple(changes.items())))
 
     # --- the loop (the panel's thread) ---------------------------------------------------------------
 

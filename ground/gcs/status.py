@@ -11,6 +11,7 @@ from typing import Any
 
 from ground.gcs.feed import Snapshot, mavlink_severity_name
 from protocol.mavlink import ofnav as mavlink
+from protocol.runtime.link_requests import LinkStatus
 
 #: The vehicle's link-loss failsafe: no valid uplink for this long in the air and it lands itself
 #: (DESIGN.md section 5, the paper's section 6.1). The ground counts down to it while the uplink is
@@ -94,7 +95,7 @@ class LinkEmulatorView:
         error: why it could not be reached, or why the last request failed.
     """
 
-    status: dict[str, Any] | None = None
+    status: LinkStatus | None = None
     uplink_cut_since_us: int | None = None
     error: str = ""
 
@@ -224,12 +225,12 @@ def link_markdown(link: LinkEmulatorView) -> str:
     if link.status is None:
         return "link emulator: not reachable" + (f" ({link.error})" if link.error else "")
     lines = []
-    for name, d in link.status["directions"].items():
-        st, c = d["settings"], d["counters"]
+    for name, d in link.status.directions.items():
+        st, c = d.settings, d.counters
         lines.append(
-            f"**{name}** {'CUT' if st['cut'] else 'open'}, loss {st['loss_pct']:g} %, "
-            f"delay {st['latency_ms']:g} ms (jitter {st['jitter_ms']:g}); passed {c['passed']}, "
-            f"dropped {c['dropped_cut']} (cut) + {c['dropped_loss']} (loss)"
+            f"**{name}** {'CUT' if st.cut else 'open'}, loss {st.loss_pct:g} %, "
+            f"delay {st.latency_ms:g} ms (jitter {st.jitter_ms:g}); passed {c.passed}, "
+            f"dropped {c.dropped_cut} (cut) + {c.dropped_loss} (loss)"
         )
     if link.error:
         lines.append(f"last request: {link.error}")

@@ -1,11 +1,13 @@
-"""Pre-programmed trajectories, flown as timed standard references from the ground.
+"""Trajectories, flown as timed standard references from the ground.
 
 The flight software has no trajectory mode: the ground station plays a trajectory by sending, every
-100 ms, the reference of the moment as a SET_POSITION_TARGET_LOCAL_NED (a position reference, or a
-velocity reference), exactly as an operator sending references in real time would (paper section 6.1:
-"reference velocity and position trajectories are sent in real-time from the GCS"). Each trajectory
-is a pure function of the time since its start, anchored where the vehicle was and the way it was
-heading when it started, so it can be tested without a vehicle.
+``period_s``, the reference of the moment as a SET_POSITION_TARGET_LOCAL_NED (a position reference, or
+a velocity reference), exactly as an operator sending references in real time would (paper section
+6.1: "reference velocity and position trajectories are sent in real-time from the GCS"). Each
+trajectory is a pure function of the time since its start, so it can be tested without a vehicle.
+
+Two kinds. The pre-programmed ones the panel offers are anchored where the vehicle was and the way it
+was heading when it started:
 
 - ``square``: a 2 m square in position, forward, right, back, left at 0.4 m/s (the vehicle's
   POSITION mode approaches a moving target at up to 1 m/s, so a slower target is tracked).
@@ -14,8 +16,12 @@ heading when it started, so it can be tested without a vehicle.
 - ``velocity_profile``: the paper's velocity flight (section 6.2, Fig. 7): forward, backward,
   right and left at 0.5 m/s for 6 s each, with 4 s at zero velocity in between.
 
-After its end a trajectory holds its last reference (zero velocity, or the end point); the player
+After its end one of these holds its last reference (zero velocity, or the end point); the player
 then sends a hover command.
+
+A path (:func:`path`, a scenario's or a script's ``trajectory`` with a ``shape``) is fixed in the
+take-off frame: a circle from its north point or a square from its north-west corner, clockwise seen
+from above. After its end the vehicle holds the end point (in POSITION: no hover is sent).
 """
 
 from __future__ import annotations
@@ -27,9 +33,11 @@ from typing import Literal
 
 import numpy as np
 
+from protocol.runtime.operator_requests import TRAJECTORY_NAMES, PathTrajectory
+
 ReferenceKind = Literal["position", "velocity"]
-#: The trajectories offered to the operator (see the module docstring).
-TRAJECTORY_NAMES = ("square", "circle", "velocity_profile")
+#: How often a pre-programmed trajectory's reference is sent [s] (the vehicle's telemetry rate).
+PRE_PROGRAMMED_PERIOD_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -85,12 +93,26 @@ class Trajectory:
         name: what it is called in the panel and the logs.
         duration_s: when it ends [s].
         reference_at: t [s] -> the reference then (held beyond ``duration_s``).
+        period_s: how often the reference is sent [s].
+        hover_at_end: send a hover command at the end (else the last reference stays in force).
     """
 
-    def __init__(self, name: str, duration_s: float, reference_at: Callable[[float], Reference]) -> None:
+    def __init__(
+        self,
+        name: str,
+        duration_s: float,
+        reference_at: Callable[[float], Reference],
+        *,
+        period_s: float = PRE_PROGRAMMED_PERIOD_S,
+        hover_at_end: bool = True,
+    ) -> None:
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ValueError(f"period_s must be positive, got {period_s}")
         self.name = name
         self.duration_s = duration_s
         self._reference_at = reference_at
+        self.period_s = period_s
+        self.hover_at_end = hover_at_end
 
     def reference(self, t_s: float) -> Reference:
         """The reference ``t_s`` after the start (the first one before it, the last one after the end)."""
@@ -98,6 +120,13 @@ class Trajectory:
 
     def finished(self, t_s: float) -> bool:
         return t_s >= self.duration_s
+
+    def schedule(self) -> list[tuple[float, Reference]]:
+        """(time since the start [s], reference) of every reference the player sends: one every
+        ``period_s``, and the last at the end."""
+        steps = max(1, math.ceil(self.duration_s / self.period_s - 1e-9))
+        times = [min(k * self.period_s, self.duration_s) for k in range(steps + 1)]
+        return [(t, self.reference(t)) for t in times]
 
 
 def square(anchor: Anchor, side_m: float = 2.0, speed_mps: float = 0.4) -> Trajectory:
@@ -160,6 +189,33 @@ def velocity_profile(
         return Reference("velocity", velocity_ne_mps=(float(v[0]), float(v[1])))
 
     return Trajectory("velocity_profile", len(legs) * period_s, at)
+
+
+def path(command: PathTrajectory) -> Trajectory:
+    """The path a :class:`PathTrajectory` names (module docstring), sent every 1 / ``rate_hz``."""
+    centre = np.asarray(command.centre_ne_m, dtype=float)
+    size, speed = command.size_m, command.speed_mps
+    half = size / 2.0
+    corners = np.array([(half, -half), (half, half), (-half, half), (-half, -half), (half, -half)])
+
+    def at(t_s: float) -> Reference:
+        distance = t_s * speed
+        if command.shape == "circle":
+            angle = distance / size
+            p = centre + size * np.array([math.cos(angle), math.sin(angle)])
+        else:
+            side, along = divmod(distance / size, 1.0)
+            leg = int(side) % 4
+            p = centre + corners[leg] + (corners[leg + 1] - corners[leg]) * along
+        return Reference("position", (float(p[0]), float(p[1])), command.height_m)
+
+    return Trajectory(
+        f"{command.shape} path",
+        command.duration_s,
+        at,
+        period_s=1.0 / command.rate_hz,
+        hover_at_end=False,
+    )
 
 
 def make_trajectory(name: str, anchor: Anchor) -> Trajectory:

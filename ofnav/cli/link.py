@@ -17,27 +17,29 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from protocol.runtime.arguments import RequestError
 from protocol.runtime.config import ConfigError, load_config
 from protocol.runtime.control import ControlClient, ControlError, linkemu_control_key
+from protocol.runtime.link_requests import LinkStatus, parse_link_request
 from protocol.topics import Topics
 
 
-def format_status(status: dict[str, Any]) -> list[str]:
+def format_status(status: LinkStatus) -> list[str]:
     lines = []
-    for name, d in status["directions"].items():
-        s, c = d["settings"], d["counters"]
-        state = "CUT" if s["cut"] else "open"
-        bandwidth = "unlimited" if not s["bandwidth_bps"] else f"{s['bandwidth_bps']:.0f} bit/s"
+    for name, d in status.directions.items():
+        s, c = d.settings, d.counters
+        state = "CUT" if s.cut else "open"
+        bandwidth = "unlimited" if not s.bandwidth_bps else f"{s.bandwidth_bps:.0f} bit/s"
         lines.append(
-            f"{name:8s} {state:4s}  loss {s['loss_pct']:g} %  delay {s['latency_ms']:g} ms "
-            f"(jitter {s['jitter_ms']:g} ms)  bandwidth {bandwidth}   "
-            f"passed {c['passed']}, dropped {c['dropped_cut']} by outage and {c['dropped_loss']} by loss"
+            f"{name:8s} {state:4s}  loss {s.loss_pct:g} %  delay {s.latency_ms:g} ms "
+            f"(jitter {s.jitter_ms:g} ms)  bandwidth {bandwidth}   "
+            f"passed {c.passed}, dropped {c.dropped_cut} by outage and {c.dropped_loss} by loss"
         )
-    relay = status["relay"]
-    (host, port), (up_host, up_port) = status["listen"], status["upstream"]
+    relay = status.relay
+    (host, port), (up_host, up_port) = status.listen, status.upstream
     lines.append(
         f"relay    {host}:{port} -> {up_host}:{up_port}, "
-        f"{relay['clients']} ground peer(s), {relay['unreachable_uplink']} + {relay['unreachable_downlink']} "
+        f"{relay.clients} ground peer(s), {relay.unreachable_uplink} + {relay.unreachable_downlink} "
         "datagrams the network refused (up + down)"
     )
     return lines
@@ -60,10 +62,16 @@ def link(args: argparse.Namespace) -> int:
             body["jitter_ms"] = args.jitter
     elif args.op == "bandwidth":
         body["bps"] = args.value
+    try:
+        request = parse_link_request(body)
+    except RequestError as error:
+        print(f"ofnav link: {error}", file=sys.stderr)
+        return 2
     endpoint = config.links.linkemu_control.connect
     try:
         with ControlClient(endpoint, config.zenoh) as client:
-            status = client.request(linkemu_control_key(Topics(config.vehicle.id)), body, args.timeout)
+            key = linkemu_control_key(Topics(config.vehicle.id))
+            status = client.ask(key, request.to_json(), LinkStatus, args.timeout)
     except ControlError as error:
         print(f"ofnav link: {error} (is the system up? `ofnav up`)", file=sys.stderr)
         return 1

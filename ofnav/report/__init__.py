@@ -38,10 +38,20 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ofnav.recorder import FlightRecord, Series
-from ofnav.scenarios.spec import Scenario
+from ofnav.scenarios.spec import Scenario, sent_commands
 from protocol.camera import CENTRE_REGION, CameraModel
 from protocol.flight_modes import FlightMode
 from protocol.mavlink import ofnav as mavlink
+from protocol.runtime.operator_requests import (
+    Disarm,
+    EmergencyLand,
+    Hover,
+    Land,
+    ManualMode,
+    Position,
+    Takeoff,
+    Velocity,
+)
 from sim.truth_flow import true_displacement_px
 
 #: Time allowed for a reference change to settle before tracking errors are counted [s].
@@ -84,11 +94,11 @@ def _command_time(scenario: Scenario, do: str) -> float | None:
 
 
 def _takeoff_metrics(record: FlightRecord, scenario: Scenario) -> dict:
-    takeoff = next((c for c in scenario.commands if c.do == "takeoff"), None)
-    if takeoff is None or not len(record.truth_position):
+    takeoff = next((c for c in scenario.commands if isinstance(c.command, Takeoff)), None)
+    if takeoff is None or not isinstance(takeoff.command, Takeoff) or not len(record.truth_position):
         return {}
-    target = takeoff.args["height_m"]
-    later = [c.at_s for c in scenario.commands if c.at_s > takeoff.at_s]
+    target = takeoff.command.height_m
+    later = [c.at_s for c in sent_commands(scenario) if c.at_s > takeoff.at_s]
     end = min(later) if later else scenario.duration_s
     window = record.truth_position.window(takeoff.at_s, end)
     t, height = window.t_s, -window.values[:, 2]
@@ -116,24 +126,25 @@ def references(scenario: Scenario) -> list[Reference]:
     """The horizontal and height references the scenario's commands set, in time order."""
     refs: list[Reference] = []
     height: float | None = None
-    for c in scenario.commands:
-        if c.do == "takeoff":
-            height = c.args["height_m"]
+    for c in sent_commands(scenario):
+        command = c.command
+        if isinstance(command, Takeoff):
+            height = command.height_m
             refs.append(Reference(c.at_s, "hover", {"height_m": height}))
-        elif c.do == "hover":
+        elif isinstance(command, Hover):
             refs.append(Reference(c.at_s, "hover", {"height_m": height}))
-        elif c.do == "velocity":
+        elif isinstance(command, Velocity):
             refs.append(
                 Reference(
-                    c.at_s, "velocity", {"velocity_ne_mps": c.args["velocity_ne_mps"], "height_m": height}
+                    c.at_s, "velocity", {"velocity_ne_mps": command.velocity_ne_mps, "height_m": height}
                 )
             )
-        elif c.do == "position":
-            height = c.args["height_m"]
+        elif isinstance(command, Position):
+            height = command.height_m
             refs.append(
-                Reference(c.at_s, "position", {"position_ne_m": c.args["position_ne_m"], "height_m": height})
+                Reference(c.at_s, "position", {"position_ne_m": command.position_ne_m, "height_m": height})
             )
-        elif c.do in ("land", "emergency_land", "manual_mode", "disarm"):
+        elif isinstance(command, Land | EmergencyLand | ManualMode | Disarm):
             refs.append(Reference(c.at_s, c.do, {}))
     return refs
 
@@ -208,9 +219,9 @@ def _phase_metrics(record: FlightRecord, scenario: Scenario) -> dict:
 def _streamed_path(scenario: Scenario, phase) -> tuple[np.ndarray, np.ndarray] | None:
     """(times (K,) [s], north/east (K, 2) [m]) of the position commands within a trajectory phase."""
     points = [
-        (c.at_s, c.args["position_ne_m"])
-        for c in scenario.commands
-        if c.do == "position" and phase.start_s <= c.at_s <= phase.end_s
+        (c.at_s, c.command.position_ne_m)
+        for c in sent_commands(scenario)
+        if isinstance(c.command, Position) and phase.start_s <= c.at_s <= phase.end_s
     ]
     if len(points) < 2:
         return None
@@ -575,7 +586,7 @@ def write_plots(
         ax.plot(
             record.truth_position.values[:, 1], record.truth_position.values[:, 0], label="truth", **truth
         )
-    reference = [c.args["position_ne_m"] for c in scenario.commands if c.do == "position"]
+    reference = [c.command.position_ne_m for c in sent_commands(scenario) if isinstance(c.command, Position)]
     if reference:
         ref = np.array(reference, dtype=float)
         ax.plot(ref[:, 1], ref[:, 0], "x", markersize=3, color="tab:green", label="position references")

@@ -61,62 +61,39 @@ Layout (every section but ``commands`` is optional)::
     start_s = 30.0
     end_s = 230.0
 
-A trajectory is what a GCS does with a pre-programmed path: on loading it becomes a position command
-every 1 / rate_hz along the path at the given speed (the vehicle flies each as POSITION: its reference
-moves to the point at the approach speed); a trajectory phase measures the distance to that moving
-reference. The vehicle must be at the path's start (a position command before it) when it begins.
+A command is an operator command (:mod:`protocol.runtime.operator_requests`: the same keys as the
+ground's JSON control requests) with the time it is sent; the flight hands each to the ground's
+operator core at its time, as the panel would. A trajectory is what a GCS does with a pre-programmed
+path: the operator core streams a position reference every 1 / rate_hz along the path at the given
+speed (the vehicle flies each as POSITION: its reference moves to the point at the approach speed);
+a trajectory phase measures the distance to that moving reference. The vehicle must be at the path's
+start (a position command before it) when it begins.
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
+
+from ground.operator.trajectories import Anchor, make_trajectory, path
+from protocol.runtime.arguments import RequestError
+from protocol.runtime.operator_requests import (
+    NamedTrajectory,
+    OperatorCommand,
+    PathTrajectory,
+    Position,
+    read_operator_command,
+)
 
 ESTIMATORS = ("vision", "truth")
 GROUNDS = ("grass", "outdoor_low_texture", "indoor_floor")
 FAULT_KINDS = ("radio_cut", "radio_restore", "camera_cover", "camera_uncover")
 PHASE_KINDS = ("hover", "velocity", "position", "trajectory")
 ODOMETERS = ("ekf", "flow")
-TRAJECTORY_SHAPES = ("circle", "square")
-
-#: Each command and the arguments it takes (name -> kind: "num", "pos" (positive number), "vec2",
-#: "vec3", "bool", "stick" (-1..1), "unit" (0..1), "shape" (one of TRAJECTORY_SHAPES)), with defaults
-#: where the argument is optional.
-COMMANDS: dict[str, dict[str, tuple[str, Any]]] = {
-    "arm": {},
-    "disarm": {"force": ("bool", False)},
-    "takeoff": {"height_m": ("pos", None)},
-    "land": {},
-    "hover": {},
-    "velocity": {
-        "velocity_ne_mps": ("vec2", None),
-        "climb_rate_mps": ("num", 0.0),
-        "yaw_rate_radps": ("num", 0.0),
-    },
-    "position": {"position_ne_m": ("vec2", None), "height_m": ("pos", None), "yaw_deg": ("num", None)},
-    "manual_mode": {},
-    "manual": {
-        "roll": ("stick", 0.0),
-        "pitch": ("stick", 0.0),
-        "yaw": ("stick", 0.0),
-        "thrust": ("unit", 0.5),
-    },
-    "emergency_land": {},
-    # Expanded on loading into position commands (module docstring).
-    "trajectory": {
-        "shape": ("shape", None),
-        "centre_ne_m": ("vec2", None),
-        "size_m": ("pos", None),
-        "speed_mps": ("pos", None),
-        "height_m": ("pos", None),
-        "laps": ("pos", 1.0),
-        "rate_hz": ("pos", 10.0),
-    },
-}
 
 
 class ScenarioError(ValueError):
@@ -162,11 +139,15 @@ class FlightSpec:
 
 @dataclass(frozen=True)
 class Command:
-    """One operator action at ``at_s``: ``do`` is a key of :data:`COMMANDS`, ``args`` its arguments."""
+    """One operator command, sent at ``at_s``."""
 
     at_s: float
-    do: str
-    args: dict[str, Any] = field(default_factory=dict)
+    command: OperatorCommand
+
+    @property
+    def do(self) -> str:
+        """The command's word (``takeoff``, ``trajectory``, ...)."""
+        return self.command.DO
 
 
 @dataclass(frozen=True)
@@ -327,75 +308,41 @@ def _command(reader: _Reader, duration_s: float) -> Command:
     at_s = reader.number("at_s", required=True, minimum=0.0)
     if at_s > duration_s:
         raise reader.fail("at_s", f"{at_s} s is after the end of the scenario ({duration_s} s)")
-    do = reader.string("do", required=True, choices=tuple(COMMANDS))
-    args: dict[str, Any] = {}
-    for name, (kind, default) in COMMANDS[do].items():
-        required = default is None and not (do == "position" and name == "yaw_deg")
-        if kind == "vec2":
-            args[name] = reader.vector(name, 2, required=True)
-        elif kind == "bool":
-            args[name] = reader.boolean(name, default)
-        elif kind in ("num", "pos"):
-            args[name] = reader.number(name, default, required=required, positive=kind == "pos")
-        elif kind in ("stick", "unit"):
-            value = reader.number(name, default)
-            low = -1.0 if kind == "stick" else 0.0
-            if not low <= value <= 1.0:
-                raise reader.fail(name, f"must be in [{low:g}, 1], got {value!r}")
-            args[name] = value
-        elif kind == "shape":
-            args[name] = reader.string(name, required=True, choices=TRAJECTORY_SHAPES)
-    reader.finish()
-    if do == "trajectory":
-        end_s = at_s + trajectory_duration_s(args)
-        if end_s > duration_s:
-            raise reader.fail("at_s", f"the trajectory ends at {end_s:g} s, after the end ({duration_s} s)")
-    return Command(at_s=at_s, do=do, args=args)
+    try:
+        command = read_operator_command(reader.table, extra_keys=("at_s",))
+    except RequestError as error:
+        raise reader.fail(error.key, error.reason) from None
+    reader.used.update(reader.table)
+    length_s = trajectory_duration_s(command)
+    if length_s is not None and at_s + length_s > duration_s:
+        end_s = at_s + length_s
+        raise reader.fail("at_s", f"the trajectory ends at {end_s:g} s, after the end ({duration_s} s)")
+    return Command(at_s=at_s, command=command)
 
 
-def trajectory_duration_s(args: dict[str, Any]) -> float:
-    """How long a trajectory command's path takes at its speed [s]."""
-    size = args["size_m"]
-    length = 2.0 * math.pi * size if args["shape"] == "circle" else 4.0 * size
-    return args["laps"] * length / args["speed_mps"]
+def trajectory_duration_s(command: OperatorCommand) -> float | None:
+    """How long a trajectory command flies [s] (None for other commands)."""
+    if isinstance(command, PathTrajectory):
+        return command.duration_s
+    if isinstance(command, NamedTrajectory):
+        # A pre-programmed trajectory's length does not depend on where it starts.
+        return make_trajectory(command.name, Anchor((0.0, 0.0), 1.0, 0.0)).duration_s
+    return None
 
 
-def trajectory_point_ne_m(args: dict[str, Any], elapsed_s: float) -> tuple[float, float]:
-    """Where a trajectory command's path is ``elapsed_s`` after it starts (north, east) [m]: a circle
-    from its north point, a square from its north-west corner, clockwise seen from above."""
-    cn, ce = args["centre_ne_m"]
-    size = args["size_m"]
-    distance = min(max(elapsed_s, 0.0), trajectory_duration_s(args)) * args["speed_mps"]
-    if args["shape"] == "circle":
-        angle = distance / size
-        return cn + size * math.cos(angle), ce + size * math.sin(angle)
-    half = size / 2.0
-    corners = ((half, -half), (half, half), (-half, half), (-half, -half), (half, -half))
-    side, along = divmod(distance / size, 1.0)
-    (n0, e0), (n1, e1) = corners[int(side) % 4], corners[int(side) % 4 + 1]
-    return cn + n0 + (n1 - n0) * along, ce + e0 + (e1 - e0) * along
-
-
-def _expand_trajectory(command: Command) -> list[Command]:
-    """The position commands a trajectory command streams: one every 1 / rate_hz, the last at its end."""
-    args = command.args
-    duration_s = trajectory_duration_s(args)
-    steps = max(1, math.ceil(duration_s * args["rate_hz"] - 1e-9))
-    out = []
-    for k in range(steps + 1):
-        elapsed_s = min(k / args["rate_hz"], duration_s)
-        out.append(
-            Command(
-                at_s=command.at_s + elapsed_s,
-                do="position",
-                args={
-                    "position_ne_m": trajectory_point_ne_m(args, elapsed_s),
-                    "height_m": args["height_m"],
-                    "yaw_deg": None,
-                },
-            )
-        )
-    return out
+def sent_commands(scenario: Scenario) -> list[Command]:
+    """The scenario's commands as the operator core sends them, in time order: each path trajectory
+    as the position references it streams (a pre-programmed trajectory, anchored where the vehicle is,
+    stays one command: where its references go is known only in flight)."""
+    out: list[Command] = []
+    for scheduled in scenario.commands:
+        command = scheduled.command
+        if not isinstance(command, PathTrajectory):
+            out.append(scheduled)
+            continue
+        for t_s, ref in path(command).schedule():
+            out.append(Command(scheduled.at_s + t_s, Position(ref.position_ne_m, ref.height_m)))
+    return sorted(out, key=lambda c: c.at_s)
 
 
 def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
@@ -457,11 +404,7 @@ def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
     )
     fl.finish()
 
-    expanded: list[Command] = []
-    for r in top.tables("commands"):
-        command = _command(r, duration_s)
-        expanded.extend(_expand_trajectory(command) if command.do == "trajectory" else [command])
-    commands = tuple(sorted(expanded, key=lambda c: c.at_s))
+    commands = tuple(sorted((_command(r, duration_s) for r in top.tables("commands")), key=lambda c: c.at_s))
     if not commands:
         raise top.fail("commands", "a scenario needs at least one command")
 

@@ -3,9 +3,11 @@
 Two control links exist besides the vehicle's links (each its own session, never the radio): the link
 emulator's (``ofnav link ...`` and the GCS cut, impair and read the radio) and the ground process's
 (operator commands and the ground's view of the vehicle, for the tests, the benchmark and the GCS
-panel). A request is a JSON object; the reply is a JSON object with ``"ok": true`` and the results, or
-``"ok": false`` and an ``"error"`` saying why. A payload that is not a JSON object is answered with an
-error and counted, never a crash.
+panel). A request is a JSON object that the server parses into a typed request
+(:mod:`protocol.runtime.operator_requests`, :mod:`protocol.runtime.link_requests`); the reply is a
+dataclass, sent as a JSON object with ``"ok": true`` and its fields (:mod:`protocol.runtime.json_dataclass`),
+or ``"ok": false`` and an ``"error"`` saying why. A payload that is not a JSON object, or whose request
+does not parse, is answered with the error and counted, never a crash.
 
 Keys: ``ofnav/<vehicle>/linkemu/control`` (requests; also accepted as plain puts),
 ``ofnav/<vehicle>/linkemu/status`` (the emulator's status, published every second),
@@ -18,15 +20,18 @@ import json
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import zenoh
 
+from protocol.runtime.arguments import RequestError
 from protocol.runtime.config import ZenohSection
+from protocol.runtime.json_dataclass import from_json, to_json
 from protocol.runtime.zenoh_bus import open_session
 from protocol.topics import Topics
 
-Handler = Callable[[dict[str, Any]], dict[str, Any]]
+RequestT = TypeVar("RequestT")
+ReplyT = TypeVar("ReplyT")
 #: Runs a function on the owner's thread (the runner's inbox, the link emulator's loop).
 Enqueue = Callable[[str, Callable[[], None]], None]
 
@@ -66,13 +71,15 @@ def encode(body: dict[str, Any]) -> bytes:
     return json.dumps(body, separators=(",", ":"), default=str).encode()
 
 
-class ControlServer:
+class ControlServer(Generic[RequestT]):
     """Answers the requests on one key, running ``handler`` on the owner's thread.
 
     Args:
         session: the control link's session.
         key: the request key.
-        handler: request -> reply (an exception becomes an error reply).
+        parse: the JSON object -> the typed request (RequestError or ValueError: refused, the reason
+            in the reply).
+        handler: request -> reply, a dataclass (an exception becomes an error reply).
         enqueue: runs a function on the owner's thread.
         accept_puts: also take plain puts on ``key`` as requests (no reply).
 
@@ -84,12 +91,14 @@ class ControlServer:
         self,
         session: zenoh.Session,
         key: str,
-        handler: Handler,
+        parse: Callable[[dict[str, Any]], RequestT],
+        handler: Callable[[RequestT], object],
         enqueue: Enqueue,
         *,
         accept_puts: bool = False,
     ) -> None:
         self.key = key
+        self._parse = parse
         self._handler = handler
         self._enqueue = enqueue
         self._lock = threading.Lock()
@@ -103,36 +112,43 @@ class ControlServer:
         with self._lock:
             setattr(self, name, getattr(self, name) + 1)
 
+    def _read(self, payload: bytes) -> RequestT:
+        """The typed request in ``payload``; ValueError (RequestError) saying what is wrong."""
+        return self._parse(decode_request(payload))
+
     def _on_query(self, query: zenoh.Query) -> None:
         # A Zenoh thread: parse, then hand over to the owner's thread.
         payload = query.payload.to_bytes() if query.payload is not None else b""
         try:
-            body = decode_request(payload)
+            request = self._read(payload)
         except ValueError as error:
             self._count("bad_requests")
             self._reply(query, {"ok": False, "error": str(error)})
             return
-        self._enqueue(self.key, lambda: self._reply(query, self._handle(body)))
+        self._enqueue(self.key, lambda: self._reply(query, self._handle(request)))
 
     def _on_put(self, sample: zenoh.Sample) -> None:
         try:
-            body = decode_request(sample.payload.to_bytes())
+            request = self._read(sample.payload.to_bytes())
         except ValueError:
             self._count("bad_requests")
             return
-        self._enqueue(self.key, lambda: self._handle(body))
+        self._enqueue(self.key, lambda: self._handle(request))
 
-    def _handle(self, body: dict[str, Any]) -> dict[str, Any]:
+    def _handle(self, request: RequestT) -> dict[str, Any]:
         self._count("requests")
         try:
-            reply = self._handler(body)
-        except (ValueError, KeyError, TypeError) as error:
+            reply = self._handler(request)
+        except ValueError as error:  # RequestError among them: the request cannot be carried out
             self._count("failed")
             return {"ok": False, "error": str(error)}
         except Exception as error:  # a bug, not the asker's fault: say so rather than leave it waiting
             self._count("failed")
             return {"ok": False, "error": f"internal error: {type(error).__name__}: {error}"}
-        return {"ok": True, **reply}
+        body = to_json(reply)
+        if not isinstance(body, dict):
+            raise TypeError(f"a reply is a dataclass, got {type(reply).__name__}")
+        return {"ok": True, **body}
 
     def _reply(self, query: zenoh.Query, body: dict[str, Any]) -> None:
         try:
@@ -158,8 +174,18 @@ class ControlClient:
         self.endpoint = endpoint
         self.session = open_session([], [endpoint], settings)
 
+    def ask(self, key: str, body: dict[str, Any], reply_type: type[ReplyT], timeout_s: float = 3.0) -> ReplyT:
+        """The reply to ``body`` as ``reply_type``; ControlError when nobody answers within
+        ``timeout_s``, the answer is an error, or it does not read as ``reply_type``."""
+        answer = self.request(key, body, timeout_s)
+        answer.pop("ok", None)
+        try:
+            return from_json(reply_type, answer)
+        except RequestError as error:
+            raise ControlError(f"{key}: the reply does not read as {reply_type.__name__}: {error}") from None
+
     def request(self, key: str, body: dict[str, Any], timeout_s: float = 3.0) -> dict[str, Any]:
-        """The reply to ``body``; ControlError when nobody answers within ``timeout_s`` or the
+        """The reply to ``body``, as JSON; ControlError when nobody answers within ``timeout_s`` or the
         answer is an error."""
         deadline = time.monotonic() + timeout_s
         while True:

@@ -17,13 +17,13 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any, NoReturn
+from typing import Any, NoReturn, TypeVar
 
 import zenoh
 
 from protocol.runtime.clock import WallClock
 from protocol.runtime.config import ConfigError, OfnavConfig, load_config
-from protocol.runtime.control import ControlServer, Handler
+from protocol.runtime.control import ControlServer
 from protocol.runtime.eventlog import EventLog
 from protocol.runtime.node import Node, PeriodicTask
 from protocol.runtime.realtime import (
@@ -38,6 +38,7 @@ from protocol.runtime.zenoh_bus import LinkWatch, ZenohBus, init_zenoh_logging, 
 from protocol.topics import Topics
 
 StatusSource = Callable[[], dict[str, Any]]
+RequestT = TypeVar("RequestT")
 
 
 class ProcessError(RuntimeError):
@@ -101,9 +102,20 @@ class RealtimeProcess:
         self.buses[name] = bus
         return bus
 
-    def serve(self, link: str, key: str, handler: Handler, *, accept_puts: bool = False) -> ControlServer:
-        """Answer control requests on ``key`` (link ``link``), on the runner's thread."""
-        server = ControlServer(self.sessions[link], key, handler, self._enqueue, accept_puts=accept_puts)
+    def serve(
+        self,
+        link: str,
+        key: str,
+        parse: Callable[[dict[str, Any]], RequestT],
+        handler: Callable[[RequestT], object],
+        *,
+        accept_puts: bool = False,
+    ) -> ControlServer[RequestT]:
+        """Answer control requests on ``key`` (link ``link``): ``parse`` reads each (on Zenoh's
+        thread), ``handler`` answers it with a dataclass (on the runner's thread)."""
+        server = ControlServer(
+            self.sessions[link], key, parse, handler, self._enqueue, accept_puts=accept_puts
+        )
         self.servers[key] = server
         return server
 

@@ -1,0 +1,129 @@
+"""What the ground station knows, as its control link answers ``ofnav/<vehicle>/gcs/status`` (and as
+its event log's ``status`` lines carry it): the vehicle as its telemetry shows it, the simulator's
+truth where there is a simulator, the links' counts, the operator's commands and the optic flow.
+
+Times are the ground's; positions are world NED from the take-off point [m]; None where the ground
+has nothing yet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    """The vehicle's latest HEARTBEAT, EXTENDED_SYS_STATE, LOCAL_POSITION_NED and STATUSTEXT.
+
+    Attributes:
+        mode: the flight mode's name (None before the first heartbeat).
+        landed_state: MAV_LANDED_STATE.
+        heartbeat_age_s: since the last heartbeat [s].
+        height_m: above the take-off point [m].
+    """
+
+    mode: str | None = None
+    armed: bool = False
+    landed_state: int = 0
+    heartbeat_age_s: float | None = None
+    height_m: float | None = None
+    position_ned_m: tuple[float, float, float] | None = None
+    last_text: str | None = None
+
+
+@dataclass(frozen=True)
+class TruthStatus:
+    """The simulator's truth (evaluation and display only)."""
+
+    height_m: float
+    position_ned_m: tuple[float, float, float]
+    on_ground: bool
+
+
+@dataclass(frozen=True)
+class CodecStatus:
+    """One MAVLink codec's counts (:class:`protocol.mavlink.codec.LinkStats`)."""
+
+    sent: int = 0
+    received: int = 0
+    malformed: int = 0
+    unknown: int = 0
+    unsigned: int = 0
+    bad_signature: int = 0
+    replayed: int = 0
+    last_error: str = ""
+    dropped: int = 0
+
+
+@dataclass(frozen=True)
+class VideoStatus:
+    frames_received: int = 0
+    frames_malformed: int = 0
+    frames_missing: int = 0
+    last_frame_time_us: int | None = None
+
+
+@dataclass(frozen=True)
+class CommandsStatus:
+    """The operator's commands: sent, acknowledged, still waiting (their labels), the median round
+    trip of the last thousand [ms]."""
+
+    sent: int = 0
+    acks: int = 0
+    outstanding: tuple[str, ...] = ()
+    round_trip_p50_ms: float | None = None
+
+
+@dataclass(frozen=True)
+class FlowRateStatus:
+    """The optic flow the ground sent over the last 10 s (:class:`ground.flow_rate.FlowRate`).
+
+    Attributes:
+        rate_hz: flow fields per second.
+        max_gap_ms: the longest interval between two [ms].
+        gaps_over_150ms: intervals longer than the 120 ms pair plus a frame period.
+        frame_to_flow_p99_ms, frame_to_flow_max_ms: from the newer frame's publication to the
+            field's (real time only) [ms].
+        fields_published, pairs_failed: since the start.
+    """
+
+    rate_hz: float | None = None
+    max_gap_ms: float | None = None
+    gaps_over_150ms: int | None = None
+    frame_to_flow_p99_ms: float | None = None
+    frame_to_flow_max_ms: float | None = None
+    fields_published: int | None = None
+    pairs_failed: int | None = None
+
+
+@dataclass(frozen=True)
+class TrajectoryStatus:
+    """The trajectory being flown: its name, the time since its start and its length [s]."""
+
+    name: str
+    elapsed_s: float
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class GroundStatus:
+    """The ground station's whole status (module docstring).
+
+    Attributes:
+        radio, truth_link: the radio's and the truth link's codec counts.
+        manual_sticks: roll, pitch, yaw, thrust being streamed as MANUAL_CONTROL, if any.
+        gcs: the GCS panel's own figures (loop counts, CPU, clients), None without a panel.
+        links: each Zenoh link of the process, up or not (status requests only).
+    """
+
+    vehicle: VehicleStatus
+    truth: TruthStatus | None
+    radio: CodecStatus
+    truth_link: CodecStatus
+    video: VideoStatus
+    commands: CommandsStatus
+    manual_sticks: tuple[float, float, float, float] | None
+    flow: FlowRateStatus
+    trajectory: TrajectoryStatus | None
+    gcs: dict[str, float] | None = None
+    links: dict[str, bool] = field(default_factory=dict)
