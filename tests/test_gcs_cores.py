@@ -38,6 +38,7 @@ from ground.operator.trajectories import Anchor, circle, make_trajectory, square
 from protocol.camera import CameraModel
 from protocol.ground_map import GroundMap, GroundMapError, decode_ground_map, encode_ground_map
 from protocol.mavlink import ofnav as mavlink
+from protocol.runtime.ground_status import TrajectoryStatus
 from sim.node import ground_map_of
 from sim.world import GroundTexture
 
@@ -296,6 +297,12 @@ def test_status_shows_the_mode_and_a_refusal_in_words() -> None:
     text = status_markdown(_snapshot(mode="DISARMED", armed=False, commands=commands), LinkEmulatorView(), {})
     assert text.startswith("### DISARMED")
     assert "REFUSED take-off: DENIED: take-off refused: disarmed, arm first" in text
+
+
+def test_status_shows_the_trajectory_being_flown() -> None:
+    flying = _snapshot(trajectory=TrajectoryStatus("square", 4.2, 20.0))
+    assert "**trajectory** square: 4 of 20 s" in status_markdown(flying, LinkEmulatorView(), {})
+    assert "trajectory" not in status_markdown(_snapshot(), LinkEmulatorView(), {})
 
 
 def test_status_html_is_a_fixed_box_with_the_heading_and_escaped_texts() -> None:

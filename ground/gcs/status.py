@@ -174,8 +174,8 @@ def status_markdown(snapshot: Snapshot | None, link: LinkEmulatorView, flow_view
         f"**truth** {on_ground}"
     )
     if s.trajectory is not None:
-        name, elapsed, duration = s.trajectory
-        lines.append(f"**trajectory** {name}: {elapsed:.0f} of {duration:.0f} s")
+        t = s.trajectory
+        lines.append(f"**trajectory** {t.name}: {t.elapsed_s:.0f} of {t.duration_s:.0f} s")
     lines.append(vision_line(s))
     lines.append(
         f"optic flow: {flow_view.get('valid', 0)}/9 valid, "
