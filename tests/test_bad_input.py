@@ -186,6 +186,21 @@ def test_a_refused_command_reaches_the_operator_with_its_reason() -> None:
     assert flight.onboard.modes.mode is FlightMode.DISARMED
 
 
+def test_a_scenario_command_the_operator_core_refuses_is_reported_and_the_flight_goes_on() -> None:
+    # A pre-programmed trajectory needs the vehicle flying: on the ground the operator core refuses it,
+    # as it would refuse the panel's button; the run goes on and the metrics say so.
+    text = IDLE_ON_THE_GROUND + '[[commands]]\nat_s = 1.0\ndo = "trajectory"\nname = "square"\n'
+    flight = Flight(
+        parse_scenario(text.replace("duration_s = 3.0", "duration_s = 25.0")), camera_enabled=False
+    )
+    result = flight.run()
+    (refused,) = result.metrics.run.commands_refused
+    assert refused.t_s == 1.0 and refused.do == "trajectory"
+    assert "trajectory square refused: the vehicle is in DISARMED" in refused.why
+    operator = flight.ground.operator
+    assert operator.trajectory is None and operator.trajectory_references_sent == 0
+
+
 def test_unsupported_command_is_acknowledged_as_such() -> None:
     flight = short_flight(2.0)
     ground = flight.ground

@@ -43,12 +43,22 @@ from ground.flow_stage import FlowStageStats
 from ofnav.recorder import FlightRecord
 from ofnav.report.flow_errors import FLOW_FAILURE_PX, flow_errors
 from ofnav.report.json_form import ABSENT, JsonValue, object_to_json, rule
-from ofnav.scenarios.spec import Phase, Scenario
+from ofnav.scenarios.spec import Phase, Scenario, sent_commands
 from protocol.camera import CameraModel
 from protocol.flight_modes import FlightMode
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import LinkStats
-from sim.link import DirectionCounters
+from protocol.runtime.link_requests import LinkCounters
+from protocol.runtime.operator_requests import (
+    Disarm,
+    EmergencyLand,
+    Hover,
+    Land,
+    ManualMode,
+    Position,
+    Takeoff,
+    Velocity,
+)
 
 #: Time allowed for a reference change to settle before tracking errors are counted [s].
 SETTLING_S = 3.0
@@ -89,7 +99,15 @@ class LinkMetrics:
 
     uplink_received_by_vehicle: LinkStats
     downlink_received_by_ground: LinkStats
-    radio_emulator: dict[str, DirectionCounters]
+    radio_emulator: dict[str, LinkCounters]
+
+
+class RefusedCommand(NamedTuple):
+    """A scenario command the operator core refused: when [s], its word, and why (a JSON array)."""
+
+    t_s: float
+    do: str
+    why: str
 
 
 @dataclass(frozen=True)
@@ -105,6 +123,8 @@ class RunInfo:
         tasks: runs of each periodic task, by "node.task".
         flow_prediction: the onboard node sent flow predictions (the scenario's ``flight.flow_prediction``).
         vision: the vision estimator's counters (None when it did not run).
+        commands_refused: the scenario's commands the ground's operator core could not carry out
+            (a trajectory with the vehicle on the ground, say), with when and why.
     """
 
     scenario: str
@@ -121,6 +141,7 @@ class RunInfo:
     flow_prediction: bool
     flow_predictions_sent: int
     vision: VisionCounters | None
+    commands_refused: tuple[RefusedCommand, ...] = ()
 
 
 # --- the flight, from the record ----------------------------------------------------------------------
@@ -500,11 +521,11 @@ def _command_time(scenario: Scenario, do: str) -> float | None:
 
 
 def _takeoff_metrics(record: FlightRecord, scenario: Scenario) -> TakeoffMetrics | None:
-    takeoff = next((c for c in scenario.commands if c.do == "takeoff"), None)
-    if takeoff is None or not len(record.truth_position):
+    takeoff = next((c for c in scenario.commands if isinstance(c.command, Takeoff)), None)
+    if takeoff is None or not isinstance(takeoff.command, Takeoff) or not len(record.truth_position):
         return None
-    target = takeoff.args["height_m"]
-    later = [c.at_s for c in scenario.commands if c.at_s > takeoff.at_s]
+    target = takeoff.command.height_m
+    later = [c.at_s for c in sent_commands(scenario) if c.at_s > takeoff.at_s]
     end = min(later) if later else scenario.duration_s
     window = record.truth_position.window(takeoff.at_s, end)
     t, height = window.t_s, -window.values[:, 2]
@@ -532,24 +553,25 @@ def references(scenario: Scenario) -> list[Reference]:
     """The horizontal and height references the scenario's commands set, in time order."""
     refs: list[Reference] = []
     height: float | None = None
-    for c in scenario.commands:
-        if c.do == "takeoff":
-            height = c.args["height_m"]
+    for c in sent_commands(scenario):
+        command = c.command
+        if isinstance(command, Takeoff):
+            height = command.height_m
             refs.append(Reference(c.at_s, "hover", {"height_m": height}))
-        elif c.do == "hover":
+        elif isinstance(command, Hover):
             refs.append(Reference(c.at_s, "hover", {"height_m": height}))
-        elif c.do == "velocity":
+        elif isinstance(command, Velocity):
             refs.append(
                 Reference(
-                    c.at_s, "velocity", {"velocity_ne_mps": c.args["velocity_ne_mps"], "height_m": height}
+                    c.at_s, "velocity", {"velocity_ne_mps": command.velocity_ne_mps, "height_m": height}
                 )
             )
-        elif c.do == "position":
-            height = c.args["height_m"]
+        elif isinstance(command, Position):
+            height = command.height_m
             refs.append(
-                Reference(c.at_s, "position", {"position_ne_m": c.args["position_ne_m"], "height_m": height})
+                Reference(c.at_s, "position", {"position_ne_m": command.position_ne_m, "height_m": height})
             )
-        elif c.do in ("land", "emergency_land", "manual_mode", "disarm"):
+        elif isinstance(command, Land | EmergencyLand | ManualMode | Disarm):
             refs.append(Reference(c.at_s, c.do, {}))
     return refs
 
@@ -664,9 +686,9 @@ def _reference_phase(
 def _streamed_path(scenario: Scenario, phase) -> tuple[np.ndarray, np.ndarray] | None:
     """(times (K,) [s], north/east (K, 2) [m]) of the position commands within a trajectory phase."""
     points = [
-        (c.at_s, c.args["position_ne_m"])
-        for c in scenario.commands
-        if c.do == "position" and phase.start_s <= c.at_s <= phase.end_s
+        (c.at_s, c.command.position_ne_m)
+        for c in sent_commands(scenario)
+        if isinstance(c.command, Position) and phase.start_s <= c.at_s <= phase.end_s
     ]
     if len(points) < 2:
         return None

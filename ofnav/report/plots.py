@@ -17,9 +17,10 @@ from matplotlib.figure import Figure
 from ofnav.recorder import FlightRecord, Series
 from ofnav.report.flow_errors import FLOW_FAILURE_PX, FlowErrors, flow_errors
 from ofnav.report.metrics import mode_transitions
-from ofnav.scenarios.spec import Scenario
+from ofnav.scenarios.spec import Scenario, sent_commands
 from protocol.camera import CENTRE_REGION, CameraModel
 from protocol.flight_modes import FlightMode
+from protocol.runtime.operator_requests import Position
 
 #: Resolution of the PNG files [dots per inch].
 DPI = 110
@@ -74,7 +75,7 @@ def write_plots(
         ax.plot(
             record.truth_position.values[:, 1], record.truth_position.values[:, 0], label="truth", **truth
         )
-    reference = [c.args["position_ne_m"] for c in scenario.commands if c.do == "position"]
+    reference = [c.command.position_ne_m for c in sent_commands(scenario) if isinstance(c.command, Position)]
     if reference:
         ref = np.array(reference, dtype=float)
         ax.plot(ref[:, 1], ref[:, 0], "x", markersize=3, color="tab:green", label="position references")

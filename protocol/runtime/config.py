@@ -235,8 +235,8 @@ class GroundSection:
 
 @dataclass(frozen=True)
 class DirectionSection:
-    """The link emulator's initial impairment of one direction (``sim.link.DirectionSettings``);
-    ``bandwidth_bps`` 0 means unlimited."""
+    """The link emulator's initial impairment of one direction
+    (``protocol.runtime.link_requests.LinkSettings``); ``bandwidth_bps`` 0 means unlimited."""
 
     cut: bool = False
     loss_pct: float = _check(_percent, 0.0)
