@@ -5,7 +5,7 @@
 #   .venv/bin/ofnav keygen      the radio signing key in config/radio.key (once; never committed)
 #   docker-compose up           (OFNAV_ONBOARD_TEST_TRUTH_ESTIMATOR=true to fly on simulator truth, TEST ONLY)
 #
-# Each physical link of DESIGN.md section 4 is its own network, and a container is on the networks of
+# Each physical link of docs/architecture.md section 4 is its own network, and a container is on the networks of
 # its links only, so traffic cannot go round a cut: the ground and the onboard share none, the radio
 # reaches the onboard only through the link emulator. `docker network disconnect <project>_radio_vehicle
 # <onboard container>` is a dead radio. A connecting side names the listening container by its name on

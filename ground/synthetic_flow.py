@@ -1,6 +1,6 @@
 """BENCHMARK ONLY: a stand-in for the optic flow, to time the flow path before the flow exists.
 
-On the video frame that closes each 100 ms interval (10 Hz, DESIGN.md section 5) it sends an
+On the video frame that closes each 100 ms interval (10 Hz, docs/architecture.md section 5) it sends an
 OFNAV_FLOW_FIELD at once, from inside the frame's handler, like the flow stage will: the 9 region
 centres, every vector NaN and flagged invalid (flags 0, quality 0), so that no estimator can take it for
 a measurement; the first frame only starts the first interval. Its computation time is nil; what it

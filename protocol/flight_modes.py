@@ -9,7 +9,7 @@ from protocol.mavlink import ofnav as mavlink
 
 
 class FlightMode(IntEnum):
-    """Flight modes (DESIGN.md section 6). IDLE is armed on the ground, waiting for a take-off."""
+    """Flight modes (docs/architecture.md section 6). IDLE is armed on the ground, waiting for a take-off."""
 
     DISARMED = mavlink.OFNAV_FLIGHT_MODE_DISARMED
     IDLE = mavlink.OFNAV_FLIGHT_MODE_IDLE

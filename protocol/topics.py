@@ -1,7 +1,7 @@
 """Topic names (Zenoh key expressions) and the links they travel on.
 
-Each physical link is its own bus (a Zenoh session in the real system, DESIGN.md section 4), so that
-traffic cannot go round a cut link:
+Each physical link is its own bus (a Zenoh session in the real system, docs/architecture.md section 4), so
+that traffic cannot go round a cut link:
 
 ========  ==========================  ========================================================
 link      topics                      carries

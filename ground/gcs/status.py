@@ -15,7 +15,7 @@ from protocol.mavlink.messages import VisionHealth
 from protocol.runtime.link_requests import LinkStatus
 
 #: The vehicle's link-loss failsafe: no valid uplink for this long in the air and it lands itself
-#: (DESIGN.md section 5, the paper's section 6.1). The ground counts down to it while the uplink is
+#: (docs/architecture.md section 5, the paper's section 6.1). The ground counts down to it while the uplink is
 #: silent as far as it can tell.
 LINK_LOSS_TIMEOUT_S = 5.0
 #: A downlink silent for this long is taken as a link that is down both ways (telemetry comes at 10 Hz).

@@ -1,7 +1,7 @@
 """Barometer-inertial height filter: height and climb rate from the barometer and the world vertical
 acceleration, without vision.
 
-The EMERGENCY_LAND descent flies on it ("descend on barometer and IMU alone", DESIGN.md section 6).
+The EMERGENCY_LAND descent flies on it ("descend on barometer and IMU alone", docs/architecture.md section 6).
 A linear Kalman filter with the state
 
     x = [height_m (above the take-off point, up positive), climb_rate_mps (up positive),

@@ -1,6 +1,6 @@
 """Typed operator commands, as the onboard node decodes them from standard MAVLink.
 
-The mapping from the wire (DESIGN.md section 3):
+The mapping from the wire (docs/architecture.md section 3):
 
 ==========================================================  ======================================
 MAVLink                                                     command

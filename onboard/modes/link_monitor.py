@@ -1,4 +1,4 @@
-"""How long since the ground last spoke: the input of the link-loss failsafe (DESIGN.md section 5).
+"""How long since the ground last spoke: the input of the link-loss failsafe (docs/architecture.md section 5).
 
 Only valid uplink messages count (signed, decoded, from the ground station); the node calls
 :meth:`LinkMonitor.on_valid_uplink` for each, and the mode machine reads :meth:`LinkMonitor.age_s`.

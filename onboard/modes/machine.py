@@ -1,4 +1,4 @@
-"""The flight-mode state machine with its failsafes (DESIGN.md section 6, paper section 6.1).
+"""The flight-mode state machine with its failsafes (docs/architecture.md section 6, paper section 6.1).
 
 One pure class, stepped with time: operator commands go in through :meth:`ModeMachine.handle`, which
 answers each with a :class:`CommandResult`; :meth:`ModeMachine.step` runs the failsafes, the

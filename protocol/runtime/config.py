@@ -140,7 +140,7 @@ def _local(port: int) -> LinkEndpoints:
 
 @dataclass(frozen=True)
 class LinksSection:
-    """Every link of DESIGN.md section 4 as its own Zenoh session, plus the two control links."""
+    """Every link of docs/architecture.md section 4 as its own Zenoh session, plus the two control links."""
 
     radio: RadioEndpoints = field(default_factory=RadioEndpoints)
     wiring: LinkEndpoints = field(default_factory=lambda: _local(7448))
@@ -173,7 +173,7 @@ class ZenohSection:
 
 @dataclass(frozen=True)
 class RatesSection:
-    """Task rates [Hz] (DESIGN.md section 5)."""
+    """Task rates [Hz] (docs/architecture.md section 5)."""
 
     physics: float = _check(_at_least(500.0), 500.0)
     imu: float = _check(_positive, 50.0)

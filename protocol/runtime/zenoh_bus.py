@@ -1,4 +1,5 @@
-"""The :class:`protocol.runtime.bus.Bus` on Zenoh: one session per physical link (DESIGN.md section 4).
+"""The :class:`protocol.runtime.bus.Bus` on Zenoh: one session per physical link (docs/architecture.md,
+section 4).
 
 Session settings (:func:`session_config`), the same for every link:
 
