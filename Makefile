@@ -1,7 +1,7 @@
 # The two commands a newcomer needs (each creates .venv on first use):
 #   make up     start the real-time system (simulator, link emulator, flight software, ground station)
-#   make test   lint and run the whole test suite
-.PHONY: up test lint bench venv clean
+#   make test   lint and run the whole test suite (installing Chromium for the browser tests)
+.PHONY: up test lint typecheck test-deps bench venv clean
 
 venv:
 	@scripts/bootstrap.sh
@@ -9,17 +9,23 @@ venv:
 up: venv
 	.venv/bin/ofnav up
 
-test: venv
+test: venv test-deps
 	.venv/bin/ruff check .
 	.venv/bin/ruff format --check .
 	.venv/bin/python -m pytest
+
+test-deps:
+	@scripts/test_dependencies.sh
 
 lint: venv
 	.venv/bin/ruff check .
 	.venv/bin/ruff format --check .
 
+typecheck: venv
+	.venv/bin/mypy
+
 bench: venv
 	.venv/bin/python bench/sim_speed.py
 
 clean:
-	rm -rf .venv out .pytest_cache .ruff_cache .hypothesis
+	rm -rf .venv out .pytest_cache .ruff_cache .mypy_cache .hypothesis
