@@ -268,6 +268,9 @@ class OnboardNode:
         #: Called with each mode event the node reports, after its STATUSTEXT (the real-time process
         #: logs them, the lockstep flight keeps them).
         self.mode_event_listeners: list[Callable[[ModeEvent], None]] = []
+        #: Called with each status text (text, MAV_SEVERITY) before it is sent (the real-time process
+        #: logs them).
+        self.status_text_listeners: list[Callable[[str, int], None]] = []
         self._radio_bus.subscribe(topics.uplink, self._on_uplink)
         self._wiring_bus.subscribe(topics.sensors, self._on_sensor)
 
@@ -285,8 +288,7 @@ class OnboardNode:
         message = self.wiring.decode(payload)
         if message is None:
             return
-        kind = message.get_type()
-        if kind == "HIGHRES_IMU":
+        if isinstance(message, mavlink.MAVLink_highres_imu_message):
             self._sensor_offset_us = int(message.time_usec) - self.clock.now_us()
             gyro = np.array([message.xgyro, message.ygyro, message.zgyro])
             accel = np.array([message.xacc, message.yacc, message.zacc])
@@ -303,7 +305,7 @@ class OnboardNode:
                     # a landing) the position stays where the vehicle came down.
                     keep = self.modes.mode not in (FlightMode.IDLE, FlightMode.TAKEOFF)
                     self.vision.on_ground(message.time_usec, keep_position=keep)
-        elif kind == "SCALED_PRESSURE":
+        elif isinstance(message, mavlink.MAVLink_scaled_pressure_message):
             if self.vision is not None:
                 self.vision.on_pressure(message.time_boot_ms * 1000, message.press_abs)
             if self.modes.mode is FlightMode.DISARMED:
@@ -412,12 +414,15 @@ class OnboardNode:
             return
         now = self.clock.now_us()
         self.link.on_valid_uplink(now)
-        kind = message.get_type()
-        if kind == "COMMAND_LONG" and message.target_system in (0, self.config.system_id):
+        ours = (0, self.config.system_id)
+        if isinstance(message, mavlink.MAVLink_command_long_message) and message.target_system in ours:
             self._on_command_long(message, now)
-        elif kind == "SET_POSITION_TARGET_LOCAL_NED" and message.target_system in (0, self.config.system_id):
+        elif (
+            isinstance(message, mavlink.MAVLink_set_position_target_local_ned_message)
+            and message.target_system in ours
+        ):
             self._on_position_target(message, now)
-        elif kind == "MANUAL_CONTROL" and message.target in (0, self.config.system_id):
+        elif isinstance(message, mavlink.MAVLink_manual_control_message) and message.target in ours:
             try:
                 sticks = ManualInput(
                     roll=message.y / 1000.0,
@@ -429,7 +434,7 @@ class OnboardNode:
                 self.status_text(f"manual input ignored: {error}", mavlink.MAV_SEVERITY_WARNING)
                 return
             self._handle(sticks, now)
-        elif kind == "OFNAV_FLOW_FIELD" and self.vision is not None:
+        elif isinstance(message, mavlink.MAVLink_ofnav_flow_field_message) and self.vision is not None:
             _flow_field_to(self.vision, message)
             self._send_flow_prediction()
 
@@ -552,6 +557,8 @@ class OnboardNode:
 
     def status_text(self, text: str, severity: int) -> None:
         """Send ``text`` as STATUSTEXT, in 50-byte chunks sharing an id when it is longer."""
+        for listener in self.status_text_listeners:
+            listener(text, severity)
         data = text.encode("utf-8", errors="replace")
         chunks = [data[i : i + _STATUSTEXT_CHUNK] for i in range(0, len(data), _STATUSTEXT_CHUNK)] or [b""]
         if len(chunks) > 1:

@@ -70,7 +70,7 @@ class OnboardLog:
     """Logs the flight software's mode changes, link-monitor events and status texts.
 
     The node is not changed: this reads its public state after each task and each message, and
-    wraps the node's ``status_text`` to log what it sends.
+    listens to its status texts and mode events.
     """
 
     def __init__(self, node: OnboardNode, process: RealtimeProcess, estimator_note: str | None) -> None:
@@ -83,14 +83,11 @@ class OnboardLog:
         self._lost = False
         self._first_uplink_seen = False
         self._previous_uplink_us: int | None = None
-        send = node.status_text
-
-        def logged_status_text(text: str, severity: int) -> None:
-            self.log.event("statustext", text=text, severity=severity)
-            send(text, severity)
-
-        node.status_text = logged_status_text  # type: ignore[method-assign]
+        node.status_text_listeners.append(self._log_status_text)
         node.mode_event_listeners.append(self._log_mode_event)
+
+    def _log_status_text(self, text: str, severity: int) -> None:
+        self.log.event("statustext", text=text, severity=severity)
 
     def _log_mode_event(self, event: ModeEvent) -> None:
         self.log.event(
@@ -166,7 +163,7 @@ class OnboardLog:
         if self.estimator_note is not None:
             self.node.status_text(self.estimator_note, mavlink.MAV_SEVERITY_WARNING)
 
-    def status(self) -> dict:
+    def status(self) -> dict[str, object]:
         node, link = self.node, self.node.link
         now = self.process.clock.now_us()
         estimate = node.estimate(now) if node.ahrs.initialised else None
@@ -188,7 +185,7 @@ class OnboardLog:
             "vision": self._vision_status(node.sensor_time_us(now)),
         }
 
-    def _vision_status(self, sensor_now_us: int) -> dict | None:
+    def _vision_status(self, sensor_now_us: int) -> dict[str, object] | None:
         """The vision estimator's figures at ``sensor_now_us`` (the sensors' clock, as it runs on)."""
         vision = self.node.vision
         if vision is None:

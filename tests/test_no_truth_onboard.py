@@ -33,8 +33,16 @@ from protocol.runtime.config import load_config
 from protocol.topics import Link, Topics
 
 ROOT = Path(__file__).resolve().parent.parent
-#: What carries truth: the simulator's truth message, its GPS and the TEST ONLY estimator.
-TRUTH_NAMES = ("OFNAV_SIM_TRUTH", "GPS_RAW_INT", "TruthEstimator", "truth_feed")
+#: What carries truth: the simulator's truth message and its GPS (by their names and their pymavlink
+#: classes) and the TEST ONLY estimator.
+TRUTH_NAMES = (
+    "OFNAV_SIM_TRUTH",
+    "MAVLink_ofnav_sim_truth_message",
+    "GPS_RAW_INT",
+    "MAVLink_gps_raw_int_message",
+    "TruthEstimator",
+    "truth_feed",
+)
 
 
 class RecordingBus(InMemoryBus):

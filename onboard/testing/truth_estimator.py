@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from onboard.estimation.estimate import StateEstimate
+from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
 
 
@@ -29,7 +30,7 @@ class TruthEstimator:
     def on_truth_payload(self, payload: bytes) -> None:
         """Take one payload of the simulator's truth topic (other messages on it are ignored)."""
         message = self._codec.decode(payload)
-        if message is None or message.get_type() != "OFNAV_SIM_TRUTH":
+        if not isinstance(message, mavlink.MAVLink_ofnav_sim_truth_message):
             return
         self._position_ned_m = np.array(message.position_ned_m, dtype=float)
         self._velocity_ned_mps = np.array(message.velocity_ned_mps, dtype=float)
