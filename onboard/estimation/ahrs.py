@@ -64,6 +64,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
 from onboard.estimation.give_way_gate import GateVerdict, GiveWayGate
@@ -221,26 +222,27 @@ class AhrsParams:
         return self.mag_field_gauss * math.cos(self.mag_inclination_rad)
 
 
-def specific_force_to_world(R_WB: Rotation | np.ndarray, accel_B_mps2) -> np.ndarray:
+def specific_force_to_world(R_WB: Rotation | np.ndarray, accel_B_mps2: npt.ArrayLike) -> np.ndarray:
     """Gravity-compensated world acceleration a_W = R_WB a_B + g_W, (3,) NED [m/s^2].
 
     ``accel_B_mps2`` (3,) is the accelerometer's specific force in body FRD; at rest it is
     ``R_WB^T (0, 0, -g)`` and the result is zero. The climb acceleration (up positive) is ``-a_W[2]``.
     """
     R = R_WB.as_matrix() if isinstance(R_WB, Rotation) else R_WB
-    return R @ np.asarray(accel_B_mps2, dtype=float) + GRAVITY_W
+    a_W: np.ndarray = R @ np.asarray(accel_B_mps2, dtype=float) + GRAVITY_W
+    return a_W
 
 
-def _as_vector3(value, name: str) -> np.ndarray:
+def _as_vector3(value: npt.ArrayLike, name: str) -> np.ndarray:
     vector = np.asarray(value, dtype=float)
     if vector.shape != (3,):
         raise ValueError(f"{name} must have shape (3,), got {vector.shape}")
     return vector
 
 
-def _inverse_2x2(S: np.ndarray) -> np.ndarray:
+def _inverse_2x2(S: np.ndarray) -> npt.NDArray[np.float64]:
     (a, b), (c, d) = S
-    return np.array([[d, -b], [-c, a]]) / (a * d - b * c)
+    return np.array([[d, -b], [-c, a]], dtype=np.float64) / float(a * d - b * c)
 
 
 _I6 = np.eye(6)
@@ -294,7 +296,7 @@ class Ahrs:
 
     # ------------------------------------------------------------------------------ initialisation
 
-    def initialise(self, accel_B_mps2, mag_B_gauss=None) -> None:
+    def initialise(self, accel_B_mps2: npt.ArrayLike, mag_B_gauss: npt.ArrayLike | None = None) -> None:
         """Tilt from the accelerometer (assumed at rest), heading from the magnetometer.
 
         Without a magnetometer sample the heading is set to north with a standard deviation of pi
@@ -321,7 +323,7 @@ class Ahrs:
     def initialise_to(
         self,
         R_WB: Rotation | np.ndarray,
-        gyro_bias_radps=(0.0, 0.0, 0.0),
+        gyro_bias_radps: npt.ArrayLike = (0.0, 0.0, 0.0),
         attitude_sigma_rad: float | None = None,
         gyro_bias_sigma_radps: float | None = None,
     ) -> None:
@@ -352,7 +354,13 @@ class Ahrs:
 
     # ---------------------------------------------------------------------------------------- update
 
-    def update(self, time_us: int, gyro_B_radps, accel_B_mps2, mag_B_gauss=None) -> None:
+    def update(
+        self,
+        time_us: int,
+        gyro_B_radps: npt.ArrayLike,
+        accel_B_mps2: npt.ArrayLike,
+        mag_B_gauss: npt.ArrayLike | None = None,
+    ) -> None:
         """Propagate to ``time_us`` with the bias-corrected gyro, then correct with the accelerometer
         and (when given) the magnetometer.
 
@@ -556,7 +564,7 @@ class Ahrs:
         """(roll, pitch, yaw) [rad], aerospace 3-2-1 convention."""
         return np.array(euler_321_from_matrix(self._R_WB_matrix))
 
-    def world_acceleration_mps2(self, accel_B_mps2) -> np.ndarray:
+    def world_acceleration_mps2(self, accel_B_mps2: npt.ArrayLike) -> np.ndarray:
         """Gravity-compensated world acceleration (3,) NED [m/s^2] of a specific force sample, with the
         current attitude (:func:`specific_force_to_world`)."""
         return specific_force_to_world(self._R_WB_matrix, accel_B_mps2)

@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 
 @functools.lru_cache(maxsize=8)
@@ -31,7 +32,12 @@ def _identity(n: int) -> np.ndarray:
     return identity
 
 
-def joseph_update(P: np.ndarray, K: np.ndarray, H: np.ndarray, R: np.ndarray | float) -> np.ndarray:
+def joseph_update(
+    P: npt.NDArray[np.float64],
+    K: npt.NDArray[np.float64],
+    H: npt.NDArray[np.float64],
+    R: npt.NDArray[np.float64] | float,
+) -> npt.NDArray[np.float64]:
     """The covariance after a measurement update with the gain K, in Joseph form, symmetrised.
 
     Args:

@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from protocol.conventions import US_PER_S
 
@@ -56,10 +57,10 @@ class VisualOdometer:
         self.params = params if params is not None else OdometerParams()
         self.reset(0)
 
-    def reset(self, time_us: int, position_ne_m=(0.0, 0.0)) -> None:
+    def reset(self, time_us: int, position_ne_m: npt.ArrayLike = (0.0, 0.0)) -> None:
         """Start both positions at ``position_ne_m`` [m] at ``time_us``."""
-        self.position_ekf_ne_m = np.array(position_ne_m, dtype=float)
-        self.position_flow_ne_m = self.position_ekf_ne_m.copy()
+        self.position_ekf_ne_m: npt.NDArray[np.float64] = np.array(position_ne_m, dtype=np.float64)
+        self.position_flow_ne_m: npt.NDArray[np.float64] = self.position_ekf_ne_m.copy()
         self.time_ekf_us = int(time_us)
         self.time_flow_us = int(time_us)
         self._ekf_at_flow_time = self.position_ekf_ne_m.copy()
@@ -102,9 +103,10 @@ class VisualOdometer:
         x, y = (0.0, 0.0) if xy_px is None else (float(xy_px[0]), float(xy_px[1]))
         b = self.beta
         v_C = np.array(
-            [-b * z * float(flow_pxps[0]) + b * x * vz, -b * z * float(flow_pxps[1]) + b * y * vz, vz]
+            [-b * z * float(flow_pxps[0]) + b * x * vz, -b * z * float(flow_pxps[1]) + b * y * vz, vz],
+            dtype=np.float64,
         )
-        return np.asarray(R_WC, dtype=float) @ v_C
+        return np.asarray(R_WC, dtype=np.float64) @ v_C
 
     def add_centre_flow(self, time_us: int, velocity_W_mps: np.ndarray | None) -> None:
         """Integrate the centre-flow velocity (3,) NED [m/s] of a flow field at ``time_us`` (from
@@ -146,5 +148,7 @@ class VisualOdometer:
         if source == "flow":
             if ekf_now_ne_m is None:
                 ekf_now_ne_m = self.position_ekf_ne_m
-            return self.position_flow_ne_m + (np.asarray(ekf_now_ne_m) - self._ekf_at_flow_time)
+            return self.position_flow_ne_m + (
+                np.asarray(ekf_now_ne_m, dtype=np.float64) - self._ekf_at_flow_time
+            )
         raise ValueError(f"unknown odometer source {source!r} (use 'flow' or 'ekf')")

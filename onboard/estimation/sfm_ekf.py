@@ -492,7 +492,10 @@ class SfmEkf:
     def ray_down(self, R_WB: np.ndarray) -> np.ndarray:
         """(9,) world-down component d_i of each region's ray (scaled to Z_C = 1) with the attitude
         R_WB, clamped below at ``min_ray_down``."""
-        return np.maximum(self.rays_B @ np.asarray(R_WB, dtype=float)[2], self.params.min_ray_down)
+        ray_down: np.ndarray = np.maximum(
+            self.rays_B @ np.asarray(R_WB, dtype=float)[2], self.params.min_ray_down
+        )
+        return ray_down
 
     def propagation_model(
         self, R_WB: np.ndarray, rates_B_radps: np.ndarray, accel_B_mps2: np.ndarray
@@ -586,7 +589,7 @@ class SfmEkf:
         """dX/dt (16,) at ``state`` with ``model``: A X + u plus the tilt error's products in eq. 17,
         the climb rate it gives the horizontal velocity, (theta x e_down) . R_WB V_B / d_i, and its
         share of the rotational term."""
-        dx = model.A @ state + model.u
+        dx: np.ndarray = model.A @ state + model.u
         R = model.R_WB
         v0, v1, v2 = state[VELOCITY].tolist()
         theta_x, theta_y = float(state[TILT_X]), float(state[TILT_Y])
@@ -691,10 +694,12 @@ class SfmEkf:
             return info
         all_regions = k == N_REGIONS
         H, g = self.flow_measurement_model(xy, regions, rates_B_radps)
-        rows = None if all_regions else (2 * regions[:, None] + np.arange(2)).ravel()
-        y = flow.ravel() if all_regions else flow.ravel()[rows]
         R = np.asarray(trans_cov_pxps2, dtype=float)
-        if not all_regions:
+        if all_regions:
+            y = flow.ravel()
+        else:
+            rows = (2 * regions[:, None] + np.arange(2)).ravel()
+            y = flow.ravel()[rows]
             R = R[np.ix_(rows, rows)]
         nu = y - g
         HP = H @ self._P
@@ -743,8 +748,8 @@ class SfmEkf:
         if self._needs_relinearising(correction):
             # Far from the linearisation point (a start, a recovery): the iterated EKF, each pass
             # linearised at the previous pass's estimate, x+ = x + K_i (y - g(x_i) - C_i (x - x_i)).
-            y = nu + g if all_regions and keep.all() else None
-            K, H, correction = self._iterate(xy, regions, rates_B_radps, R, nu, H, K, correction, y)
+            y_all = nu + g if all_regions and keep.all() else None
+            K, H, correction = self._iterate(xy, regions, rates_B_radps, R, nu, H, K, correction, y_all)
             self.flow_updates_iterated += 1
         self._apply(K, H, R, correction=correction)
         info.innovation, info.innovation_cov, info.gain = nu, S, K
@@ -853,6 +858,7 @@ class SfmEkf:
 
     def _solve(self, S: np.ndarray, B: np.ndarray) -> np.ndarray | None:
         """S^-1 B for a symmetric positive definite S (Cholesky); None (counted) if S is not."""
+        solved: np.ndarray  # scipy's LAPACK wrappers are untyped
         _, solved, info = dposv(S, B, lower=1)
         if info != 0:
             self.not_positive_definite += 1
@@ -868,9 +874,23 @@ class SfmEkf:
             return True
         return float(np.abs(correction[DEPTHS] / self._x[DEPTHS]).max()) > p.relinearise_depth_fraction
 
-    def _iterate(self, xy, regions, rates_B_radps, R, nu, H, K, correction, y):
+    def _iterate(
+        self,
+        xy: np.ndarray,
+        regions: np.ndarray,
+        rates_B_radps: np.ndarray | None,
+        R: np.ndarray,
+        nu: np.ndarray,
+        H: np.ndarray,
+        K: np.ndarray,
+        correction: np.ndarray,
+        y: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Passes of the iterated EKF from the first one's correction; returns the last K, C and the
-        total correction."""
+        total correction.
+
+        ``y``: (m,) the measurement of the regions used, or None to rebuild it from ``nu`` (m,) and
+        g at the prior."""
         x_prior = self._x
         if y is None:
             y = nu + self.flow_measurement_model(xy, regions, rates_B_radps)[1]
@@ -891,7 +911,12 @@ class SfmEkf:
         return K, H, correction
 
     def _apply(
-        self, K: np.ndarray, H: np.ndarray, R: np.ndarray, nu: np.ndarray | None = None, correction=None
+        self,
+        K: np.ndarray,
+        H: np.ndarray,
+        R: np.ndarray,
+        nu: np.ndarray | None = None,
+        correction: np.ndarray | None = None,
     ) -> None:
         x = self._x + (K @ nu if correction is None else correction)
         np.maximum(x[DEPTHS], self.params.min_depth_m, out=x[DEPTHS])

@@ -57,11 +57,19 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from onboard.estimation.estimate import StateEstimate
 from onboard.estimation.fusion_kf import FusionKF, FusionKfParams, FusionResult
 from onboard.estimation.odometer import OdometerParams, VisualOdometer
-from onboard.estimation.sfm_ekf import DEPTHS, VELOCITY, PropagationModel, SfmEkf, SfmEkfParams
+from onboard.estimation.sfm_ekf import (
+    DEPTHS,
+    VELOCITY,
+    FlowUpdateInfo,
+    PropagationModel,
+    SfmEkf,
+    SfmEkfParams,
+)
 from protocol.camera import CENTRE_REGION, CameraModel
 from protocol.conventions import US_PER_S
 from protocol.geometry.atmosphere import height_above_reference_m
@@ -240,7 +248,7 @@ class VisionEstimator:
         self._out_states: list[np.ndarray] = []
         self._out_positions: list[np.ndarray] = []
         self.last_fusion: FusionResult | None = None
-        self.last_flow_info = None
+        self.last_flow_info: FlowUpdateInfo | None = None
         self.imu_samples = 0
         self.imu_rejected = 0
         self.baro_samples = 0
@@ -278,18 +286,23 @@ class VisionEstimator:
         height = self.params.resting_height_m if height_m is None else float(height_m)
         camera_height = height - float(R_WB[2] @ self.ekf.t_B_m)
         horizon_us = self._horizon_target(time_us)
-        if not self.ekf.initialised or horizon_us < self.ekf.time_us:
+        ekf_time_us = self.ekf.time_us
+        if ekf_time_us is None or horizon_us < ekf_time_us:
             self.ekf.initialise_on_ground(horizon_us, R_WB, camera_height)
             self._events = [e for e in self._events if e.time_us >= horizon_us]
         else:
             self._advance(horizon_us)
             self.ekf.update_at_rest(R_WB, camera_height)
         position = self.odometer.position_ne_m(self.params.position_source) if keep_position else (0, 0)
-        self.odometer.reset(self.ekf.time_us, position)
+        self.odometer.reset(self._ekf_time_us(), position)
         self._correct_output()
 
     def initialise(
-        self, horizon_time_us: int, state: np.ndarray, covariance: np.ndarray, odometer_ne_m=(0.0, 0.0)
+        self,
+        horizon_time_us: int,
+        state: np.ndarray,
+        covariance: np.ndarray,
+        odometer_ne_m: npt.ArrayLike = (0.0, 0.0),
     ) -> None:
         """Start the EKF from a given state (16,) and covariance (16, 16) at ``horizon_time_us`` (its
         horizon: normally the latest IMU sample's time minus ``fusion_delay_s``), the odometers at
@@ -307,6 +320,12 @@ class VisionEstimator:
     def horizon_us(self) -> int | None:
         """The EKF's time (the delayed horizon) [us], None before the initialisation."""
         return self.ekf.time_us
+
+    def _ekf_time_us(self) -> int:
+        """The EKF's time [us], for the steps that run only once it is initialised."""
+        time_us = self.ekf.time_us
+        assert time_us is not None, "the EKF is initialised before its horizon moves"
+        return time_us
 
     def on_imu(self, sample: ImuInput) -> bool:
         """Take one IMU sample (after the AHRS update); returns False if it was bad input (counted)."""
@@ -536,11 +555,12 @@ class VisionEstimator:
         """Move the EKF horizon to ``target_us``, applying the waiting measurements in time order."""
         ekf = self.ekf
         while True:
-            while self._events and self._events[0].time_us <= ekf.time_us:
+            while self._events and self._events[0].time_us <= self._ekf_time_us():
                 self._apply(self._events.pop(0))
-            if ekf.time_us >= target_us:
+            horizon_us = self._ekf_time_us()
+            if horizon_us >= target_us:
                 return
-            record = self._covering_record(ekf.time_us)
+            record = self._covering_record(horizon_us)
             if record is None:
                 return
             end_us = min(record.time_us, target_us)
@@ -561,7 +581,7 @@ class VisionEstimator:
 
     def _apply(self, event: _Event) -> None:
         ekf = self.ekf
-        record = self._covering_record(ekf.time_us - 1) or self._records[-1]
+        record = self._covering_record(self._ekf_time_us() - 1) or self._records[-1]
         if event.fusion is None:
             ekf.update_baro(event.baro_height_m, record.model.R_WB, record.model.ray_down)
             return
@@ -595,7 +615,7 @@ class VisionEstimator:
                 ),
                 state,
             )
-        self.odometer.add_centre_flow(ekf.time_us, velocity)
+        self.odometer.add_centre_flow(self._ekf_time_us(), velocity)
 
     def _propagate_output(self, record: _ImuRecord) -> None:
         """Carry the latest output on to the new IMU sample (the state alone, linear and cheap)."""
@@ -616,7 +636,7 @@ class VisionEstimator:
         model is linear in the state but for second-order terms over the 0.15 s it spans). Without
         an output at the horizon's time (after an initialisation) it is rebuilt from the EKF."""
         ekf = self.ekf
-        t = ekf.time_us
+        t = self._ekf_time_us()
         i = bisect.bisect_left(self._out_times, t)
         if i == len(self._out_times) or self._out_times[i] != t:
             self._reseed_output()
@@ -634,10 +654,11 @@ class VisionEstimator:
 
     def _reseed_output(self) -> None:
         ekf = self.ekf
-        self._out_times = [ekf.time_us]
+        horizon_us = self._ekf_time_us()
+        self._out_times = [horizon_us]
         self._out_states = [ekf.state]
         self._out_positions = [self.odometer.position_ekf_ne_m.copy()]
-        start = bisect.bisect_right(self._record_times, ekf.time_us)
+        start = bisect.bisect_right(self._record_times, horizon_us)
         for record in self._records[start:]:
             if record.prev_time_us != self._out_times[-1]:
                 # The first sample after the horizon covers it partly: a shorter first step.
@@ -660,8 +681,9 @@ class VisionEstimator:
     def _prune(self, now_us: int) -> None:
         """Drop the IMU samples no longer needed: older than the history and than the horizon."""
         keep_after = now_us - self._history_us
-        if self.ekf.initialised:
-            keep_after = min(keep_after, self.ekf.time_us)
+        ekf_time_us = self.ekf.time_us
+        if ekf_time_us is not None:
+            keep_after = min(keep_after, ekf_time_us)
         i = bisect.bisect_left(self._record_times, keep_after)
         # Keep the sample covering keep_after.
         i = max(0, i - 1)
