@@ -434,6 +434,7 @@ class FlightController:
         if sp.yaw_rad is not None:
             self._yaw_setpoint_rad = sp.yaw_rad
         else:
+            assert self._yaw_setpoint_rad is not None, "update() holds a heading before the loops run"
             self._yaw_setpoint_rad = wrap_pi(self._yaw_setpoint_rad + sp.yaw_rate_radps * dt_s)
         self._yaw_rate_ref = sp.yaw_rate_radps
 
@@ -491,6 +492,7 @@ class FlightController:
         self, estimate: StateEstimate, sp: AttitudeSetpoint, R_WB: np.ndarray, dt_s: float
     ) -> tuple[np.ndarray, float]:
         p = self.params
+        assert self._yaw_setpoint_rad is not None, "update() holds a heading before the loops run"
         self._yaw_setpoint_rad = wrap_pi(self._yaw_setpoint_rad + sp.yaw_rate_radps * dt_s)
         self._yaw_rate_ref = sp.yaw_rate_radps
         R_d = matrix_from_euler_321(sp.roll_rad, sp.pitch_rad, self._yaw_setpoint_rad)
@@ -501,6 +503,7 @@ class FlightController:
             self._accel_d = np.full(3, np.nan)
             thrust_n = sp.thrust_n
         else:
+            assert sp.climb_rate_mps is not None, "an AttitudeSetpoint has a thrust or a climb rate"
             accel_up = self._vertical_accel(estimate, None, sp.climb_rate_mps, 0.0, dt_s)
             self._accel_d = np.array([np.nan, np.nan, -accel_up])
             # Tilt compensation: the vertical component of the thrust must give m (g + a_up); the

@@ -29,11 +29,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from protocol.flight_modes import FlightMode
 
 
-def finite_vector(value, name: str, length: int) -> np.ndarray:
+def finite_vector(value: npt.ArrayLike, name: str, length: int) -> np.ndarray:
     """``value`` as a read-only float array of shape (length,), all finite.
 
     Raises:

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from onboard.control.controller import (
     AttitudeSetpoint,
@@ -245,7 +246,9 @@ def _estimate_flyable(estimate: StateEstimate) -> bool:
     return estimate.healthy and estimate.has_velocity and estimate.has_height
 
 
-def _move_toward(current: np.ndarray, target: np.ndarray, max_step: float) -> np.ndarray:
+def _move_toward(
+    current: npt.NDArray[np.float64], target: npt.NDArray[np.float64], max_step: float
+) -> npt.NDArray[np.float64]:
     """``current`` moved toward ``target`` by at most ``max_step`` (Euclidean)."""
     offset = target - current
     distance = float(np.linalg.norm(offset))
@@ -666,6 +669,7 @@ class ModeMachine:
         velocity = (self._position_ref - previous) / dt_s if dt_s > 0 else np.zeros(3)
         yaw_rate = 0.0
         if self._yaw_target_rad is not None:
+            assert self._yaw_ref_rad is not None, "the heading reference is set on entering POSITION"
             error = wrap_pi(self._yaw_target_rad - self._yaw_ref_rad)
             turn = float(np.clip(error, -p.approach_yaw_rate_radps * dt_s, p.approach_yaw_rate_radps * dt_s))
             self._yaw_ref_rad += turn
