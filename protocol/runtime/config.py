@@ -22,7 +22,10 @@ import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
-from typing import Any, get_type_hints
+from typing import TYPE_CHECKING, Any, TypeVar, get_type_hints
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 #: The repository's configuration folder (``config/`` next to the packages).
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
@@ -359,7 +362,7 @@ def _keys(cls: type, prefix: str = "") -> dict[str, tuple[type, Any]]:
             continue
         kind = hints[f.name]
         path = f"{prefix}{f.name}"
-        if is_dataclass(kind):
+        if isinstance(kind, type) and is_dataclass(kind):
             out.update(_keys(kind, path + "."))
         else:
             out[path] = (kind, f.metadata.get("check"))
@@ -407,16 +410,19 @@ def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _build(default: Any, values: Mapping[str, Any], prefix: str = "") -> Any:
+_Section = TypeVar("_Section", bound="DataclassInstance")
+
+
+def _build(default: _Section, values: Mapping[str, Any], prefix: str = "") -> _Section:
     """``default`` (a section instance) with the ``values`` under ``prefix`` applied, recursively, so
     that a section keeps its own defaults (each link its own port) where nothing overrides them."""
-    changes = {}
+    changes: dict[str, Any] = {}
     for f in fields(default):
         if f.name == "path":
             continue
         path = f"{prefix}{f.name}"
         current = getattr(default, f.name)
-        if is_dataclass(current):
+        if is_dataclass(current) and not isinstance(current, type):
             changes[f.name] = _build(current, values, path + ".")
         elif path in values:
             changes[f.name] = values[path]
@@ -458,13 +464,13 @@ def load_config(
     for name, text in env.items():
         if not name.startswith(ENV_PREFIX) or name in ENV_RESERVED:
             continue
-        key = env_names.get(name)
-        if key is None:
+        env_key = env_names.get(name)
+        if env_key is None:
             section = name[len(ENV_PREFIX) :].split("_")[0].lower()
             if section in sections:
                 raise ConfigError(f"environment {name}: no such setting{_suggest_env(name, env_names)}")
             continue
-        raw[key] = (_parse_env_value(text, schema[key][0]), f"environment {name} ({key})")
+        raw[env_key] = (_parse_env_value(text, schema[env_key][0]), f"environment {name} ({env_key})")
     values: dict[str, Any] = {}
     for key, (value, source) in raw.items():
         kind, check = schema[key]
@@ -510,9 +516,13 @@ def _suggest_env(name: str, env_names: Mapping[str, str]) -> str:
 def as_dict(config: OfnavConfig) -> dict[str, Any]:
     """The configuration as nested dicts (for logs)."""
 
-    def walk(obj: Any) -> Any:
-        if is_dataclass(obj):
-            return {f.name: walk(getattr(obj, f.name)) for f in fields(obj) if f.name != "path"}
-        return obj
+    def section(obj: DataclassInstance) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for f in fields(obj):
+            if f.name == "path":
+                continue
+            value = getattr(obj, f.name)
+            out[f.name] = section(value) if is_dataclass(value) and not isinstance(value, type) else value
+        return out
 
-    return walk(config)
+    return section(config)

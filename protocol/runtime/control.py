@@ -133,7 +133,11 @@ class ControlServer(Generic[RequestT]):
         except ValueError:
             self._count("bad_requests")
             return
-        self._enqueue(self.key, lambda: self._handle(request))
+
+        def handle() -> None:
+            self._handle(request)  # a put has no asker to reply to
+
+        self._enqueue(self.key, handle)
 
     def _handle(self, request: RequestT) -> dict[str, Any]:
         self._count("requests")
@@ -156,7 +160,7 @@ class ControlServer(Generic[RequestT]):
         except zenoh.ZError:
             pass  # the asker went away
         finally:
-            query.drop()
+            query.drop()  # type: ignore[no-untyped-call]  # zenoh's stubs leave drop() untyped
 
     def counts(self) -> dict[str, int]:
         return {"requests": self.requests, "bad_requests": self.bad_requests, "failed": self.failed}
@@ -193,11 +197,14 @@ class ControlClient:
             if remaining <= 0:
                 raise ControlError(f"no answer on {key} at {self.endpoint} within {timeout_s:.1f} s")
             for reply in self.session.get(key, payload=encode(body), timeout=remaining):
-                if reply.ok is None:
+                result = reply.result
+                if isinstance(result, zenoh.ReplyError):
                     # Someone got the request but did not answer in time: asking again could do
                     # twice what was asked once.
-                    raise ControlError(f"{key} at {self.endpoint}: {reply.err.payload.to_string()}")
-                answer = json.loads(reply.ok.payload.to_bytes())
+                    raise ControlError(f"{key} at {self.endpoint}: {result.payload.to_string()}")
+                answer = json.loads(result.payload.to_bytes())
+                if not isinstance(answer, dict):
+                    raise ControlError(f"{key} at {self.endpoint}: a reply is a JSON object, got {answer!r}")
                 if not answer.get("ok", False):
                     raise ControlError(answer.get("error", "request failed"))
                 return answer
@@ -205,7 +212,7 @@ class ControlClient:
             time.sleep(0.05)
 
     def close(self) -> None:
-        self.session.close()
+        self.session.close()  # type: ignore[no-untyped-call]  # zenoh's stubs leave close() untyped
 
     def __enter__(self) -> ControlClient:
         return self

@@ -47,6 +47,7 @@ def _hints(cls: type) -> dict[str, Any]:
 
 def from_json(cls: type[T], data: Any, where: str = "") -> T:
     """The dataclass ``cls`` from its JSON form; RequestError naming the field that does not fit."""
+    # _convert follows any type hint, hence its Any; given the class ``cls`` it returns an instance of it.
     return typing.cast(T, _convert(cls, data, where or cls.__name__))
 
 

@@ -146,13 +146,12 @@ class LinkRequest:
 def parse_link_request(body: dict[str, Any]) -> LinkRequest:
     """The request in a JSON object; RequestError naming the argument and the reason."""
     op_word = body.get("op")
-    try:
-        op = LinkOp(op_word)
-    except ValueError:
-        known = ", ".join(o.value for o in LinkOp)
-        raise RequestError("op", f"unknown op {op_word!r}; known: {known}") from None
+    op = next((o for o in LinkOp if o.value == op_word), None)
+    if op is None:
+        known_ops = ", ".join(o.value for o in LinkOp)
+        raise RequestError("op", f"unknown op {op_word!r}; known: {known_ops}")
     raw_direction = body.get("direction")
-    if raw_direction not in _DIRECTION_WORDS:
+    if not isinstance(raw_direction, str | None) or raw_direction not in _DIRECTION_WORDS:
         raise RequestError("direction", f"must be uplink, downlink or absent (both), got {raw_direction!r}")
     direction = _DIRECTION_WORDS[raw_direction]
     known = {"op", "direction"}

@@ -72,7 +72,7 @@ class RealtimeProcess:
         self.sessions: dict[str, zenoh.Session] = {}
         self.buses: dict[str, ZenohBus] = {}
         self.watches: dict[str, LinkWatch] = {}
-        self.servers: dict[str, ControlServer] = {}
+        self.servers: dict[str, ControlServer[Any]] = {}  # each server its own request type
         self.runner: RealTimeRunner | None = None
         self._status_sources: list[StatusSource] = []
         self._started_wall = time.monotonic()
@@ -202,7 +202,7 @@ class RealtimeProcess:
         """Close every session (Zenoh keeps a process alive until its sessions are closed)."""
         for session in self.sessions.values():
             with contextlib.suppress(zenoh.ZError):
-                session.close()
+                session.close()  # type: ignore[no-untyped-call]  # zenoh's stubs leave close() untyped
         self.sessions.clear()
 
 

@@ -33,7 +33,7 @@ import traceback
 from collections import deque
 from collections.abc import Callable, Hashable, Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -425,7 +425,8 @@ class RealTimeRunner:
         }
 
 
-def _plausible(sent_ns: int | None, now_ns: int) -> bool:
+def _plausible(sent_ns: int | None, now_ns: int) -> TypeGuard[int]:
+    """Whether ``sent_ns`` is a time stamp (not None) at most a plausible latency before ``now_ns``."""
     return sent_ns is not None and 0 <= now_ns - sent_ns <= _MAX_PLAUSIBLE_LATENCY_NS
 
 

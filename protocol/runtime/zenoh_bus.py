@@ -159,7 +159,7 @@ class ZenohBus:
         self.name = name
         self.probes = probes
         self._publishers: dict[str, zenoh.Publisher] = {}
-        self._subscribers: list[zenoh.Subscriber] = []
+        self._subscribers: list[zenoh.Subscriber[None]] = []  # callback subscribers
         prefix = f"ofnav/{topics.vehicle}/"
         self._origin_code = {prefix + s: i + 1 for i, s in enumerate(_ORIGIN_SUFFIXES)}
         self._origin_topic = {code: topic for topic, code in self._origin_code.items()}
