@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 #: Camera axes as columns in body axes: v_B = R_BC @ v_C (X_C right, Y_C back, Z_C down).
 R_BC_DOWNWARD = np.array(
@@ -79,15 +80,13 @@ class CameraModel:
             2.0 * np.arctan(self.height_px / (2.0 * self.focal_px)),
         )
 
-    def pixel_from_xy(self, xy: np.ndarray) -> np.ndarray:
+    def pixel_from_xy(self, xy: np.ndarray) -> npt.NDArray[np.float64]:
         """Centred image coordinates (..., 2) to pixel (column, row) coordinates (..., 2)."""
-        cx, cy = self.principal_point_px
-        return np.asarray(xy, dtype=float) + np.array([cx, cy])
+        return np.asarray(xy, dtype=np.float64) + np.array(self.principal_point_px, dtype=np.float64)
 
-    def xy_from_pixel(self, uv: np.ndarray) -> np.ndarray:
+    def xy_from_pixel(self, uv: np.ndarray) -> npt.NDArray[np.float64]:
         """Pixel (column, row) coordinates (..., 2) to centred image coordinates (..., 2)."""
-        cx, cy = self.principal_point_px
-        return np.asarray(uv, dtype=float) - np.array([cx, cy])
+        return np.asarray(uv, dtype=np.float64) - np.array(self.principal_point_px, dtype=np.float64)
 
     def project(self, points_C: np.ndarray) -> np.ndarray:
         """Eq. 13: camera-frame points (N, 3) [m] to centred image coordinates (N, 2) [px].
@@ -110,7 +109,9 @@ class CameraModel:
         """Camera-frame ray directions (N, 3) through image points (N, 2), scaled to Z = 1."""
         return self.back_project(xy, np.ones(np.atleast_2d(xy).shape[0]))
 
-    def image_motion_matrices(self, xy: np.ndarray, depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def image_motion_matrices(
+        self, xy: np.ndarray, depth_m: np.ndarray
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
         """The two matrices of eq. 14 at N image points.
 
         Args:
@@ -136,10 +137,10 @@ class CameraModel:
 
     def image_motion(
         self, xy: np.ndarray, depth_m: np.ndarray, V_C: np.ndarray, Omega_C: np.ndarray
-    ) -> np.ndarray:
+    ) -> npt.NDArray[np.float64]:
         """Eq. 14: the optic flow (N, 2) [px/s] at image points (N, 2) for camera motion (V_C, Omega_C)."""
         A_trans, A_rot = self.image_motion_matrices(xy, depth_m)
-        return A_trans @ np.asarray(V_C, dtype=float) + A_rot @ np.asarray(Omega_C, dtype=float)
+        return A_trans @ np.asarray(V_C, dtype=np.float64) + A_rot @ np.asarray(Omega_C, dtype=np.float64)
 
     def region_centres_xy(self) -> np.ndarray:
         """The 9 measurement points (9, 2) [px], see :func:`region_centres_xy`."""
@@ -161,7 +162,7 @@ class CameraModel:
             return np.where(down > 1e-9, height_m / np.maximum(down, 1e-12), np.inf)
 
 
-def rotational_flow_matrices(xy: np.ndarray, beta: float) -> np.ndarray:
+def rotational_flow_matrices(xy: np.ndarray, beta: float) -> npt.NDArray[np.float64]:
     """The rotational matrix of eq. 14 (and of eq. 5, the adaptive patch) at N points.
 
     Args:

@@ -25,6 +25,8 @@ world vectors.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -60,7 +62,7 @@ def quat_wxyz_from_rotation(rotation: Rotation) -> np.ndarray:
     return q if w >= 0 else -q
 
 
-def rotation_from_quat_wxyz(q_wxyz) -> Rotation:
+def rotation_from_quat_wxyz(q_wxyz: Sequence[float] | np.ndarray) -> Rotation:
     """Rotation from a (w, x, y, z) quaternion (any non-zero norm)."""
     w, x, y, z = q_wxyz
     return Rotation.from_quat([x, y, z, w])

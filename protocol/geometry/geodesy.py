@@ -26,8 +26,10 @@ exactly invertible (it is linear), so NED -> geodetic -> NED round trips are exa
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 #: WGS-84 semi-major axis [m] and flattening.
 WGS84_A_M = 6_378_137.0
@@ -82,7 +84,7 @@ class GeodeticOrigin:
         return north_m, float(east_m)
 
 
-def geodetic_from_ned(origin: GeodeticOrigin, ned_m) -> tuple:
+def geodetic_from_ned(origin: GeodeticOrigin, ned_m: npt.ArrayLike) -> tuple[Any, Any, Any]:
     """Latitude [deg], longitude [deg] and altitude above mean sea level [m] of world NED points.
 
     Args:
@@ -90,7 +92,8 @@ def geodetic_from_ned(origin: GeodeticOrigin, ned_m) -> tuple:
         ned_m: (3,) or (N, 3) positions, world NED [m].
 
     Returns:
-        ``(lat_deg, lon_deg, alt_msl_m)``: floats for a (3,) input, (N,) arrays for an (N, 3) input.
+        ``(lat_deg, lon_deg, alt_msl_m)``: floats for a (3,) input, (N,) arrays for an (N, 3) input
+        (which one is known from the shape at run time only, hence the ``Any``).
         Longitudes are wrapped into [-180, 180).
     """
     ned = np.asarray(ned_m, dtype=float)
@@ -107,7 +110,9 @@ def geodetic_from_ned(origin: GeodeticOrigin, ned_m) -> tuple:
     return lat_deg, lon_deg, alt_msl_m
 
 
-def ned_from_geodetic(origin: GeodeticOrigin, lat_deg, lon_deg, alt_msl_m) -> np.ndarray:
+def ned_from_geodetic(
+    origin: GeodeticOrigin, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike, alt_msl_m: npt.ArrayLike
+) -> np.ndarray:
     """World NED position [m] of geodetic points (the inverse of :func:`geodetic_from_ned`).
 
     Args:
@@ -136,7 +141,7 @@ def ned_from_geodetic(origin: GeodeticOrigin, lat_deg, lon_deg, alt_msl_m) -> np
     return np.stack([north, east, down], axis=-1)
 
 
-def _wrap_longitude_deg(lon_deg):
+def _wrap_longitude_deg(lon_deg: npt.ArrayLike) -> np.ndarray:
     lon = np.asarray(lon_deg, dtype=float)
     # Only values outside the range are wrapped, so that in-range longitudes keep every bit.
     return np.where((lon >= -180.0) & (lon < 180.0), lon, (lon + 180.0) % 360.0 - 180.0)

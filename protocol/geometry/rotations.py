@@ -92,7 +92,8 @@ def orthonormalised(R: np.ndarray) -> np.ndarray:
     """The rotation matrix (3, 3) nearest to ``R`` in the Frobenius norm (the polar decomposition,
     through the SVD): removes the drift that rounding adds to a matrix integrated step by step."""
     u, _, vt = np.linalg.svd(R)
-    return u @ vt
+    nearest: np.ndarray = u @ vt  # numpy's stubs leave a matrix product of svd's factors untyped (Any)
+    return nearest
 
 
 def wrap_pi(angle_rad: float) -> float:

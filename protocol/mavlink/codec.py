@@ -108,14 +108,17 @@ class MavlinkCodec:
         """The message in ``payload``, or None (counted under its reason) when it cannot be accepted."""
         buf = bytearray(payload)
         if len(buf) < _V2_HEADER_LEN + 2 or buf[0] != mavlink.PROTOCOL_MARKER_V2:
-            return self._drop("malformed", f"not a MAVLink 2 packet ({len(buf)} bytes)")
+            self._drop("malformed", f"not a MAVLink 2 packet ({len(buf)} bytes)")
+            return None
         is_signed = bool(buf[2] & mavlink.MAVLINK_IFLAG_SIGNED)
         if self.signed and not is_signed:
-            return self._drop("unsigned", "unsigned packet on a signed link")
+            self._drop("unsigned", "unsigned packet on a signed link")
+            return None
         if self.signed and is_signed:
             verdict = self._check_replay(buf)
             if verdict is not None:
-                return self._drop("replayed", verdict)
+                self._drop("replayed", verdict)
+                return None
         stream, previous = self._stream_state(buf) if self.signed else (None, None)
         try:
             message = self._mav.decode(buf)
@@ -123,19 +126,22 @@ class MavlinkCodec:
             text = str(error)
             if "signature" in text.lower():
                 self._restore_stream(stream, previous)
-                return self._drop("bad_signature", text)
-            return self._drop("malformed", text)
+                self._drop("bad_signature", text)
+                return None
+            self._drop("malformed", text)
+            return None
         except (struct.error, ValueError, IndexError, TypeError) as error:
-            return self._drop("malformed", f"{type(error).__name__}: {error}")
+            self._drop("malformed", f"{type(error).__name__}: {error}")
+            return None
         if isinstance(message, mavlink.MAVLink_unknown):
-            return self._drop("unknown", f"unknown message id {int.from_bytes(buf[7:10], 'little')}")
+            self._drop("unknown", f"unknown message id {int.from_bytes(buf[7:10], 'little')}")
+            return None
         self.stats.received += 1
         return message
 
     def _drop(self, reason: str, text: str) -> None:
         setattr(self.stats, reason, getattr(self.stats, reason) + 1)
         self.stats.last_error = f"{reason}: {text}"
-        return None
 
     def _stream_state(self, buf: bytearray) -> tuple[tuple[int, int, int] | None, int | None]:
         if len(buf) < _V2_HEADER_LEN + 2 + _SIGNATURE_LEN:

@@ -298,7 +298,9 @@ class FlowFieldMessage(DialectMessage):
     @property
     def valid(self) -> np.ndarray:
         """(9,) bool: the VALID flag of each vector."""
-        return (self.flags & FlowFlags.VALID) != 0
+        # Annotated: numpy's stubs type comparisons as Any.
+        valid: np.ndarray = (self.flags & FlowFlags.VALID) != 0
+        return valid
 
     def to_message(self) -> mavlink.MAVLink_ofnav_flow_field_message:
         return mavlink.MAVLink_ofnav_flow_field_message(
