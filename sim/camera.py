@@ -172,7 +172,9 @@ class CameraRenderer:
         s = self.ground.level_metres_per_texel(level)
         n0, e0 = self.ground.origin_ne_m
         M = np.array([[0.0, -s, n0 - c_W[0]], [s, 0.0, e0 - c_W[1]], [0.0, 0.0, -c_W[2]]])
-        return K @ (R_WC.T @ M)
+        # Annotated: numpy's stubs type this product as Any.
+        homography: np.ndarray = K @ (R_WC.T @ M)
+        return homography
 
     def _pyramid_level(self, height_m: float, down_at_reference: float) -> int:
         """The pyramid level whose texel best matches the ground footprint of a supersampled pixel.
@@ -248,7 +250,9 @@ class CameraRenderer:
             return cv2.add(clean, self._noise, dtype=cv2.CV_8U)
         if clean.dtype == np.uint8:
             return clean.copy()
-        return np.clip(np.rint(clean), 0, 255).astype(np.uint8)
+        # Annotated: numpy's stubs type the rounding of an untyped image as Any.
+        image: np.ndarray = np.clip(np.rint(clean), 0, 255).astype(np.uint8)
+        return image
 
     def _render_clean(self, R_WB: np.ndarray, p_W: np.ndarray) -> np.ndarray:
         """The noise-free (H, W) uint8 image (an internal buffer, overwritten by the next frame)."""

@@ -10,11 +10,11 @@ come: the control link of the real-time emulator, or a scenario's faults in lock
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from protocol.runtime.link_requests import LinkCounters, LinkDirection, LinkRequest, LinkSettings
+from protocol.runtime.link_requests import LinkCounters, LinkDirection, LinkOp, LinkRequest, LinkSettings
 
 
 @dataclass
@@ -64,15 +64,17 @@ class LinkEmulator:
         """Carry out a request's changes on its direction (both when it names none); a bad value
         raises RequestError and changes nothing."""
         names = [self.route(request.direction)] if request.direction is not None else list(self._directions)
-        changed = {name: request.applied_to(self._get(name).settings) for name in names}
-        for name, settings in changed.items():
-            self._get(name).settings = settings
+        self._apply(names, request)
 
     def configure(self, direction: str | None = None, **changes: object) -> None:
         """Change settings of one direction by its name (all when ``direction`` is None), e.g.
         ``cut=True``; a bad value raises RequestError and changes nothing."""
         names = [direction] if direction is not None else list(self._directions)
-        changed = {name: replace(self._get(name).settings, **changes) for name in names}
+        self._apply(names, LinkRequest(LinkOp.SET, changes=tuple(changes.items())))
+
+    def _apply(self, names: list[str], request: LinkRequest) -> None:
+        # Every direction's new settings are checked before any is changed.
+        changed = {name: request.applied_to(self._get(name).settings) for name in names}
         for name, settings in changed.items():
             self._get(name).settings = settings
 

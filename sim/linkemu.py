@@ -135,7 +135,8 @@ class RadioRelay:
 
     @property
     def address(self) -> tuple[str, int]:
-        return self.front.getsockname()[:2]
+        address: tuple[str, int] = self.front.getsockname()[:2]  # typeshed types socket addresses as Any
+        return address
 
     def _client(self, address: tuple[str, int], now_s: float) -> _Client | None:
         client = self.clients.get(address)
@@ -368,7 +369,8 @@ def run(process: RealtimeProcess, config: OfnavConfig, duration_s: float | None)
         pid=os.getpid(),
         listen=radio.relay_listen,
         upstream=radio.connect,
-        **{d: asdict(emulator.settings(d)) for d in DIRECTIONS},
+        uplink=asdict(emulator.settings(UPLINK)),
+        downlink=asdict(emulator.settings(DOWNLINK)),
     )
     try:
         while not stopping:
@@ -387,7 +389,8 @@ def run(process: RealtimeProcess, config: OfnavConfig, duration_s: float | None)
                     except BlockingIOError:
                         pass
                     continue
-                relay.handle_readable(key.fileobj, clock.now_us(), time.monotonic())  # type: ignore[arg-type]
+                assert isinstance(key.fileobj, socket.socket), "the relay registers sockets only"
+                relay.handle_readable(key.fileobj, clock.now_us(), time.monotonic())
             while True:
                 try:
                     requests.get_nowait()()

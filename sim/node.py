@@ -202,7 +202,7 @@ class SimNode:
 
     def _on_actuators(self, payload: bytes) -> None:
         message = self.codec.decode(payload)
-        if message is None or message.get_type() != "OFNAV_ACTUATOR_WRENCH":
+        if not isinstance(message, mavlink.MAVLink_ofnav_actuator_wrench_message):
             return
         try:
             wrench = ActuatorWrenchMessage.from_message(message)

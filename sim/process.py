@@ -17,6 +17,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import replace
 
+from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
 from protocol.mavlink.messages import ActuatorWrenchMessage
 from protocol.runtime.bus import Bus, Callback
@@ -79,7 +80,7 @@ class SimTruthLog:
 
     def _on_actuators(self, payload: bytes) -> None:
         message = self._codec.decode(payload)
-        if message is None or message.get_type() != "OFNAV_ACTUATOR_WRENCH":
+        if not isinstance(message, mavlink.MAVLink_ofnav_actuator_wrench_message):
             return
         try:
             armed = ActuatorWrenchMessage.from_message(message).armed
@@ -109,7 +110,7 @@ class SimTruthLog:
             if not on_ground:
                 self.log.event("liftoff", t_us=now_us)
 
-    def status(self) -> dict:
+    def status(self) -> dict[str, object]:
         st = self.node.state
         return {
             "truth": {

@@ -142,7 +142,9 @@ class RenderWorker:
             self._ready = True
         self._receive(ticket)
         self._next_result += 1
-        return self._frames[ticket % self._slots].copy()
+        # Annotated: numpy's stubs type an indexed element as Any.
+        frame: np.ndarray = self._frames[ticket % self._slots].copy()
+        return frame
 
     def _receive(self, expected: object) -> None:
         try:
@@ -160,7 +162,7 @@ class RenderWorker:
         self._close()
 
 
-def _shut_down(process: subprocess.Popen, conn: Connection, shared: mmap.mmap) -> None:
+def _shut_down(process: subprocess.Popen[bytes], conn: Connection, shared: mmap.mmap) -> None:
     if process.poll() is None:
         with contextlib.suppress(OSError):
             conn.send(None)

@@ -53,7 +53,9 @@ class GaussMarkovProcess:
     is ``exp(-t / tau)``. The process starts in its stationary distribution.
     """
 
-    def __init__(self, sigma, correlation_time_s: float, rng: np.random.Generator, size: int) -> None:
+    def __init__(
+        self, sigma: float | np.ndarray, correlation_time_s: float, rng: np.random.Generator, size: int
+    ) -> None:
         """``sigma``: stationary std, a scalar or (size,) [unit]; ``correlation_time_s``: tau [s]."""
         self._sigma = np.broadcast_to(np.asarray(sigma, dtype=float), (size,)).copy()
         if np.any(self._sigma < 0) or not np.all(np.isfinite(self._sigma)):

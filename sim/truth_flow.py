@@ -25,7 +25,9 @@ def ground_points_W(camera: CameraModel, R_WB: np.ndarray, p_W: np.ndarray, xy: 
     rays_W = camera.ray_C(xy) @ R_WC.T
     with np.errstate(divide="ignore", invalid="ignore"):
         scale = np.where(rays_W[:, 2] > 1e-9, -c_W[2] / rays_W[:, 2], np.nan)
-    return c_W + rays_W * scale[:, None]
+    # Annotated: numpy's stubs type this product as Any.
+    points_W: np.ndarray = c_W + rays_W * scale[:, None]
+    return points_W
 
 
 def depths_m(
@@ -43,7 +45,7 @@ def project_W(camera: CameraModel, R_WB: np.ndarray, p_W: np.ndarray, points_W: 
     R_WC, c_W = camera_pose(camera, R_WB, p_W)
     P_C = (np.asarray(points_W, dtype=float) - c_W) @ R_WC
     with np.errstate(divide="ignore", invalid="ignore"):
-        xy = P_C[:, :2] / (camera.beta * P_C[:, 2:3])
+        xy: np.ndarray = P_C[:, :2] / (camera.beta * P_C[:, 2:3])  # annotated: numpy's stubs say Any
     xy[~(P_C[:, 2] > 0.0)] = np.nan
     return xy
 
@@ -110,4 +112,6 @@ def true_displacement_px(
     """
     xy = np.atleast_2d(np.asarray(points_xy, dtype=float))
     points = ground_points_W(camera, R_WB_curr, p_W_curr, xy)
-    return xy - project_W(camera, R_WB_prev, p_W_prev, points)
+    # Annotated: numpy's stubs type this difference as Any.
+    displacement: np.ndarray = xy - project_W(camera, R_WB_prev, p_W_prev, points)
+    return displacement

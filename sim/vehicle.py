@@ -267,7 +267,8 @@ class MotorMixer:
                 right_left_mean - roll_half_diff,  # right
                 front_back_mean - pitch_half_diff,  # back
                 right_left_mean + roll_half_diff,  # left
-            ]
+            ],
+            dtype=np.float64,
         )
         # The clip only absorbs rounding at the limits.
         return np.sqrt(np.clip(u, u_min, u_max))
@@ -572,4 +573,6 @@ def _tilted_towards_level(R_WB: np.ndarray, fraction: float) -> np.ndarray:
             [-n_y * s, n_x * s, c],
         ]
     )
-    return turn_W @ R_WB
+    # Annotated: numpy's stubs type this product as Any.
+    levelled: np.ndarray = turn_W @ R_WB
+    return levelled

@@ -18,7 +18,7 @@ def _vector3(name: str, value: Sequence[float]) -> tuple[float, float, float]:
         raise ValueError(f"{name} must have 3 components, got {len(vector)}")
     if not all(math.isfinite(v) for v in vector):
         raise ValueError(f"{name} must be finite, got {vector}")
-    return vector  # type: ignore[return-value]
+    return vector
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 #: Directory of the photographic source textures (8-bit grey PNG).
 TEXTURE_DIR = Path(__file__).resolve().parent / "textures"
@@ -73,25 +74,30 @@ class GroundObject:
             raise ValueError(f"length_m and width_m must be positive, got {self.length_m}, {self.width_m}")
         object.__setattr__(self, "centre_ne_m", centre)
 
-    def axes_ne(self) -> tuple[np.ndarray, np.ndarray]:
+    def axes_ne(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
         """(along, across): (2,) unit (north, east) vectors along the length and across it."""
         c, s = np.cos(self.heading_rad), np.sin(self.heading_rad)
-        along = np.array([c, s])  # unit vector along the length, (north, east)
-        across = np.array([-s, c])  # 90 deg clockwise seen from above: to the right of ``along``
+        along = np.array([c, s], dtype=np.float64)  # unit vector along the length, (north, east)
+        # 90 deg clockwise seen from above: to the right of ``along``
+        across = np.array([-s, c], dtype=np.float64)
         return along, across
 
-    def corners_ne_m(self) -> np.ndarray:
+    def corners_ne_m(self) -> npt.NDArray[np.float64]:
         """(4, 2) world north, east of the corners [m], going round the rectangle."""
         along, across = self.axes_ne()
         half_l, half_w = self.length_m / 2.0, self.width_m / 2.0
-        signs = np.array([[1, -1], [1, 1], [-1, 1], [-1, -1]], dtype=float)
-        return np.asarray(self.centre_ne_m) + (signs[:, :1] * half_l * along + signs[:, 1:] * half_w * across)
+        signs = np.array([[1, -1], [1, 1], [-1, 1], [-1, -1]], dtype=np.float64)
+        centre = np.asarray(self.centre_ne_m, dtype=np.float64)
+        return centre + (signs[:, :1] * half_l * along + signs[:, 1:] * half_w * across)
 
     def contains(self, points_ne_m: np.ndarray) -> np.ndarray:
         """Whether ground points (N, 2) (north, east) [m] lie on the object: (N,) bool."""
         along, across = self.axes_ne()
         d = np.atleast_2d(np.asarray(points_ne_m, dtype=float)) - np.asarray(self.centre_ne_m)
-        return (np.abs(d @ along) <= self.length_m / 2.0) & (np.abs(d @ across) <= self.width_m / 2.0)
+        half_l, half_w = self.length_m / 2.0, self.width_m / 2.0
+        # Annotated: numpy's stubs type comparisons as Any.
+        inside: np.ndarray = (np.abs(d @ along) <= half_l) & (np.abs(d @ across) <= half_w)
+        return inside
 
     @property
     def radius_m(self) -> float:
@@ -296,9 +302,11 @@ def _smooth_random_field(shape: tuple[int, int], scale_texels: float, rng: np.ra
     step is far below the field's scale, and keeps building a 20 m field fast).
     """
     h, w = shape
-    coarse = rng.standard_normal((int(np.ceil(h / scale_texels)) + 3, int(np.ceil(w / scale_texels)) + 3))
-    coarse = cv2.GaussianBlur(coarse, (0, 0), 0.7)
-    coarse = ((coarse - coarse.mean()) / max(float(coarse.std()), 1e-6)).astype(np.float32)
+    noise = rng.standard_normal((int(np.ceil(h / scale_texels)) + 3, int(np.ceil(w / scale_texels)) + 3))
+    blurred = cv2.GaussianBlur(noise, (0, 0), 0.7)
+    spread = max(float(blurred.std()), 1e-6)
+    # Annotated: numpy's stubs leave arithmetic on OpenCV's images untyped (Any).
+    coarse: npt.NDArray[np.float32] = ((blurred - blurred.mean()) / spread).astype(np.float32)
     step = 8
     medium = cv2.resize(
         coarse,
