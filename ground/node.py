@@ -203,11 +203,10 @@ class GroundNode:
         if message is None or message.get_srcSystem() != self.config.vehicle_system_id:
             return
         now = self.clock.now_us()
-        kind = message.get_type()
         view = self.vehicle
         view.downlink_us = now
         view.downlink_loss.on_packet(message.get_seq())
-        if kind == "HEARTBEAT":
+        if isinstance(message, mavlink.MAVLink_heartbeat_message):
             view.heartbeat_us = now
             view.armed = bool(message.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             view.system_status = message.system_status
@@ -215,30 +214,30 @@ class GroundNode:
                 view.mode = FlightMode(message.custom_mode)
             except ValueError:
                 view.mode = None
-        elif kind == "EXTENDED_SYS_STATE":
+        elif isinstance(message, mavlink.MAVLink_extended_sys_state_message):
             view.landed_state = message.landed_state
-        elif kind == "ATTITUDE":
+        elif isinstance(message, mavlink.MAVLink_attitude_message):
             view.attitude = message
-        elif kind == "LOCAL_POSITION_NED":
+        elif isinstance(message, mavlink.MAVLink_local_position_ned_message):
             view.local_position = message
-        elif kind == "POSITION_TARGET_LOCAL_NED":
+        elif isinstance(message, mavlink.MAVLink_position_target_local_ned_message):
             view.position_target = message
-        elif kind == "ALTITUDE":
+        elif isinstance(message, mavlink.MAVLink_altitude_message):
             view.altitude = message
-        elif kind == "OFNAV_VISION_STATE":
+        elif isinstance(message, mavlink.MAVLink_ofnav_vision_state_message):
             view.vision_state = self._read(VisionStateMessage.from_message, message) or view.vision_state
-        elif kind == "STATUSTEXT":
+        elif isinstance(message, mavlink.MAVLink_statustext_message):
             view.status_texts.append((now, message.severity, message.text))
             view.status_texts_received += 1
             self.operator.on_status_text(message.text, now)
-        elif kind == "OFNAV_FLOW_PREDICTION":
+        elif isinstance(message, mavlink.MAVLink_ofnav_flow_prediction_message):
             if self.flow is not None:
                 prediction = self.flow.on_prediction(message)
             else:
                 prediction = self._read(FlowPredictionMessage.from_message, message)
             if prediction is not None:
                 view.flow_prediction, view.flow_prediction_us = prediction, now
-        elif kind == "COMMAND_ACK":
+        elif isinstance(message, mavlink.MAVLink_command_ack_message):
             record = self.commander.on_ack(message, now)
             if record is not None:
                 for listener in self.ack_listeners:
@@ -248,9 +247,9 @@ class GroundNode:
         message = self.truth_codec.decode(payload)
         if message is None:
             return
-        if message.get_type() == "OFNAV_SIM_TRUTH":
+        if isinstance(message, mavlink.MAVLink_ofnav_sim_truth_message):
             self.truth = self._read(SimTruthMessage.from_message, message) or self.truth
-        elif message.get_type() == "GPS_RAW_INT":
+        elif isinstance(message, mavlink.MAVLink_gps_raw_int_message):
             self.gps = message
 
     def _read(self, read: Callable[[Any], View], message: mavlink.MAVLink_message) -> View | None:

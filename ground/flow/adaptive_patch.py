@@ -22,9 +22,11 @@ shaped patch), and the Lucas-Kanade refinement samples the older frame at X + u 
 from __future__ import annotations
 
 import functools
+from typing import overload
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 
 @functools.lru_cache(maxsize=8)
@@ -122,8 +124,13 @@ def remap_grid(image: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.nd
     return out.reshape(n, P, Q)
 
 
+@overload
+def max_deformation_px(deformation_px: np.ndarray) -> np.ndarray: ...
+@overload
+def max_deformation_px(deformation_px: None) -> None: ...
 def max_deformation_px(deformation_px: np.ndarray | None) -> np.ndarray | None:
     """(N,) largest |Delta(u)| over each patch [px], or None without a deformation."""
     if deformation_px is None:
         return None
-    return np.sqrt(np.max(np.sum(deformation_px**2, axis=-1), axis=(1, 2)))
+    largest_squared_px2: npt.NDArray[np.float64] = np.max(np.sum(deformation_px**2, axis=-1), axis=(1, 2))
+    return np.sqrt(largest_squared_px2)

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 from numpy.lib.stride_tricks import sliding_window_view
 
 
@@ -93,8 +94,8 @@ def self_sad_dn(templates: np.ndarray) -> np.ndarray:
     """(N,) mean SAD per pixel [DN] between each patch (N, P, P) and itself shifted by one pixel
     (the average of the horizontal and vertical shifts)."""
     t = templates.astype(np.int16)
-    dx = np.abs(np.diff(t, axis=2)).mean(axis=(1, 2))
-    dy = np.abs(np.diff(t, axis=1)).mean(axis=(1, 2))
+    dx: npt.NDArray[np.float64] = np.abs(np.diff(t, axis=2)).mean(axis=(1, 2))
+    dy: npt.NDArray[np.float64] = np.abs(np.diff(t, axis=1)).mean(axis=(1, 2))
     return 0.5 * (dx + dy)
 
 

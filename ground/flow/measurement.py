@@ -234,6 +234,7 @@ def measure(
         h = params.lucas_kanade.half_size_px
         deformation = None
         if omega_C is not None:
+            assert dt is not None, "a gyro rate comes with a checked positive dt"
             h_max = max(nu, h)
             full = rotation_deformation_px(positions[idx], h_max, omega_C, float(dt), camera.beta)
             if float(np.max(max_deformation_px(full))) >= params.min_deformation_px:

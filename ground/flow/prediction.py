@@ -86,7 +86,10 @@ def rotational_displacement_px(
     camera: CameraModel, points_xy: np.ndarray, omega_C: np.ndarray, dt_s: float
 ) -> np.ndarray:
     """The rotational part of eq. 14 over ``dt_s``: (N, 2) [px] at image points (N, 2) [px]."""
-    return (rotational_flow_matrices(points_xy, camera.beta) @ np.asarray(omega_C, dtype=float)) * dt_s
+    flow_pxps: np.ndarray = rotational_flow_matrices(points_xy, camera.beta) @ np.asarray(
+        omega_C, dtype=float
+    )
+    return flow_pxps * dt_s
 
 
 def predicted_displacement_px(

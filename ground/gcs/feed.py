@@ -45,8 +45,21 @@ _GPS_HOME_WEIGHT = 1.0 / 40.0
 Enqueue = Callable[[Callable[[], None]], None]
 
 
-def _finite_or_none(values: Any) -> tuple[float, ...] | None:
-    out = tuple(float(v) for v in values)
+def _vector3(values: np.ndarray | tuple[float, float, float]) -> tuple[float, float, float]:
+    """A (3,) vector as three floats."""
+    x, y, z = (float(v) for v in values)
+    return x, y, z
+
+
+def _quaternion(q_wxyz: np.ndarray) -> tuple[float, float, float, float]:
+    """A (4,) quaternion (w, x, y, z) as four floats."""
+    w, x, y, z = (float(v) for v in q_wxyz)
+    return w, x, y, z
+
+
+def _finite_or_none(values: tuple[float, float, float]) -> tuple[float, float, float] | None:
+    """The vector, or None when none of it is finite (a field the vehicle sends as NaN)."""
+    out = _vector3(values)
     return out if any(math.isfinite(v) for v in out) else None
 
 
@@ -309,9 +322,9 @@ class PanelFeed:
             rates_frd_radps=None
             if a is None
             else (float(a.rollspeed), float(a.pitchspeed), float(a.yawspeed)),
-            position_ned_m=None if p is None else _finite_or_none((p.x, p.y, p.z)),  # type: ignore[arg-type]
-            velocity_ned_mps=None if p is None else _finite_or_none((p.vx, p.vy, p.vz)),  # type: ignore[arg-type]
-            target_ned_m=None if t is None else _finite_or_none((t.x, t.y, t.z)),  # type: ignore[arg-type]
+            position_ned_m=None if p is None else _finite_or_none((p.x, p.y, p.z)),
+            velocity_ned_mps=None if p is None else _finite_or_none((p.vx, p.vy, p.vz)),
+            target_ned_m=None if t is None else _finite_or_none((t.x, t.y, t.z)),
             baro_height_m=None
             if alt is None or not math.isfinite(alt.altitude_relative)
             else float(alt.altitude_relative),
@@ -320,9 +333,9 @@ class PanelFeed:
             if view.flow_prediction_us is None
             else (now_us - view.flow_prediction_us) / 1e6,
             truth_time_us=None if truth is None else truth.time_us,
-            truth_position_ned_m=None if truth is None else tuple(float(x) for x in truth.position_ned_m),  # type: ignore[arg-type]
-            truth_velocity_ned_mps=None if truth is None else tuple(float(x) for x in truth.velocity_ned_mps),  # type: ignore[arg-type]
-            truth_q_wxyz=None if truth is None else tuple(float(x) for x in truth.q_wxyz),  # type: ignore[arg-type]
+            truth_position_ned_m=None if truth is None else _vector3(truth.position_ned_m),
+            truth_velocity_ned_mps=None if truth is None else _vector3(truth.velocity_ned_mps),
+            truth_q_wxyz=None if truth is None else _quaternion(truth.q_wxyz),
             truth_on_ground=None if truth is None else bool(truth.on_ground),
             gps_time_us=None if gps is None else int(gps.time_usec),
             gps_ned_m=self._gps_ned,

@@ -456,10 +456,10 @@ class GcsPanel:
 
     def _step(self, now_s: float, poses: _Every, status: _Every, plots: _Every, trails: _Every) -> None:
         while self.feed.snapshots:
-            s = self.feed.snapshots.popleft()
-            self.scene.take(s)
-            self.plots.take(s)
-            self.snapshot = s
+            taken = self.feed.snapshots.popleft()
+            self.scene.take(taken)
+            self.plots.take(taken)
+            self.snapshot = taken
         while self.feed.camera_views:
             view = self.feed.camera_views.popleft()
             received_us = self.snapshot.time_us if self.snapshot is not None else 0

@@ -33,7 +33,7 @@ _WIDTH = {"estimate": 1.5, "sensor": 1.0, "truth": 3.5}
 def _series(label: str, colour: str, kind: str, dash: bool = False) -> uplot.Series:
     series: uplot.Series = {"label": label, "stroke": colour, "width": _WIDTH[kind]}
     if dash:
-        series["dash"] = [6, 4]
+        series["dash"] = (6, 4)
     return series
 
 
@@ -160,8 +160,11 @@ class PlotView:
             self.origin_us = s.armed_since_us
         v = s.velocity_ned_mps or (math.nan,) * 3
         tv = s.truth_velocity_ned_mps or (math.nan,) * 3
-        fresh_gps = s.gps_time_us is not None and s.truth_time_us is not None
-        fresh_gps = fresh_gps and abs(s.truth_time_us - s.gps_time_us) <= _GPS_MAX_AGE_US  # type: ignore[operator]
+        fresh_gps = (
+            s.gps_time_us is not None
+            and s.truth_time_us is not None
+            and abs(s.truth_time_us - s.gps_time_us) <= _GPS_MAX_AGE_US
+        )
         gv = s.gps_velocity_ne_mps if fresh_gps and s.gps_velocity_ne_mps else (math.nan,) * 2
         gp = s.gps_ned_m if fresh_gps and s.gps_ned_m else (math.nan,) * 3
         p = s.position_ned_m or (math.nan,) * 3

@@ -94,8 +94,8 @@ def _place(
             node.wxyz = wxyz
 
 
-def _finite(p: tuple[float, ...] | None) -> bool:
-    return p is not None and all(math.isfinite(v) for v in p)
+def _finite(p: tuple[float, ...]) -> bool:
+    return all(math.isfinite(v) for v in p)
 
 
 class SceneView:
@@ -145,11 +145,11 @@ class SceneView:
 
     def take(self, s: Snapshot) -> None:
         """Record a snapshot's positions for the trails."""
-        p = s.position_ned_m
-        if _finite(p):
-            self.trails["estimate"].append(s.time_us, p)  # type: ignore[arg-type]
-        if _finite(s.truth_position_ned_m):
-            self.trails["truth"].append(s.time_us, s.truth_position_ned_m)  # type: ignore[arg-type]
+        p, truth = s.position_ned_m, s.truth_position_ned_m
+        if p is not None and _finite(p):
+            self.trails["estimate"].append(s.time_us, p)
+        if truth is not None and _finite(truth):
+            self.trails["truth"].append(s.time_us, truth)
         gps = gps_display_position(s)
         if gps is not None and _finite(gps):
             self.trails["gps"].append(s.time_us, gps)
@@ -165,12 +165,13 @@ class SceneView:
             _place(self.estimate, position=(n, e, d))
         if s.attitude_rpy_rad is not None:
             _place(self.estimate, wxyz=attitude_wxyz(*s.attitude_rpy_rad))
-        if _finite(s.truth_position_ned_m) and s.truth_q_wxyz is not None:
-            _place(self.truth, s.truth_position_ned_m, s.truth_q_wxyz)  # type: ignore[arg-type]
+        truth = s.truth_position_ned_m
+        if truth is not None and _finite(truth) and s.truth_q_wxyz is not None:
+            _place(self.truth, truth, s.truth_q_wxyz)
         target = s.target_ned_m
         self.target.visible = target is not None and all(math.isfinite(v) for v in target)
         if self.target.visible:
-            _place(self.target, position=target)  # type: ignore[arg-type]
+            _place(self.target, position=target)
         if s.ground_map is not None and s.ground_map.seq != self._map_seq:
             self._set_ground(s.ground_map)
 

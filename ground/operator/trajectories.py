@@ -220,7 +220,11 @@ def path(command: PathTrajectory) -> Trajectory:
 
 def make_trajectory(name: str, anchor: Anchor) -> Trajectory:
     """The trajectory called ``name`` (see :data:`TRAJECTORY_NAMES`) from ``anchor``."""
-    makers = {"square": square, "circle": circle, "velocity_profile": velocity_profile}
+    makers: dict[str, Callable[[Anchor], Trajectory]] = {
+        "square": square,
+        "circle": circle,
+        "velocity_profile": velocity_profile,
+    }
     if name not in makers:
         raise ValueError(f"unknown trajectory {name!r}; known: {', '.join(TRAJECTORY_NAMES)}")
     return makers[name](anchor)
