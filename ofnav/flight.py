@@ -13,6 +13,7 @@ reports the one it flies on).
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
 import json
 import time
@@ -34,7 +35,7 @@ from ofnav.report.metrics import (
 )
 from ofnav.report.plots import write_plots
 from ofnav.scenarios.spec import Scenario
-from onboard.estimation.vision_estimator import VisionEstimator, VisionParams
+from onboard.estimation.vision_estimator import PositionSource, VisionEstimator, VisionParams
 from onboard.modes.events import ModeEvent
 from onboard.modes.machine import ModeParams
 from onboard.node import OnboardConfig, OnboardNode, flight_vision_params
@@ -46,7 +47,7 @@ from protocol.runtime.bus import FixedLatency, InMemoryBus
 from protocol.runtime.clock import SimClock
 from protocol.runtime.link_requests import LinkDirection, LinkRequest
 from protocol.runtime.lockstep import LockstepRunner
-from protocol.runtime.node import PeriodicTask
+from protocol.runtime.node import Node, PeriodicTask
 from protocol.runtime.operator_requests import OperatorCommand
 from protocol.topics import Link, Topics
 from sim.link import LinkEmulator
@@ -93,7 +94,7 @@ class OdometerProbe:
 
     def __init__(self, estimator: VisionEstimator) -> None:
         self.estimator = estimator
-        self.rows: dict[str, list[tuple[float, np.ndarray]]] = {"flow": [], "ekf": []}
+        self.rows: dict[PositionSource, list[tuple[float, np.ndarray]]] = {"flow": [], "ekf": []}
 
     def periodic_tasks(self) -> list[PeriodicTask]:
         return [PeriodicTask("odometers", 100_000, self._sample)]
@@ -213,18 +214,18 @@ class Flight:
         )
         for bus in self.buses.values():
             bus.tap(self.recorder.tap)
-        nodes = [self.sim, self.onboard, self.ground]
-        vision = self.onboard.vision
-        self.probe = OdometerProbe(vision) if vision is not None else None
+        nodes: list[Node] = [self.sim, self.onboard, self.ground]
+        vision_estimator = self.onboard.vision
+        self.probe = OdometerProbe(vision_estimator) if vision_estimator is not None else None
         if self.probe is not None:
             nodes.append(self.probe)
         self.runner = LockstepRunner(self.clock, nodes, list(self.buses.values()))
         #: Scenario commands the ground's operator core refused: (time [s], word, why).
         self.refused: list[tuple[float, str, str]] = []
         for scheduled in scenario.commands:
-            self.runner.at(round(scheduled.at_s * 1e6), lambda now, c=scheduled.command: self._send(c, now))
+            self.runner.at(round(scheduled.at_s * 1e6), functools.partial(self._send, scheduled.command))
         for fault in scenario.faults:
-            self.runner.at(round(fault.at_s * 1e6), lambda now, f=fault: self._inject(f.kind))
+            self.runner.at(round(fault.at_s * 1e6), functools.partial(self._inject, fault.kind))
 
     def _signing_timestamp(self) -> int:
         return (SIM_EPOCH_UNIX_US // 1_000_000 - SIGNING_EPOCH_UNIX_S) * 100_000 + self.clock.now_us() // 10
@@ -249,7 +250,8 @@ class Flight:
         except RequestError as error:
             self.refused.append((now_us / 1e6, command.DO, str(error)))
 
-    def _inject(self, kind: str) -> None:
+    def _inject(self, kind: str, now_us: int) -> None:
+        """The scenario fault ``kind``, at ``now_us`` (a scheduled action; the time is not needed)."""
         if kind == "radio_cut":
             self.radio_link.apply(LinkRequest.cut())
         elif kind == "radio_restore":

@@ -101,6 +101,13 @@ class Child:
         found = self.find(event)
         return found[-1] if found else None
 
+    def require(self, event: str) -> dict[str, Any]:
+        """The last ``event`` the process logged; RuntimeError naming the process when it logged none."""
+        found = self.last(event)
+        if found is None:
+            raise RuntimeError(f"{self.name} logged no {event!r} event: {self.why()}")
+        return found
+
     def why(self) -> str:
         """Why the process ended, as well as the launcher can tell."""
         parts = [f"{self.name} (pid {self.pid}) {describe_exit(self.popen.poll())}"]

@@ -195,29 +195,31 @@ class FlightRecorder:
                 self.invalid_by_type[kind] += 1
                 return
             self._record_view(view)
-        elif kind == "GPS_RAW_INT":
+        elif isinstance(m, mavlink.MAVLink_gps_raw_int_message):
             t = m.time_usec / 1e6
             ned = ned_from_geodetic(self._gps_origin, m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0)
             rows["gps_position"].append((t, ned))
             speed = m.vel / 100.0
             course = math.radians(m.cog / 100.0)
             rows["gps_velocity"].append((t, (speed * math.cos(course), speed * math.sin(course))))
-        elif kind == "LOCAL_POSITION_NED":
+        elif isinstance(m, mavlink.MAVLink_local_position_ned_message):
             rows["estimate_position"].append((t, (m.x, m.y, m.z)))
             rows["estimate_velocity"].append((t, (m.vx, m.vy, m.vz)))
-        elif kind == "ATTITUDE":
+        elif isinstance(m, mavlink.MAVLink_attitude_message):
             rows["estimate_attitude_rpy"].append((t, (m.roll, m.pitch, m.yaw)))
-        elif kind == "HEARTBEAT" and link is Link.RADIO and m.get_srcSystem() != 255:
-            rows["mode"].append((t, m.custom_mode))
-            rows["armed"].append((t, int(bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED))))
-        elif kind == "SCALED_PRESSURE":
+        elif isinstance(m, mavlink.MAVLink_heartbeat_message):
+            if link is Link.RADIO and m.get_srcSystem() != 255:
+                rows["mode"].append((t, m.custom_mode))
+                rows["armed"].append((t, int(bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED))))
+        elif isinstance(m, mavlink.MAVLink_scaled_pressure_message):
             t = m.time_boot_ms / 1e3
             if self._baro_reference_hpa is None:
                 self._baro_reference_hpa = m.press_abs
             rows["baro_height"].append((t, height_above_reference_m(m.press_abs, self._baro_reference_hpa)))
-        elif kind == "STATUSTEXT" and m.get_srcSystem() != 255:
-            self.status_texts.append((t, m.text))
-        elif kind == "COMMAND_ACK":
+        elif isinstance(m, mavlink.MAVLink_statustext_message):
+            if m.get_srcSystem() != 255:
+                self.status_texts.append((t, m.text))
+        elif isinstance(m, mavlink.MAVLink_command_ack_message):
             self.acks.append((t, m.command, m.result))
 
     def _record_view(self, view: DialectMessage) -> None:

@@ -195,7 +195,7 @@ def run_flow(
                 if video:
                     if video_writer is None:
                         h, w = annotated.shape[:2]
-                        fourcc = cv2.VideoWriter_fourcc(*"mp4v")
+                        fourcc = cv2.VideoWriter.fourcc(*"mp4v")
                         video_writer = cv2.VideoWriter(str(out_dir / "annotated.mp4"), fourcc, 10.0, (w, h))
                     video_writer.write(annotated)
                 fields += 1

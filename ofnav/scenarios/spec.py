@@ -77,7 +77,7 @@ import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, TypeVar
 
 from ground.operator.trajectories import Anchor, make_trajectory, path
 from protocol.runtime.arguments import RequestError
@@ -93,7 +93,11 @@ ESTIMATORS = ("vision", "truth")
 GROUNDS = ("grass", "outdoor_low_texture", "indoor_floor")
 FAULT_KINDS = ("radio_cut", "radio_restore", "camera_cover", "camera_uncover")
 PHASE_KINDS = ("hover", "velocity", "position", "trajectory")
-ODOMETERS = ("ekf", "flow")
+#: The odometer flown (the flight software's ``VisionParams.position_source``).
+Odometer = Literal["ekf", "flow"]
+ODOMETERS: tuple[Odometer, ...] = ("ekf", "flow")
+
+_Choice = TypeVar("_Choice", bound=str)
 
 
 class ScenarioError(ValueError):
@@ -134,7 +138,7 @@ class FlightSpec:
 
     hover_uses_position: bool = True
     flow_prediction: bool = True
-    odometer: str = "ekf"
+    odometer: Odometer = "ekf"
 
 
 @dataclass(frozen=True)
@@ -232,12 +236,10 @@ class _Reader:
         default: float | None = None,
         *,
         required: bool = False,
-        minimum=None,
+        minimum: float | None = None,
         positive: bool = False,
     ) -> float:
         value = self.get(key, default, required=required)
-        if value is None:
-            return value
         if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
             raise self.fail(key, f"must be a finite number, got {value!r}")
         if positive and value <= 0:
@@ -273,19 +275,25 @@ class _Reader:
             raise self.fail(key, f"must be one of {', '.join(choices)}; got {value!r}")
         return value
 
-    def vector(
-        self, key: str, n: int, default: tuple[float, ...] | None = None, *, required: bool = False
-    ) -> tuple[float, ...]:
+    def choice(self, key: str, default: _Choice, choices: tuple[_Choice, ...]) -> _Choice:
+        """The string at ``key``, one of ``choices`` and typed as they are (Literal values stay Literal)."""
+        value = self.string(key, default, choices=choices)
+        return next(known for known in choices if known == value)
+
+    def vector3(
+        self, key: str, default: tuple[float, float, float] | None = None, *, required: bool = False
+    ) -> tuple[float, float, float]:
         value = self.get(key, default, required=required)
         if (
             not isinstance(value, list | tuple)
-            or len(value) != n
+            or len(value) != 3
             or not all(
                 isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value
             )
         ):
-            raise self.fail(key, f"must be a list of {n} finite numbers, got {value!r}")
-        return tuple(float(v) for v in value)
+            raise self.fail(key, f"must be a list of 3 finite numbers, got {value!r}")
+        x, y, z = (float(v) for v in value)
+        return x, y, z
 
     def tables(self, key: str) -> list[_Reader]:
         value = self.get(key, [])
@@ -369,12 +377,12 @@ def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
             Gust(
                 g.number("start_s", required=True, minimum=0.0),
                 g.number("duration_s", required=True, positive=True),
-                g.vector("peak_ned_mps", 3, required=True),
+                g.vector3("peak_ned_mps", required=True),
             )
         )
         g.finish()
     wind = WindSpec(
-        steady_ned_mps=w.vector("steady_ned_mps", 3, (0.0, 0.0, 0.0)),
+        steady_ned_mps=w.vector3("steady_ned_mps", (0.0, 0.0, 0.0)),
         turbulence_sigma_mps=w.number("turbulence_sigma_mps", 0.0, minimum=0.0),
         turbulence_time_constant_s=w.number("turbulence_time_constant_s", 2.0, positive=True),
         gusts=tuple(gusts),
@@ -400,7 +408,7 @@ def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
     flight = FlightSpec(
         hover_uses_position=fl.boolean("hover_uses_position", True),
         flow_prediction=fl.boolean("flow_prediction", True),
-        odometer=fl.string("odometer", FlightSpec.odometer, choices=ODOMETERS),
+        odometer=fl.choice("odometer", FlightSpec.odometer, ODOMETERS),
     )
     fl.finish()
 
