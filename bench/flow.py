@@ -174,7 +174,9 @@ def render_sequence(case: Case, camera: CameraModel, n_pairs: int, seed: int) ->
     def rates(t_s: float) -> np.ndarray:
         return base + wobble * np.sin(2 * np.pi * 0.7 * t_s + phase)
 
-    poses, frames, gyro = [], [], []
+    poses: list[tuple[np.ndarray, np.ndarray]] = []
+    frames: list[np.ndarray] = []
+    gyro: list[np.ndarray] = []
     t_us = 0
     R_prev = None
     for target in times:
@@ -235,7 +237,7 @@ def run_case(case: Case, camera: CameraModel, n_pairs: int, seed: int) -> tuple[
     pts_px = (points + principal).astype(np.float32)
     tallies: dict[tuple[str, str], Tally] = {}
     pipelines = {pred: PredictiveFlow(camera, points_xy=points) for pred in PREDICTIONS}
-    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+    dis = cv2.DISOpticalFlow.create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
     lk_criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)
     truth_norms = []
     for k in range(1, len(seq.frames)):
@@ -296,7 +298,7 @@ def run_case(case: Case, camera: CameraModel, n_pairs: int, seed: int) -> tuple[
             tally.add(pts_px - found, truth, status[:, 0] == 1, eligible)
 
         start = time.perf_counter()
-        flow = dis.calc(curr, prev, None)
+        flow = dis.calc(curr, prev, None)  # type: ignore[call-overload]  # OpenCV's stubs require the output array; None allocates it
         sampled = flow[pts_px[:, 1].astype(int), pts_px[:, 0].astype(int)]
         tally = tallies.setdefault(("DIS", "none"), Tally())
         tally.times_ms.append((time.perf_counter() - start) * 1e3)

@@ -243,8 +243,11 @@ def run(phase_s: float, baseline: bool, out_dir: Path) -> dict:
             time.sleep(SETTLE_S)
             result["phases"]["no panel"] = measure(system, phase_s, [], None)
     profile = f"ofnav-bench-gcs-{os.getpid()}-"  # this browser's processes name their profile with it
+    from playwright.sync_api import BrowserContext, Locator  # only once the browser is known to be there
+
     with hovering(out_dir / "panel", panel=True) as system, chromium(profile) as context:
-        address = system.launcher.children["ground"].last("ready")["gcs_panel"]
+        assert isinstance(context, BrowserContext), "chromium() yields a Playwright BrowserContext"
+        address = system.launcher.children["ground"].require("ready")["gcs_panel"]
         time.sleep(SETTLE_S)
         result["phases"]["0 tabs"] = measure(system, phase_s, [], profile)
         tabs: list[TabRecorder] = []
@@ -252,7 +255,9 @@ def run(phase_s: float, baseline: bool, out_dir: Path) -> dict:
             page = context.new_page()
             tabs.append(TabRecorder(page))
             page.goto(address)
-            mode_heading(page, "HOVER").wait_for(timeout=60_000)
+            heading = mode_heading(page, "HOVER")
+            assert isinstance(heading, Locator), "mode_heading() finds a Playwright Locator"
+            heading.wait_for(timeout=60_000)
             page.wait_for_timeout(SETTLE_S * 1000)
             result["phases"][f"{n} tab{'s' if n > 1 else ''}"] = measure(system, phase_s, tabs, profile)
         # In motion (the circle, 21 s): every pose goes out, the trails grow, the flow is not zero.

@@ -105,7 +105,7 @@ def run(duration_s: float, out_dir: Path) -> dict:
         controls.command(Land())
         launcher.wait_for("onboard", "mode", lambda e: e["mode"] == "DISARMED", 30.0, window_end)
         launcher.stop()
-        stopped = {name: child.last("stopped") for name, child in launcher.children.items()}
+        stopped = {name: child.require("stopped") for name, child in launcher.children.items()}
         acks = launcher.children["ground"].find("ack")[acks_before:]
     round_trips = np.array([a["round_trip_ms"] for a in acks])
     latency = {}

@@ -29,6 +29,7 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -64,19 +65,21 @@ def initial_sigma(params: SfmEkfParams) -> tuple[float, ...]:
 
 
 def timing(duration_s: float, repeat: int) -> dict:
-    parts, imu, per_flight = [], [], []
+    parts_per_flight: list[np.ndarray] = []
+    imu_per_flight: list[np.ndarray] = []
+    per_flight: list[float] = []
     for k in range(repeat):
         record = fly(
             SyntheticFlight(TRAJECTORY, duration_s=duration_s, seed=100 + k), timed=True, record_every=10**9
         )
-        parts.append(record.step_times_s)
-        imu.append(record.imu_times_s)
+        parts_per_flight.append(record.step_times_s)
+        imu_per_flight.append(record.imu_times_s)
         per_flight.append(float(np.percentile(record.step_times_s.sum(axis=1), 50)))
-    parts = np.concatenate(parts)
+    parts = np.concatenate(parts_per_flight)
     steps = parts.sum(axis=1)
-    imu = np.concatenate(imu)
+    imu = np.concatenate(imu_per_flight)
 
-    def us(values, q):
+    def us(values: np.ndarray, q: float) -> float:
         return round(float(np.percentile(values, q)) * 1e6, 1)
 
     return {
@@ -108,9 +111,12 @@ def consistency(case: str, runs: int, duration_s: float) -> dict:
     flight = SyntheticFlight(
         TRAJECTORY, duration_s=duration_s, initial_sigma=sigma, true_attitude=(case == "true attitude")
     )
-    nees = {"V (3)": [], "Z (9)": [], "V and Z (12)": []}
-    nis, dof = [], []
-    errors = {"velocity_rms_mps": [], "height_rms_m": [], "gated_vectors": 0, "vectors": 0}
+    nees: dict[str, list[np.ndarray]] = {"V (3)": [], "Z (9)": [], "V and Z (12)": []}
+    nis: list[np.ndarray] = []
+    dof: list[np.ndarray] = []
+    velocity_rms_mps: list[float] = []
+    height_rms_m: list[float] = []
+    gated_vectors = vectors = 0
     for seed in range(runs):
         record = fly(replace(flight, seed=seed), params)
         nees["V (3)"].append(record.nees(slice(0, 3)))
@@ -118,10 +124,10 @@ def consistency(case: str, runs: int, duration_s: float) -> dict:
         nees["V and Z (12)"].append(record.nees(slice(0, 12)))
         nis.append(record.flow_nis)
         dof.append(record.flow_dof)
-        errors["velocity_rms_mps"].append(float(np.sqrt(np.mean(record.velocity_error_W**2))))
-        errors["height_rms_m"].append(float(np.sqrt(np.mean(record.height_error**2))))
-        errors["gated_vectors"] += int(record.estimator.ekf.flow_vectors_gated)
-        errors["vectors"] += int(record.estimator.flow_vectors_used + record.estimator.ekf.flow_vectors_gated)
+        velocity_rms_mps.append(float(np.sqrt(np.mean(record.velocity_error_W**2))))
+        height_rms_m.append(float(np.sqrt(np.mean(record.height_error**2))))
+        gated_vectors += int(record.estimator.ekf.flow_vectors_gated)
+        vectors += int(record.estimator.flow_vectors_used + record.estimator.ekf.flow_vectors_gated)
     rows = {}
     for name, values in nees.items():
         n = int(name.split("(")[1].rstrip(")"))
@@ -152,9 +158,9 @@ def consistency(case: str, runs: int, duration_s: float) -> dict:
         "runs": runs,
         "duration_s": duration_s,
         "rows": rows,
-        "velocity_rms_mps_mean": round(float(np.mean(errors["velocity_rms_mps"])), 4),
-        "height_rms_m_mean": round(float(np.mean(errors["height_rms_m"])), 4),
-        "gated_fraction": round(errors["gated_vectors"] / max(errors["vectors"], 1), 4),
+        "velocity_rms_mps_mean": round(float(np.mean(velocity_rms_mps)), 4),
+        "height_rms_m_mean": round(float(np.mean(height_rms_m)), 4),
+        "gated_fraction": round(gated_vectors / max(vectors, 1), 4),
     }
 
 
@@ -238,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, default=Path("out/bench/vision.json"))
     args = parser.parse_args(argv)
     started = time.perf_counter()
-    report = {
+    report: dict[str, Any] = {
         "machine": {
             "python": sys.version.split()[0],
             "platform": platform.platform(),
@@ -253,12 +259,13 @@ def main(argv: list[str] | None = None) -> int:
     }
     if args.shadow:
         report["shadow"] = shadow()
-    report["wall_s"] = round(time.perf_counter() - started, 1)
+    wall_s = round(time.perf_counter() - started, 1)
+    report["wall_s"] = wall_s
     print_report(report)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(report, indent=2) + "\n")
-    print(f"\nwrote {args.json} ({report['wall_s']:.0f} s)")
-    return 0 if math.isfinite(report["wall_s"]) else 1
+    print(f"\nwrote {args.json} ({wall_s:.0f} s)")
+    return 0 if math.isfinite(wall_s) else 1
 
 
 if __name__ == "__main__":

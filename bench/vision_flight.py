@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import ParamSpec, TypeVar
 
 import numpy as np
 
@@ -163,8 +165,8 @@ def fly(
     if timed:
         # The vision step: the fusion KF when the flow field arrives (on_flow), the EKF update and the
         # odometer when the horizon reaches it (inside on_imu).
-        estimator.ekf.update_flow = _timed(estimator.ekf.update_flow, ekf_times)
-        estimator.odometer.add_centre_flow = _timed(estimator.odometer.add_centre_flow, odometer_times)
+        estimator.ekf.update_flow = _timed(estimator.ekf.update_flow, ekf_times)  # type: ignore[method-assign]  # timed in place on this instance
+        estimator.odometer.add_centre_flow = _timed(estimator.odometer.add_centre_flow, odometer_times)  # type: ignore[method-assign]  # timed in place on this instance
     for k in range(n_imu):
         t_us = k * IMU_PERIOD_US
         state = flight.trajectory.state(t_us / 1e6)
@@ -188,10 +190,8 @@ def fly(
             # At the horizon the estimator will step from: the latest IMU sample fusion_delay_s old.
             horizon_us = (t_us - delay_us) // IMU_PERIOD_US * IMU_PERIOD_US
             _initialise_in_air(estimator, flight, horizon_us, init_rng)
-        if odometer_origin is None and estimator.initialised:
-            odometer_origin = flight.trajectory.state(estimator.horizon_us / 1e6).position_W[:2].copy()
-        if on_ground:
-            odometer_origin = flight.trajectory.state(estimator.horizon_us / 1e6).position_W[:2].copy()
+        if (odometer_origin is None and estimator.initialised) or on_ground:
+            odometer_origin = flight.trajectory.state(_horizon_us(estimator) / 1e6).position_W[:2].copy()
 
         pressure = baro.sample(state, t_us).pressure_hpa
         if baro_reference is None:
@@ -230,7 +230,7 @@ def fly(
                 rec["flow_dof"].append(2 * info.vectors_used)
         if k % record_every or not estimator.initialised or on_ground:
             continue
-        h_us = estimator.horizon_us
+        h_us = _horizon_us(estimator)
         rec["horizon_us"].append(h_us)
         rec["now_us"].append(t_us)
         rec["x"].append(estimator.ekf.state)
@@ -254,10 +254,21 @@ def fly(
     return FlightRecord(**arrays, estimator=estimator, last_flow_field=last_field)
 
 
-def _timed(function, times: list[float]):
+def _horizon_us(estimator: VisionEstimator) -> int:
+    """The EKF horizon [us] of an initialised estimator."""
+    horizon_us = estimator.horizon_us
+    assert horizon_us is not None, "the estimator is initialised, so it has a horizon"
+    return horizon_us
+
+
+_Params = ParamSpec("_Params")
+_Result = TypeVar("_Result")
+
+
+def _timed(function: Callable[_Params, _Result], times: list[float]) -> Callable[_Params, _Result]:
     """``function`` wrapped to append its wall time [s] to ``times``."""
 
-    def wrapper(*args, **kwargs):
+    def wrapper(*args: _Params.args, **kwargs: _Params.kwargs) -> _Result:
         started = _clock()
         result = function(*args, **kwargs)
         times.append(_clock() - started)
@@ -379,6 +390,7 @@ def shadow_flight(
     from ofnav.flight import Flight
     from ofnav.scenarios.spec import load_scenario
     from protocol.flight_modes import FlightMode
+    from protocol.mavlink import ofnav as mavlink
     from protocol.mavlink.codec import MavlinkCodec
     from protocol.topics import Link
 
@@ -400,22 +412,25 @@ def shadow_flight(
     resting = flight.onboard.config.resting_height_m
     frames: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=8)
     in_flight: deque[tuple[int, FlowFieldMessage]] = deque()
-    memo: dict[str, object] = {"prev": None, "seq": 0, "origin": None}
+    prev_frame: tuple[int, np.ndarray, np.ndarray] | None = None
+    seq = 0
+    origin_ne_m: np.ndarray | None = None
     # (time, true V_B and Z) at the IMU samples of the last second, for the truth at the EKF horizon.
     truth_history: deque[tuple[int, np.ndarray]] = deque(maxlen=60)
     rec: dict[str, list] = {k: [] for k in ShadowRecord.__dataclass_fields__ if k != "estimator"}
     estimate = StateEstimate()
 
     def on_sensor(payload: bytes) -> None:
+        nonlocal prev_frame, seq, origin_ne_m
         message = codec.decode(payload)
         if message is None:
             return
         state = flight.sim.state
         on_ground = flight.onboard.modes.mode in (FlightMode.DISARMED, FlightMode.IDLE)
-        if message.get_type() == "SCALED_PRESSURE":
+        if isinstance(message, mavlink.MAVLink_scaled_pressure_message):
             estimator.on_pressure(message.time_boot_ms * 1000, message.press_abs)
             return
-        if message.get_type() != "HIGHRES_IMU":
+        if not isinstance(message, mavlink.MAVLink_highres_imu_message):
             return
         ahrs = flight.onboard.ahrs
         accel = np.array([message.xacc, message.yacc, message.zacc])
@@ -425,7 +440,7 @@ def shadow_flight(
             estimator.on_imu(ImuInput(message.time_usec, accel, ahrs.rates_frd_radps, ahrs.R_WB_matrix))
         if on_ground:
             estimator.on_ground(message.time_usec, ahrs.R_WB_matrix, resting)
-            memo["origin"] = state.position_W[:2].copy()
+            origin_ne_m = state.position_W[:2].copy()
         t_us = message.time_usec
         truth_history.append(
             (
@@ -441,12 +456,12 @@ def shadow_flight(
         if t_us % FRAME_PERIOD_US == 0:
             frames.append((t_us, state.R_WB.copy(), state.position_W.copy()))
         if t_us % FLOW_PERIOD_US == 0 and frames:
-            newest, prev = frames[-1], memo["prev"]
-            if prev is not None and newest[0] > prev[0] and -newest[2][2] > 0.05:
-                field_ = _flow_field(synthetic, prev, newest, memo["seq"], rng)
+            newest = frames[-1]
+            if prev_frame is not None and newest[0] > prev_frame[0] and -newest[2][2] > 0.05:
+                field_ = _flow_field(synthetic, prev_frame, newest, seq, rng)
                 in_flight.append((newest[0] + latency_us, field_))
-                memo["seq"] += 1
-            memo["prev"] = newest
+                seq += 1
+            prev_frame = newest
         while in_flight and in_flight[0][0] <= t_us:
             estimator.on_flow(in_flight.popleft()[1])
         if on_ground or not estimator.initialised or t_us % FLOW_PERIOD_US:
@@ -455,7 +470,8 @@ def shadow_flight(
         rec["time_s"].append(t_us / 1e6)
         rec["velocity_error_W"].append(estimate.velocity_ned_mps - state.velocity_W)
         rec["height_error"].append(estimate.height_m + state.position_W[2])
-        true_ne = state.position_W[:2] - memo["origin"]
+        assert origin_ne_m is not None, "the flight starts on the ground, where the origin is taken"
+        true_ne = state.position_W[:2] - origin_ne_m
         rec["position_error_flow"].append(estimator.position_ne_m("flow") - true_ne)
         rec["position_error_ekf"].append(estimator.position_ne_m("ekf") - true_ne)
         # R_true = Exp(theta) R_ahrs: theta from the skew part of R_true R_ahrs^T.
@@ -467,7 +483,7 @@ def shadow_flight(
         times = np.array([t for t, _ in truth_history])
         values = np.array([v for _, v in truth_history])
         rec["x_true"].append(
-            np.array([np.interp(estimator.horizon_us, times, column) for column in values.T])
+            np.array([np.interp(_horizon_us(estimator), times, column) for column in values.T])
         )
 
     flight.buses[Link.WIRING].subscribe(flight.topics.sensors, on_sensor)

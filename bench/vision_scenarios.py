@@ -125,8 +125,9 @@ def mean_of(rows: list[dict]) -> dict:
     out: dict = {}
     for key in rows[0]:
         values = [r.get(key) for r in rows]
-        if all(isinstance(v, dict) for v in values):
-            out[key] = {k: _mean([v.get(k) for v in values]) for k in rows[0][key]}
+        tables = [v for v in values if isinstance(v, dict)]
+        if len(tables) == len(values):
+            out[key] = {k: _mean([v.get(k) for v in tables]) for k in rows[0][key]}
         elif all(isinstance(v, int | float) or v is None for v in values):
             out[key] = _mean(values)
     return out
