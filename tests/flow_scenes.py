@@ -34,13 +34,13 @@ def grass(seed: int = 5) -> GroundTexture:
 
 def render_pair(
     ground: GroundTexture,
-    velocity_W_mps=(0.0, 0.0, 0.0),
-    rates_B_radps=(0.0, 0.0, 0.0),
+    velocity_W_mps: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    rates_B_radps: tuple[float, float, float] = (0.0, 0.0, 0.0),
     dt_s: float = 0.1,
     height_m: float = 1.5,
     noise_dn: float = 0.0,
     seed: int = 0,
-    attitude=(0.03, -0.02, 0.4),
+    attitude: tuple[float, float, float] = (0.03, -0.02, 0.4),
 ) -> Pair:
     """Two frames ``dt_s`` apart along a constant velocity and body rate."""
     rng = np.random.default_rng(seed)

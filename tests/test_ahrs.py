@@ -118,7 +118,7 @@ def tilt_errors_deg(estimate: Rotation, truth: Rotation) -> np.ndarray:
 # ------------------------------------------------------------------------------------------- tests
 
 
-def test_converges_from_a_wrong_initial_attitude():
+def test_converges_from_a_wrong_initial_attitude() -> None:
     rng = np.random.default_rng(1)
     truth = stationary(30.0, roll_deg=3.0, pitch_deg=-4.0, yaw_deg=40.0)
     bias = rng.uniform(-1.0, 1.0, 3) * math.radians(1.0)
@@ -135,7 +135,7 @@ def test_converges_from_a_wrong_initial_attitude():
     assert final[2] < 2.0, final
 
 
-def test_recovers_from_an_overconfident_wrong_initialisation():
+def test_recovers_from_an_overconfident_wrong_initialisation() -> None:
     rng = np.random.default_rng(8)
     truth = stationary(30.0, roll_deg=-2.0, pitch_deg=3.0, yaw_deg=-70.0)
     data = synthesise(truth, rng.uniform(-1.0, 1.0, 3) * math.radians(1.0), rng)
@@ -150,7 +150,7 @@ def test_recovers_from_an_overconfident_wrong_initialisation():
     assert final[0] < 1.0 and final[1] < 1.0, final
 
 
-def test_gyro_bias_is_estimated_and_yaw_bias_needs_the_magnetometer():
+def test_gyro_bias_is_estimated_and_yaw_bias_needs_the_magnetometer() -> None:
     rng = np.random.default_rng(2)
     truth = stationary(60.0, roll_deg=2.0, pitch_deg=1.0, yaw_deg=-120.0)
     bias = np.radians([1.0, -1.0, 1.0])
@@ -175,7 +175,7 @@ def _oscillating_attitude(duration_s: float) -> Rotation:
     return Rotation.from_euler("ZYX", np.column_stack([yaw, pitch, roll]))
 
 
-def test_tracks_a_sinusoidal_attitude_motion():
+def test_tracks_a_sinusoidal_attitude_motion() -> None:
     rng = np.random.default_rng(3)
     truth = _oscillating_attitude(40.0)
     data = synthesise(truth, np.radians([0.5, -0.7, 0.8]), rng)
@@ -191,7 +191,7 @@ def _converged_stationary_ahrs(truth: Rotation, bias, rng) -> Ahrs:
     return ahrs
 
 
-def test_sustained_horizontal_acceleration_does_not_tilt_the_estimate():
+def test_sustained_horizontal_acceleration_does_not_tilt_the_estimate() -> None:
     rng = np.random.default_rng(4)
     bias = np.radians([0.3, -0.4, 0.2])
     truth = stationary(20.0, roll_deg=1.0, yaw_deg=10.0)
@@ -210,7 +210,7 @@ def test_sustained_horizontal_acceleration_does_not_tilt_the_estimate():
     assert ahrs.accel_rejected_nis > 100 and ahrs.accel_forced == 0  # the gate did it, and let go after
 
 
-def test_large_specific_force_error_skips_the_accelerometer():
+def test_large_specific_force_error_skips_the_accelerometer() -> None:
     rng = np.random.default_rng(10)
     truth = stationary(10.0, pitch_deg=5.0)
     ahrs = _converged_stationary_ahrs(truth, np.zeros(3), rng)
@@ -229,7 +229,7 @@ def test_large_specific_force_error_skips_the_accelerometer():
 DISTURBANCE_W_GAUSS = np.array([0.0, 0.1, -0.05])
 
 
-def test_lasting_magnetic_disturbance_turns_the_heading_but_never_the_tilt():
+def test_lasting_magnetic_disturbance_turns_the_heading_but_never_the_tilt() -> None:
     rng = np.random.default_rng(5)
     bias = np.radians([0.4, 0.5, -0.6])
     attitude = {"roll_deg": 10.0, "pitch_deg": -5.0, "yaw_deg": 60.0}
@@ -251,7 +251,7 @@ def test_lasting_magnetic_disturbance_turns_the_heading_but_never_the_tilt():
     assert change_deg.max() < 0.5, change_deg.max()
 
 
-def test_passing_magnetic_disturbance_is_gated_while_manoeuvring():
+def test_passing_magnetic_disturbance_is_gated_while_manoeuvring() -> None:
     rng = np.random.default_rng(9)
     truth = _oscillating_attitude(30.0)
     disturbance = np.zeros((len(truth), 3))
@@ -266,7 +266,7 @@ def test_passing_magnetic_disturbance_is_gated_while_manoeuvring():
     assert np.abs(euler_errors_deg(result.R_WB[after], truth[after])[:, 2]).max() < 1.0
 
 
-def test_accelerometer_nis_is_consistent_when_at_rest():
+def test_accelerometer_nis_is_consistent_when_at_rest() -> None:
     rng = np.random.default_rng(6)
     params = AhrsParams(accel_unmodelled_sigma_mps2=0.0)  # the data has no vibration
     truth = stationary(40.0, roll_deg=-6.0, pitch_deg=4.0, yaw_deg=200.0)
@@ -283,7 +283,7 @@ def test_accelerometer_nis_is_consistent_when_at_rest():
     assert low < nis.mean() < high, (low, nis.mean(), high)
 
 
-def test_non_increasing_time_raises_naming_the_times():
+def test_non_increasing_time_raises_naming_the_times() -> None:
     ahrs = Ahrs()
     level = np.array([0.0, 0.0, -GRAVITY_MPS2])
     ahrs.update(2_000_000, np.zeros(3), level, FIELD_W_GAUSS)
@@ -293,14 +293,14 @@ def test_non_increasing_time_raises_naming_the_times():
         ahrs.update(1_999_000, np.zeros(3), level, FIELD_W_GAUSS)
 
 
-def test_first_update_initialises_from_accel_and_mag():
+def test_first_update_initialises_from_accel_and_mag() -> None:
     truth = rotation_from_euler_321(math.radians(12.0), math.radians(-8.0), math.radians(135.0))
     ahrs = Ahrs()
     ahrs.update(START_US, np.zeros(3), truth.inv().apply(-GRAVITY_W), truth.inv().apply(FIELD_W_GAUSS))
     assert angle_errors_deg(ahrs.R_WB, truth) < 1e-6
 
 
-def test_a_gap_inflates_the_attitude_covariance():
+def test_a_gap_inflates_the_attitude_covariance() -> None:
     rng = np.random.default_rng(7)
     truth = stationary(10.0)
     data = synthesise(truth, np.zeros(3), rng)
@@ -314,7 +314,7 @@ def test_a_gap_inflates_the_attitude_covariance():
     assert sigma_heading > 0.9 * ahrs.params.gap_rate_sigma_radps * gap_s > 10 * sigma_before
 
 
-def test_specific_force_to_world_removes_gravity():
+def test_specific_force_to_world_removes_gravity() -> None:
     R_WB = rotation_from_euler_321(0.3, -0.2, 1.0)
     a_W = np.array([0.5, -1.0, 2.0])
     accel_B = R_WB.inv().apply(a_W - GRAVITY_W)
@@ -324,7 +324,7 @@ def test_specific_force_to_world_removes_gravity():
     assert np.allclose(ahrs.world_acceleration_mps2(accel_B), a_W)
 
 
-def test_rates_are_bias_corrected():
+def test_rates_are_bias_corrected() -> None:
     ahrs = Ahrs()
     bias = np.array([0.01, -0.02, 0.03])
     ahrs.initialise_to(Rotation.identity(), bias)

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 from scipy.stats import chi2
 
@@ -32,7 +33,13 @@ class Flight:
     accel_up_mps2: np.ndarray  # (N,) mean true vertical acceleration over (k-1, k]
 
 
-def climb_hold_descend(speed_mps=0.5, top_m=1.5, ramp_s=0.5, ground_s=2.0, hold_s=5.0) -> Flight:
+def climb_hold_descend(
+    speed_mps: float = 0.5,
+    top_m: float = 1.5,
+    ramp_s: float = 0.5,
+    ground_s: float = 2.0,
+    hold_s: float = 5.0,
+) -> Flight:
     """0 -> top at ``speed_mps``, hold, back to 0, with raised-cosine acceleration ramps of ``ramp_s``."""
     cruise_s = (top_m - speed_mps * ramp_s) / speed_mps  # each pair of ramps covers speed * ramp_s
     segments = [  # (duration, velocity change over it)
@@ -62,18 +69,26 @@ def climb_hold_descend(speed_mps=0.5, top_m=1.5, ramp_s=0.5, ground_s=2.0, hold_
     return Flight(time_us, h, v, accel_mean)
 
 
-def measurements(flight: Flight, rng: np.random.Generator, accel_bias_mps2=0.0, baro_offset_m=None):
-    """(accel_up (N,), pressure (N,)): accel with bias and white noise, baro with 0.1 m white noise."""
+def measurements(
+    flight: Flight,
+    rng: np.random.Generator,
+    accel_bias_mps2: float = 0.0,
+    baro_offset_m: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(accel_up (N,) [m/s^2], pressure (N,) [hPa]): accel with bias and white noise, baro with 0.1 m white
+    noise; ``baro_offset_m`` (N,) added to the barometer's height [m]."""
     n = len(flight.time_us)
     accel = flight.accel_up_mps2 + accel_bias_mps2 + ACCEL_NOISE_MPS2 * rng.standard_normal(n)
     baro_height = flight.height_m + BARO_NOISE_M * rng.standard_normal(n)
     if baro_offset_m is not None:
         baro_height = baro_height + baro_offset_m
-    pressure = pressure_hpa(GROUND_MSL_M + baro_height)
+    pressure = np.asarray(pressure_hpa(GROUND_MSL_M + baro_height))
     return accel, pressure
 
 
-def run(height_filter: BaroHeightFilter, flight: Flight, accel, pressure):
+def run(
+    height_filter: BaroHeightFilter, flight: Flight, accel: np.ndarray, pressure: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Predict and update at every sample; (heights (N,), climb rates (N,), NIS (N,))."""
     n = len(flight.time_us)
     heights, rates, nis = np.empty(n), np.empty(n), np.empty(n)
@@ -88,7 +103,7 @@ def run(height_filter: BaroHeightFilter, flight: Flight, accel, pressure):
     return heights, rates, nis
 
 
-def rmse(a, b) -> float:
+def rmse(a: npt.ArrayLike, b: npt.ArrayLike) -> float:
     return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
 
 
@@ -101,7 +116,7 @@ def _on_the_ground_filter(params: BaroHeightParams | None = None) -> BaroHeightF
 # ------------------------------------------------------------------------------------------- tests
 
 
-def test_tracks_climb_hold_and_descent():
+def test_tracks_climb_hold_and_descent() -> None:
     flight = climb_hold_descend()
     assert flight.height_m.max() == pytest.approx(1.5, abs=0.01)
     assert flight.climb_rate_mps.max() == pytest.approx(0.5, abs=0.01)
@@ -113,7 +128,7 @@ def test_tracks_climb_hold_and_descent():
     assert rmse(heights, flight.height_m) < 0.5 * BARO_NOISE_M
 
 
-def test_estimates_an_accelerometer_bias():
+def test_estimates_an_accelerometer_bias() -> None:
     flight = climb_hold_descend()
     accel, pressure = measurements(flight, np.random.default_rng(2), accel_bias_mps2=0.2)
     height_filter = _on_the_ground_filter()
@@ -123,7 +138,7 @@ def test_estimates_an_accelerometer_bias():
     assert rmse(rates, flight.climb_rate_mps) < 0.1
 
 
-def test_baro_spikes_are_gated_and_counted():
+def test_baro_spikes_are_gated_and_counted() -> None:
     flight = climb_hold_descend()
     spikes = np.zeros(len(flight.time_us))
     spike_samples = [150, 400, 600]  # climbing, holding, descending
@@ -138,7 +153,7 @@ def test_baro_spikes_are_gated_and_counted():
     assert np.abs(spiky - clean).max() < 0.02
 
 
-def test_lasting_baro_step_is_taken_after_the_timeout():
+def test_lasting_baro_step_is_taken_after_the_timeout() -> None:
     flight = climb_hold_descend()
     offset = np.where(np.arange(len(flight.time_us)) >= 300, 2.0, 0.0)  # +2 m from 6 s on
     height_filter = _on_the_ground_filter()
@@ -152,7 +167,7 @@ def test_lasting_baro_step_is_taken_after_the_timeout():
     assert np.abs(heights[after] - (flight.height_m[after] + 2.0)).max() < 0.3
 
 
-def test_baro_nis_is_consistent_when_the_model_matches():
+def test_baro_nis_is_consistent_when_the_model_matches() -> None:
     flight = climb_hold_descend()
     # The test's accelerometer noise held over each 20 ms step, as a density: sigma * sqrt(dt).
     params = BaroHeightParams(accel_noise_density_mps2_per_rthz=ACCEL_NOISE_MPS2 * math.sqrt(DT_S))
@@ -163,7 +178,7 @@ def test_baro_nis_is_consistent_when_the_model_matches():
     assert low < settled.mean() < high, (low, settled.mean(), high)
 
 
-def test_set_reference_takes_the_pressure_as_the_given_height():
+def test_set_reference_takes_the_pressure_as_the_given_height() -> None:
     rng = np.random.default_rng(6)
     height_filter = BaroHeightFilter()
     height_filter.set_reference(GROUND_HPA, height_m=0.0)
@@ -181,7 +196,7 @@ def test_set_reference_takes_the_pressure_as_the_given_height():
     assert height_filter.height_std_m == pytest.approx(height_filter.params.initial_height_sigma_m)
 
 
-def test_first_pressure_becomes_the_reference_until_one_is_set():
+def test_first_pressure_becomes_the_reference_until_one_is_set() -> None:
     height_filter = BaroHeightFilter()
     first_hpa = float(pressure_hpa(GROUND_MSL_M + 12.0))  # switched on on a 12 m hill
     assert height_filter.update_pressure(START_US, first_hpa)
@@ -193,11 +208,11 @@ def test_first_pressure_becomes_the_reference_until_one_is_set():
     assert height_filter.height_m == pytest.approx(0.5, abs=0.05)
 
 
-def test_late_pressure_is_compared_with_the_height_at_its_time():
+def test_late_pressure_is_compared_with_the_height_at_its_time() -> None:
     flight = climb_hold_descend()
     height_filter = _on_the_ground_filter()
     cruise = int(4.0 * RATE_HZ)  # climbing at 0.5 m/s
-    exact_pressure = pressure_hpa(GROUND_MSL_M + flight.height_m)
+    exact_pressure = np.asarray(pressure_hpa(GROUND_MSL_M + flight.height_m))
     run(
         height_filter,
         Flight(*(x[:cruise] for x in vars(flight).values())),
@@ -208,12 +223,13 @@ def test_late_pressure_is_compared_with_the_height_at_its_time():
     height_filter.predict(now_us, 0.0)
     # A pressure two samples (40 ms) old: 2 cm below the current height.
     assert height_filter.update_pressure(now_us - 2 * DT_US, float(exact_pressure[cruise - 2]))
-    assert abs(height_filter.last_update.innovation[0]) < 0.003
+    last = height_filter.last_update
+    assert last is not None and abs(last.innovation[0]) < 0.003
     assert not height_filter.update_pressure(now_us - 10 * DT_US, float(exact_pressure[cruise - 10]))
     assert height_filter.stale_samples == 1
 
 
-def test_earlier_time_raises_naming_the_times():
+def test_earlier_time_raises_naming_the_times() -> None:
     height_filter = BaroHeightFilter()
     height_filter.predict(2_000_000, 0.0)
     height_filter.predict(2_000_000, 0.0)  # a zero-length step is allowed
@@ -222,7 +238,7 @@ def test_earlier_time_raises_naming_the_times():
 
 
 @pytest.mark.parametrize("pressure", [0.0, -5.0, float("nan")])
-def test_bad_pressure_raises(pressure):
+def test_bad_pressure_raises(pressure: float) -> None:
     with pytest.raises(ValueError, match="pressure_hpa"):
         BaroHeightFilter().update_pressure(START_US, pressure)
 
@@ -230,6 +246,6 @@ def test_bad_pressure_raises(pressure):
 @pytest.mark.parametrize(
     ("name", "value"), [("baro_noise_m", 0.0), ("accel_bias_random_walk_mps2_per_rts", -1.0)]
 )
-def test_bad_parameters_raise_naming_them(name, value):
+def test_bad_parameters_raise_naming_them(name: str, value: float) -> None:
     with pytest.raises(ValueError, match=name):
         replace(BaroHeightParams(), **{name: value})

@@ -66,7 +66,9 @@ def _ground_point_image_positions(R_WC: np.ndarray, p_WC: np.ndarray, points_W: 
     w=st.lists(st.floats(-2, 2), min_size=3, max_size=3),
     tilt=st.lists(st.floats(-0.3, 0.3), min_size=3, max_size=3),
 )
-def test_eq14_matches_the_motion_of_ground_points_at_the_nine_regions(v, w, tilt) -> None:
+def test_eq14_matches_the_motion_of_ground_points_at_the_nine_regions(
+    v: list[float], w: list[float], tilt: list[float]
+) -> None:
     """Eq. 14 with the camera's V and Omega equals the finite-difference motion of the imaged points."""
     height = 1.5
     R_WB = Rotation.from_euler("xyz", tilt).as_matrix()

@@ -90,7 +90,7 @@ def test_dot_lands_where_the_camera_model_projects_it(point_ne, p_W, attitude):
     np.testing.assert_allclose(dot_centroid_px(image), expected, atol=0.3)
 
 
-def test_forward_motion_moves_content_down_and_rightward_motion_moves_it_left():
+def test_forward_motion_moves_content_down_and_rightward_motion_moves_it_left() -> None:
     camera = CameraModel()
     point_W = np.zeros(3)
     renderer = CameraRenderer(camera, dot_ground(point_W[:2]), CLEAN)
@@ -146,7 +146,7 @@ def test_translation_by_ten_pixels_of_ground_shifts_the_image_by_ten_pixels(
 # Anti-aliasing
 
 
-def test_fine_checkerboard_from_high_up_renders_uniform_grey_where_point_sampling_aliases():
+def test_fine_checkerboard_from_high_up_renders_uniform_grey_where_point_sampling_aliases() -> None:
     board = checkerboard(square_m=0.015, size_m=5.0, metres_per_texel=0.005)
     camera = CameraModel()
     renderer = CameraRenderer(camera, board, CLEAN)
@@ -162,7 +162,7 @@ def test_fine_checkerboard_from_high_up_renders_uniform_grey_where_point_samplin
     assert naive.std() > 50.0
 
 
-def test_checkerboard_the_camera_resolves_keeps_its_contrast_from_high_up():
+def test_checkerboard_the_camera_resolves_keeps_its_contrast_from_high_up() -> None:
     board = checkerboard(square_m=0.5, size_m=40.0, metres_per_texel=0.02)
     renderer = CameraRenderer(CameraModel(), board, CLEAN)
     image = renderer.render(
@@ -184,7 +184,7 @@ def test_read_noise_on_uniform_ground_has_the_configured_sigma(sigma_dn):
     assert abs(image.mean() - 100.0) < 0.1
 
 
-def test_noise_is_drawn_from_the_given_generator():
+def test_noise_is_drawn_from_the_given_generator() -> None:
     renderer = CameraRenderer(CameraModel(), checkerboard(0.05), RenderParams())
     pose = (R_WB_from(), np.array([0.0, 0.0, -1.5]))
     a = renderer.render(*pose, np.random.default_rng(3))
@@ -194,7 +194,7 @@ def test_noise_is_drawn_from_the_given_generator():
     assert not np.array_equal(a, c)
 
 
-def test_motion_blur_smears_along_the_motion():
+def test_motion_blur_smears_along_the_motion() -> None:
     camera = CameraModel()
     params = RenderParams(noise_sigma_dn=0.0, blur_samples=8, exposure_s=0.008)
     renderer = CameraRenderer(camera, dot_ground(np.zeros(2)), params)
@@ -330,7 +330,7 @@ def test_bad_render_params_raise(kwargs):
         RenderParams(**kwargs)
 
 
-def test_vignetting_darkens_the_corners_by_the_configured_fraction():
+def test_vignetting_darkens_the_corners_by_the_configured_fraction() -> None:
     flat = GroundTexture(np.full((64, 64), 100, np.uint8), 0.05, np.zeros(2))
     renderer = CameraRenderer(CameraModel(), flat, RenderParams(noise_sigma_dn=0.0, vignetting=0.3))
     image = renderer.render(R_WB_from(), np.array([0.0, 0.0, -1.5]), np.random.default_rng(0)).astype(float)

@@ -13,6 +13,7 @@ Stated figures (each met with margin by every seed tried):
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
@@ -51,12 +52,12 @@ def modes(result: FlightResult) -> list[str]:
     return result.metrics.mode_names
 
 
-def test_the_flight_records_which_estimator_it_flew_on(hover) -> None:
+def test_the_flight_records_which_estimator_it_flew_on(hover: tuple[Flight, FlightResult]) -> None:
     _, result = hover
     assert result.metrics.run.estimator == "truth (test only)"
 
 
-def test_takeoff_reaches_the_height_quickly_without_overshoot(hover) -> None:
+def test_takeoff_reaches_the_height_quickly_without_overshoot(hover: tuple[Flight, FlightResult]) -> None:
     takeoff = hover[1].metrics.takeoff
     assert takeoff is not None
     assert takeoff.target_height_m == 1.5
@@ -64,14 +65,14 @@ def test_takeoff_reaches_the_height_quickly_without_overshoot(hover) -> None:
     assert takeoff.overshoot_m < 0.05
 
 
-def test_200_s_hover_holds_position_and_height(hover) -> None:
+def test_200_s_hover_holds_position_and_height(hover: tuple[Flight, FlightResult]) -> None:
     phase = hover[1].metrics.phase("hover_200s", HoverPhase)
     assert phase.end_s - phase.start_s == 200.0
     assert phase.max_horizontal_drift_m < 0.5
     assert phase.height_rmse_m is not None and phase.height_rmse_m < 0.05
 
 
-def test_landing_touches_down_softly_and_disarms(hover) -> None:
+def test_landing_touches_down_softly_and_disarms(hover: tuple[Flight, FlightResult]) -> None:
     flight, result = hover
     landing = result.metrics.landing
     assert landing.touchdowns == 1
@@ -81,11 +82,11 @@ def test_landing_touches_down_softly_and_disarms(hover) -> None:
     assert flight.sim.state.on_ground
 
 
-def test_modes_follow_the_operator(hover) -> None:
+def test_modes_follow_the_operator(hover: tuple[Flight, FlightResult]) -> None:
     assert modes(hover[1]) == ["DISARMED", "IDLE", "TAKEOFF", "HOVER", "LAND", "DISARMED"]
 
 
-def test_every_command_was_acknowledged_and_accepted(hover) -> None:
+def test_every_command_was_acknowledged_and_accepted(hover: tuple[Flight, FlightResult]) -> None:
     flight, _ = hover
     acks = flight.ground.commander.acks
     assert [a.label for a in acks] == ["arm", "take-off", "land"]
@@ -93,7 +94,7 @@ def test_every_command_was_acknowledged_and_accepted(hover) -> None:
     assert not flight.ground.commander.pending
 
 
-def test_tasks_ran_at_their_rates(hover) -> None:
+def test_tasks_ran_at_their_rates(hover: tuple[Flight, FlightResult]) -> None:
     _, result = hover
     duration = result.metrics.run.duration_s
     runs = result.metrics.run.tasks
@@ -103,26 +104,26 @@ def test_tasks_ran_at_their_rates(hover) -> None:
     assert runs["onboard.control"] == pytest.approx(50 * duration, abs=1)
 
 
-def test_signed_radio_dropped_nothing(hover) -> None:
+def test_signed_radio_dropped_nothing(hover: tuple[Flight, FlightResult]) -> None:
     links = hover[1].metrics.run.links
     assert links.uplink_received_by_vehicle.dropped == 0
     assert links.downlink_received_by_ground.dropped == 0
     assert links.uplink_received_by_vehicle.received > 0
 
 
-def test_position_hold_rejects_wind_and_gusts(gusts) -> None:
+def test_position_hold_rejects_wind_and_gusts(gusts: tuple[Flight, FlightResult]) -> None:
     phase = gusts[1].metrics.phase("hold_in_gusts", HoverPhase)
     assert phase.max_horizontal_drift_m < 0.8
     assert phase.height_rmse_m is not None and phase.height_rmse_m < 0.05
 
 
-def test_position_step_is_reached(gusts) -> None:
+def test_position_step_is_reached(gusts: tuple[Flight, FlightResult]) -> None:
     phase = gusts[1].metrics.phase("position_step", PositionPhase)
     assert phase.position_rmse_m < 0.2
     assert phase.height_rmse_m is not None and phase.height_rmse_m < 0.1
 
 
-def test_velocity_square_is_tracked(square) -> None:
+def test_velocity_square_is_tracked(square: tuple[Flight, FlightResult]) -> None:
     _, result = square
     for leg in ("north", "east", "south", "west"):
         phase = result.metrics.phase(leg, VelocityPhase)
@@ -134,14 +135,16 @@ def test_velocity_square_is_tracked(square) -> None:
 def test_link_loss_lands_the_vehicle_five_seconds_after_the_last_uplink() -> None:
     flight, result = fly("link_loss")
     assert modes(result)[-2:] == ["EMERGENCY_LAND", "DISARMED"]
-    last_uplink_s = flight.onboard.link.last_uplink_us / 1e6
+    last_uplink_us = flight.onboard.link.last_uplink_us
+    assert last_uplink_us is not None, "the vehicle never heard the ground"
+    last_uplink_s = last_uplink_us / 1e6
     emergency_s = next(t for t, name in result.metrics.modes if name == "EMERGENCY_LAND")
     assert emergency_s - last_uplink_s == pytest.approx(5.0, abs=0.021)  # one 50 Hz control period
     assert result.metrics.landing.touchdown_vertical_speed_mps < 0.5
     assert flight.sim.state.on_ground
 
 
-def test_lockstep_runs_are_deterministic(tmp_path) -> None:
+def test_lockstep_runs_are_deterministic(tmp_path: Path) -> None:
     scenario = replace(load_scenario("velocity_square"), estimator="truth").with_duration(20.0)
     Flight(scenario, tmp_path / "a").run()
     Flight(scenario, tmp_path / "b").run()

@@ -8,6 +8,8 @@ whose thrust and torques follow the commands through a 25 ms first-order lag (th
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -15,6 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from onboard.control.controller import (
     AttitudeSetpoint,
+    ControlCommand,
     ControllerParams,
     FlightController,
     MotorsIdle,
@@ -22,7 +25,7 @@ from onboard.control.controller import (
     TranslationSetpoint,
 )
 from onboard.estimation.estimate import StateEstimate
-from onboard.modes.commands import Arm, Land, Takeoff
+from onboard.modes.commands import Arm, Command, CommandResult, Land, Takeoff
 from onboard.modes.land_detector import LandDetector
 from onboard.modes.machine import ModeMachine, VehicleInputs
 from protocol.conventions import GRAVITY_MPS2, GRAVITY_W
@@ -96,29 +99,62 @@ def exp_so3(rotvec: np.ndarray) -> np.ndarray:
     return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
 
 
-def fly(controller, plant, setpoint_at, duration_s):
-    """Run the loop; ``setpoint_at(t)`` gives the command. Returns arrays of time and plant history."""
-    history = {"t": [], "p": [], "v": [], "R": [], "thrust": []}
+@dataclass(frozen=True)
+class Flown:
+    """The plant's history at every physics step (N samples).
+
+    Attributes:
+        t_s: (N,) time [s].
+        position_W: (N, 3) position, world NED [m].
+        velocity_W: (N, 3) velocity, world NED [m/s].
+        R_WB: (N, 3, 3) attitude, body to world.
+        tilt_rad: (N,) angle of the body's z axis from the world's [rad].
+        euler_rad: (N, 3) (roll, pitch, yaw), aerospace 3-2-1 angles [rad].
+    """
+
+    t_s: np.ndarray
+    position_W: np.ndarray
+    velocity_W: np.ndarray
+    R_WB: np.ndarray
+    tilt_rad: np.ndarray
+    euler_rad: np.ndarray
+
+
+def fly(
+    controller: FlightController,
+    plant: RigidBodyQuadrotor,
+    setpoint_at: Callable[[float], ControlCommand],
+    duration_s: float,
+) -> Flown:
+    """Run the loop; ``setpoint_at(t)`` gives the command at ``t`` [s]. Returns the plant's history."""
+    t_s: list[float] = []
+    position_W: list[np.ndarray] = []
+    velocity_W: list[np.ndarray] = []
+    R_WB: list[np.ndarray] = []
     t = 0.0
     for _ in range(round(duration_s / CONTROL_DT_S)):
         wrench = controller.update(plant.estimate(t), setpoint_at(t), CONTROL_DT_S)
         for _ in range(STEPS_PER_CONTROL):
             plant.step(wrench.thrust_n, wrench.torque_frd_nm, PHYSICS_DT_S)
             t += PHYSICS_DT_S
-            history["t"].append(t)
-            history["p"].append(plant.position_W.copy())
-            history["v"].append(plant.velocity_W.copy())
-            history["R"].append(plant.R_WB)
-            history["thrust"].append(wrench.thrust_n)
-    result = {key: np.array(value) for key, value in history.items()}
-    result["tilt"] = np.arccos(np.clip(result["R"][:, 2, 2], -1.0, 1.0))
-    # (roll, pitch, yaw) per sample: aerospace 3-2-1 angles.
-    result["euler"] = Rotation.from_matrix(result["R"]).as_euler("ZYX")[:, ::-1]
-    return result
+            t_s.append(t)
+            position_W.append(plant.position_W.copy())
+            velocity_W.append(plant.velocity_W.copy())
+            R_WB.append(plant.R_WB)
+    attitudes = np.array(R_WB)
+    return Flown(
+        t_s=np.array(t_s),
+        position_W=np.array(position_W),
+        velocity_W=np.array(velocity_W),
+        R_WB=attitudes,
+        tilt_rad=np.arccos(np.clip(attitudes[:, 2, 2], -1.0, 1.0)),
+        euler_rad=Rotation.from_matrix(attitudes).as_euler("ZYX")[:, ::-1],
+    )
 
 
-def step_metrics(t, response, target, tolerance):
-    """(overshoot as a fraction of the step, time after which |response - target| stays <= tolerance)."""
+def step_metrics(t: np.ndarray, response: np.ndarray, target: float, tolerance: float) -> tuple[float, float]:
+    """(overshoot as a fraction of the step, time [s] after which |response - target| stays <= tolerance);
+    ``t`` and ``response`` (N,)."""
     start = response[0]
     step = target - start
     overshoot = max(0.0, float(np.max((response - target) * np.sign(step)))) / abs(step)
@@ -127,7 +163,13 @@ def step_metrics(t, response, target, tolerance):
     return overshoot, settle_s
 
 
-def hold(height_m, position_ne_m=None, velocity_ne_mps=(0.0, 0.0), yaw_rad=None):
+def hold(
+    height_m: float,
+    position_ne_m: np.ndarray | None = None,
+    velocity_ne_mps: tuple[float, float] = (0.0, 0.0),
+    yaw_rad: float | None = None,
+) -> TranslationSetpoint:
+    """Hold ``height_m`` [m] at ``position_ne_m`` (2,) [m], or on ``velocity_ne_mps`` [m/s] alone."""
     return TranslationSetpoint(
         position_ne_m=position_ne_m,
         velocity_ne_mps=np.array(velocity_ne_mps),
@@ -138,11 +180,11 @@ def hold(height_m, position_ne_m=None, velocity_ne_mps=(0.0, 0.0), yaw_rad=None)
 
 
 @pytest.fixture
-def params():
+def params() -> ControllerParams:
     return ControllerParams()
 
 
-def test_hover_wrench_at_equilibrium_is_weight_and_no_torque(params):
+def test_hover_wrench_at_equilibrium_is_weight_and_no_torque(params: ControllerParams) -> None:
     # Level, still, exactly at the setpoint: the thrust carries the weight and nothing turns.
     controller = FlightController(params)
     plant = RigidBodyQuadrotor(params, height_m=1.0)
@@ -150,35 +192,36 @@ def test_hover_wrench_at_equilibrium_is_weight_and_no_torque(params):
     assert wrench.motors_on
     assert wrench.thrust_n == pytest.approx(params.mass_kg * GRAVITY_MPS2, rel=1e-12)
     np.testing.assert_allclose(wrench.torque_frd_nm, 0.0, atol=1e-12)
+    assert controller.telemetry is not None, "an update leaves its telemetry"
     np.testing.assert_allclose(controller.telemetry.desired_R_WB, np.eye(3), atol=1e-12)
 
 
-def test_position_step_of_1_m_settles_within_5_s_with_little_overshoot(params):
+def test_position_step_of_1_m_settles_within_5_s_with_little_overshoot(params: ControllerParams) -> None:
     # Hovering at the origin, the operator moves the target 1 m north.
     controller = FlightController(params)
     plant = RigidBodyQuadrotor(params, height_m=1.0)
     result = fly(controller, plant, lambda t: hold(1.0, position_ne_m=np.array([1.0, 0.0])), 8.0)
-    overshoot, settle_s = step_metrics(result["t"], result["p"][:, 0], 1.0, tolerance=0.05)
+    overshoot, settle_s = step_metrics(result.t_s, result.position_W[:, 0], 1.0, tolerance=0.05)
     print(f"position step 1 m: overshoot {overshoot:.1%}, within 5 cm after {settle_s:.2f} s")
     assert overshoot < 0.20
     assert settle_s < 5.0
     # The other axes stay put.
-    assert np.max(np.abs(result["p"][:, 1])) < 0.01
-    assert np.max(np.abs(result["p"][:, 2] + 1.0)) < 0.02
+    assert np.max(np.abs(result.position_W[:, 1])) < 0.01
+    assert np.max(np.abs(result.position_W[:, 2] + 1.0)) < 0.02
 
 
-def test_height_step_from_ground_to_1_5_m_settles_within_5_s(params):
+def test_height_step_from_ground_to_1_5_m_settles_within_5_s(params: ControllerParams) -> None:
     # On the ground with the rotors idle, the setpoint jumps to 1.5 m.
     controller = FlightController(params)
     plant = RigidBodyQuadrotor(params, height_m=0.0)
     result = fly(controller, plant, lambda t: hold(1.5, position_ne_m=np.zeros(2)), 8.0)
-    overshoot, settle_s = step_metrics(result["t"], -result["p"][:, 2], 1.5, tolerance=0.075)
+    overshoot, settle_s = step_metrics(result.t_s, -result.position_W[:, 2], 1.5, tolerance=0.075)
     print(f"height step 0 -> 1.5 m: overshoot {overshoot:.1%}, within 7.5 cm after {settle_s:.2f} s")
     assert overshoot < 0.20
     assert settle_s < 5.0
 
 
-def test_steady_wind_force_is_rejected_without_velocity_error(params):
+def test_steady_wind_force_is_rejected_without_velocity_error(params: ControllerParams) -> None:
     # A steady 2 m/s wind pushes with a constant rotor drag (0.35 1/s x 0.65 kg x 2 m/s, about 0.5 N:
     # a 0.08 rad lean) while the vehicle is told to stay still on velocity alone (the paper's
     # velocity-based hover).
@@ -186,8 +229,8 @@ def test_steady_wind_force_is_rejected_without_velocity_error(params):
     plant = RigidBodyQuadrotor(params, height_m=1.0)
     plant.disturbance_force_W = np.array([0.35, 0.35, 0.0])
     result = fly(controller, plant, lambda t: hold(1.0), 15.0)
-    late = result["t"] > 11.0
-    mean_velocity = np.mean(result["v"][late, :2], axis=0)
+    late = result.t_s > 11.0
+    mean_velocity = np.mean(result.velocity_W[late, :2], axis=0)
     print(f"wind: mean velocity after 11 s {mean_velocity}, integral {controller.integral_ned_mps2}")
     np.testing.assert_allclose(mean_velocity, 0.0, atol=0.005)
     # The integrator holds exactly the acceleration the wind needs, F / m against it.
@@ -196,17 +239,17 @@ def test_steady_wind_force_is_rejected_without_velocity_error(params):
     )
 
 
-def test_wind_is_rejected_in_position_hold_too(params):
+def test_wind_is_rejected_in_position_hold_too(params: ControllerParams) -> None:
     controller = FlightController(params)
     plant = RigidBodyQuadrotor(params, height_m=1.0)
     plant.disturbance_force_W = np.array([0.0, 0.5, 0.0])
     result = fly(controller, plant, lambda t: hold(1.0, position_ne_m=np.zeros(2)), 16.0)
-    late = result["t"] > 12.0
-    assert np.max(np.abs(result["p"][late, :2])) < 0.02
+    late = result.t_s > 12.0
+    assert np.max(np.abs(result.position_W[late, :2])) < 0.02
 
 
 @pytest.mark.parametrize("max_horizontal_accel_mps2", [3.0, 20.0])
-def test_tilt_never_exceeds_the_max_tilt(max_horizontal_accel_mps2):
+def test_tilt_never_exceeds_the_max_tilt(max_horizontal_accel_mps2: float) -> None:
     # A 20 m position jump asks for far more acceleration than the tilt allows; with a loose
     # acceleration limit the tilt limit alone must hold the attitude.
     params = ControllerParams(
@@ -215,20 +258,22 @@ def test_tilt_never_exceeds_the_max_tilt(max_horizontal_accel_mps2):
     controller = FlightController(params)
     plant = RigidBodyQuadrotor(params, height_m=2.0)
     result = fly(controller, plant, lambda t: hold(2.0, position_ne_m=np.array([20.0, -10.0])), 6.0)
-    print(f"max tilt {np.max(result['tilt']):.3f} rad (limit {params.max_tilt_rad})")
-    assert np.max(result["tilt"]) <= params.max_tilt_rad + 1e-3  # the loop tracks the limited tilt
-    assert np.max(result["tilt"]) > 0.8 * min(params.max_tilt_rad, math.atan(max_horizontal_accel_mps2 / 9.8))
+    print(f"max tilt {np.max(result.tilt_rad):.3f} rad (limit {params.max_tilt_rad})")
+    assert np.max(result.tilt_rad) <= params.max_tilt_rad + 1e-3  # the loop tracks the limited tilt
+    assert np.max(result.tilt_rad) > 0.8 * min(
+        params.max_tilt_rad, math.atan(max_horizontal_accel_mps2 / 9.8)
+    )
 
 
-def test_attitude_step_is_tracked_with_the_stated_bandwidth(params):
+def test_attitude_step_is_tracked_with_the_stated_bandwidth(params: ControllerParams) -> None:
     # A 0.2 rad roll step with the hover thrust: a second-order loop at omega_n = 9 rad/s and
     # zeta = 0.8 rises to 90 % in about 0.3 s. A sine at the stated bandwidth passes with at least -3 dB.
     controller = FlightController(params)
     plant = RigidBodyQuadrotor(params, height_m=10.0)
     setpoint = AttitudeSetpoint(0.2, 0.0, 0.0, thrust_n=params.hover_thrust_n, climb_rate_mps=None)
     result = fly(controller, plant, lambda t: setpoint, 1.5)
-    roll = result["euler"][:, 0]
-    t90 = float(result["t"][np.argmax(roll >= 0.18)])
+    roll = result.euler_rad[:, 0]
+    t90 = float(result.t_s[np.argmax(roll >= 0.18)])
     overshoot = float(np.max(roll)) / 0.2 - 1.0
     print(f"roll step 0.2 rad: 90 % after {t90:.3f} s, overshoot {overshoot:.1%}")
     assert t90 < 0.35
@@ -246,15 +291,15 @@ def test_attitude_step_is_tracked_with_the_stated_bandwidth(params):
         ),
         4.0,
     )
-    late = result["t"] > 1.5
-    t, roll = result["t"][late], result["euler"][late, 0]
+    late = result.t_s > 1.5
+    t, roll = result.t_s[late], result.euler_rad[late, 0]
     basis = np.column_stack([np.sin(frequency_radps * t), np.cos(frequency_radps * t)])
     amplitude = float(np.linalg.norm(np.linalg.lstsq(basis, roll, rcond=None)[0]))
     print(f"roll sine at {frequency_radps} rad/s: gain {amplitude / 0.1:.3f}")
     assert amplitude / 0.1 > 1 / math.sqrt(2)
 
 
-def test_idle_and_off_wrenches(params):
+def test_idle_and_off_wrenches(params: ControllerParams) -> None:
     controller = FlightController(params)
     estimate = RigidBodyQuadrotor(params).estimate(0.0)
     idle = controller.update(estimate, MotorsIdle(), 0.02)
@@ -264,13 +309,15 @@ def test_idle_and_off_wrenches(params):
     assert not off.motors_on and off.thrust_n == 0.0
 
 
-def descending(control) -> bool:
+def descending(control: ControlCommand) -> bool:
     """What the onboard node tells the land detector: a descent on climb-rate control."""
     climb_rate = getattr(control, "climb_rate_mps", None)
     return getattr(control, "height_m", None) is None and climb_rate is not None and climb_rate < 0
 
 
-def fly_mission(params, operator, duration_s):
+def fly_mission(
+    params: ControllerParams, operator: Operator, duration_s: float
+) -> tuple[RigidBodyQuadrotor, float | None, list[FlightMode]]:
     """The mode machine, the controller and the land detector on the plant, all at 50 Hz, the way the
     onboard node wires them. ``operator(t, machine, inputs)`` sends the commands and
     ``operator.uplink_age_s(t)`` gives the uplink age. Returns the plant, the time of the touchdown
@@ -279,8 +326,10 @@ def fly_mission(params, operator, duration_s):
     controller = FlightController(params)
     detector = LandDetector()
     plant = RigidBodyQuadrotor(params, height_m=0.0)
-    control, thrust_n = MotorsOff(), 0.0
-    modes, disarmed_s = [FlightMode.DISARMED], None
+    control: ControlCommand = MotorsOff()
+    thrust_n = 0.0
+    modes = [FlightMode.DISARMED]
+    disarmed_s: float | None = None
     for k in range(round(duration_s / CONTROL_DT_S)):
         t = k * CONTROL_DT_S
         now_us = round(t * 1e6)
@@ -315,20 +364,20 @@ def fly_mission(params, operator, duration_s):
 class Operator:
     """Sends each command once at its time; the link goes silent from ``link_lost_s``."""
 
-    def __init__(self, schedule, link_lost_s=math.inf):
+    def __init__(self, schedule: Iterable[tuple[float, Command]], link_lost_s: float = math.inf) -> None:
         self.schedule = list(schedule)
         self.link_lost_s = link_lost_s
-        self.results = []
+        self.results: list[CommandResult] = []
 
-    def uplink_age_s(self, t):
+    def uplink_age_s(self, t: float) -> float:
         return 0.0 if t < self.link_lost_s else t - self.link_lost_s
 
-    def __call__(self, t, machine, inputs):
+    def __call__(self, t: float, machine: ModeMachine, inputs: VehicleInputs) -> None:
         while self.schedule and self.schedule[0][0] <= t + 1e-9:
             self.results.append(machine.handle(self.schedule.pop(0)[1], inputs))
 
 
-def test_closed_loop_takeoff_hover_land_and_touchdown_disarm(params):
+def test_closed_loop_takeoff_hover_land_and_touchdown_disarm(params: ControllerParams) -> None:
     # The paper's flight (6.3): take-off button, hover, landing button, disarmed on the ground.
     operator = Operator([(0.0, Arm()), (0.5, Takeoff(1.5)), (8.0, Land())])
     plant, disarmed_s, modes = fly_mission(params, operator, 20.0)
@@ -344,22 +393,26 @@ def test_closed_loop_takeoff_hover_land_and_touchdown_disarm(params):
     # 0.5 m at 0.5 m/s, then 1 m at 0.25 m/s: on the ground about 5 s after the landing command, and
     # the land detector confirms the touchdown over its 0.5 s (measured: touchdown after 4.7 s,
     # disarmed after 5.2 s).
+    assert disarmed_s is not None, f"not disarmed after {modes}"
     print(f"landing: disarmed {disarmed_s - 8.0:.2f} s after the landing command")
     assert 13.0 < disarmed_s < 14.5
     assert plant.position_W[2] == 0.0
 
 
-def test_closed_loop_link_loss_in_hover_lands_and_disarms(params):
+def test_closed_loop_link_loss_in_hover_lands_and_disarms(params: ControllerParams) -> None:
     operator = Operator([(0.0, Arm()), (0.5, Takeoff(1.5))], link_lost_s=7.0)
     plant, disarmed_s, modes = fly_mission(params, operator, 20.0)
     assert modes[-3:] == [FlightMode.HOVER, FlightMode.EMERGENCY_LAND, FlightMode.DISARMED]
     # The failsafe at 12 s, then 1.5 m at 0.4 m/s.
+    assert disarmed_s is not None, f"not disarmed after {modes}"
     print(f"link loss: disarmed {disarmed_s - 12.0:.2f} s after the failsafe")
     assert 12.0 + 1.5 / 0.4 < disarmed_s < 12.0 + 1.5 / 0.4 + 1.5
     assert plant.position_W[2] == 0.0
 
 
-def test_without_a_position_estimate_the_position_setpoint_falls_back_to_velocity_control(params):
+def test_without_a_position_estimate_the_position_setpoint_falls_back_to_velocity_control(
+    params: ControllerParams,
+) -> None:
     # The estimator gives velocity only (the paper's 6.2 flights): the position in the setpoint is
     # ignored and its velocity reference is flown instead.
     controller = FlightController(params)
@@ -367,10 +420,12 @@ def test_without_a_position_estimate_the_position_setpoint_falls_back_to_velocit
     plant.reports_position = False
     setpoint = hold(1.0, position_ne_m=np.array([5.0, 0.0]), velocity_ne_mps=(0.0, 0.5))
     result = fly(controller, plant, lambda t: setpoint, 6.0)
-    np.testing.assert_allclose(result["v"][-1, :2], [0.0, 0.5], atol=0.02)
+    np.testing.assert_allclose(result.velocity_W[-1, :2], [0.0, 0.5], atol=0.02)
 
 
-def test_without_a_velocity_estimate_the_vehicle_levels_and_keeps_the_learned_wind_lean(params):
+def test_without_a_velocity_estimate_the_vehicle_levels_and_keeps_the_learned_wind_lean(
+    params: ControllerParams,
+) -> None:
     controller = FlightController(params)
     plant = RigidBodyQuadrotor(params, height_m=1.0)
     plant.disturbance_force_W = np.array([0.5, 0.0, 0.0])
@@ -382,10 +437,11 @@ def test_without_a_velocity_estimate_the_vehicle_levels_and_keeps_the_learned_wi
     assert np.all(np.isfinite(wrench.torque_frd_nm)) and math.isfinite(wrench.thrust_n)
     # The integrator is frozen and still leans against the wind.
     np.testing.assert_array_equal(controller.integral_ned_mps2[:2], learned)
+    assert controller.telemetry is not None, "an update leaves its telemetry"
     np.testing.assert_allclose(controller.telemetry.desired_accel_ned_mps2[:2], learned)
 
 
-def test_reset_forgets_the_integrators_and_the_heading(params):
+def test_reset_forgets_the_integrators_and_the_heading(params: ControllerParams) -> None:
     controller = FlightController(params)
     plant = RigidBodyQuadrotor(params, height_m=1.0)
     plant.disturbance_force_W = np.array([0.5, 0.0, 0.0])

@@ -15,7 +15,7 @@ from protocol.mavlink.install import install
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory) -> Path:
+def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("run")
     assert main(["run", "velocity_square", "--duration", "25", "--out", str(out)]) == 0
     return out
@@ -71,13 +71,13 @@ def test_mavlogdump_reads_the_tlog(run_dir: Path) -> None:
     assert sum("COMMAND_ACK" in line for line in lines) == 2  # arm and take-off
 
 
-def test_run_list_names_the_scenarios(capsys) -> None:
+def test_run_list_names_the_scenarios(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["run", "--list"]) == 0
     listing = capsys.readouterr().out
     assert "hover" in listing and "velocity_square" in listing
 
 
-def test_bad_scenario_file_is_reported_not_raised(tmp_path: Path, capsys) -> None:
+def test_bad_scenario_file_is_reported_not_raised(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "x"\nduration_s = 5\n[[commands]]\nat_s = 1\ndo = "takeoff"\n')
     assert main(["run", str(bad)]) == 2

@@ -13,7 +13,10 @@ method to about 0.02 px median on clean texture, bench/flow.py):
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+import numpy.typing as npt
 import pytest
 
 from ground.flow import measure
@@ -25,12 +28,14 @@ from tests.flow_scenes import CAMERA, POINTS, errors_px, grass, render_pair
 
 
 @pytest.fixture(scope="module")
-def ground():
+def ground() -> GroundTexture:
     return grass()
 
 
 @pytest.mark.parametrize("velocity", [(0.004, -0.002, 0.0), (-0.0017, 0.0031, 0.0), (0.0025, 0.0025, 0.0)])
-def test_known_subpixel_shifts_are_recovered(ground, velocity) -> None:
+def test_known_subpixel_shifts_are_recovered(
+    ground: GroundTexture, velocity: tuple[float, float, float]
+) -> None:
     pair = render_pair(ground, velocity_W_mps=velocity)
     assert np.all(np.linalg.norm(pair.truth_px, axis=1) < 1.0)  # a fraction of a pixel
     m = measure(pair.prev, pair.curr, POINTS, search_radius_px=3)
@@ -39,7 +44,7 @@ def test_known_subpixel_shifts_are_recovered(ground, velocity) -> None:
     np.testing.assert_allclose(m.positions_px, POINTS)
 
 
-def test_large_shifts_with_a_good_prediction(ground) -> None:
+def test_large_shifts_with_a_good_prediction(ground: GroundTexture) -> None:
     pair = render_pair(ground, velocity_W_mps=(1.4, 1.2, 0.0))
     lengths = np.linalg.norm(pair.truth_px, axis=1)
     assert lengths.min() > 25.0
@@ -54,7 +59,7 @@ def test_large_shifts_with_a_good_prediction(ground) -> None:
     assert not m.search_enlarged[inside].any()
 
 
-def test_a_wrong_prediction_is_recovered_by_enlarging_the_search(ground) -> None:
+def test_a_wrong_prediction_is_recovered_by_enlarging_the_search(ground: GroundTexture) -> None:
     pair = render_pair(ground, velocity_W_mps=(0.5, 0.3, 0.0))
     wrong = pair.truth_px + np.array([8.0, -5.0])
     m = measure(pair.prev, pair.curr, POINTS, wrong, search_radius_px=3)
@@ -64,7 +69,7 @@ def test_a_wrong_prediction_is_recovered_by_enlarging_the_search(ground) -> None
     assert np.all(errors_px(m.displacement_px, pair.truth_px) < 0.1)
 
 
-def test_the_adaptive_patch_beats_the_fixed_patch_under_fast_rotation(ground) -> None:
+def test_the_adaptive_patch_beats_the_fixed_patch_under_fast_rotation(ground: GroundTexture) -> None:
     pair = render_pair(ground, velocity_W_mps=(0.05, 0.0, 0.0), rates_B_radps=(0.0, 0.0, 2.0))
     predicted = pair.truth_px + 1.0
     adaptive = measure(pair.prev, pair.curr, POINTS, predicted, pair.omega_C, pair.dt_s, search_radius_px=3)
@@ -93,7 +98,7 @@ def test_low_texture_is_reported_not_a_confident_wrong_vector() -> None:
     assert np.all(m.quality < 0.2)
 
 
-def test_a_textured_region_among_uniform_ones_is_still_valid(ground) -> None:
+def test_a_textured_region_among_uniform_ones_is_still_valid(ground: GroundTexture) -> None:
     pair = render_pair(ground, velocity_W_mps=(0.3, 0.1, 0.0), noise_dn=2.0)
     flat = pair.prev.copy(), pair.curr.copy()
     for image in flat:
@@ -109,7 +114,7 @@ def test_a_textured_region_among_uniform_ones_is_still_valid(ground) -> None:
     assert np.all(errors_px(m.displacement_px[left], pair.truth_px[left]) < 0.15)
 
 
-def test_points_near_the_edge_are_out_of_image(ground) -> None:
+def test_points_near_the_edge_are_out_of_image(ground: GroundTexture) -> None:
     pair = render_pair(ground, velocity_W_mps=(0.3, 0.0, 0.0))
     edge = np.array([[-158.0, 0.0], [0.0, 118.0]])
     m = measure(pair.prev, pair.curr, edge)
@@ -130,9 +135,11 @@ def test_points_near_the_edge_are_out_of_image(ground) -> None:
         ("a string", np.zeros((240, 320), np.uint8), [[0, 0]], {}, "numpy array"),
     ],
 )
-def test_bad_input_is_a_clear_error(prev, curr, points, kwargs, message) -> None:
+def test_bad_input_is_a_clear_error(
+    prev: object, curr: np.ndarray, points: npt.ArrayLike, kwargs: dict[str, Any], message: str
+) -> None:
     with pytest.raises(ValueError, match=message):
-        measure(prev, curr, np.asarray(points, dtype=float), **kwargs)
+        measure(prev, curr, np.asarray(points, dtype=float), **kwargs)  # type: ignore[arg-type]  # not always an array: the error under test
 
 
 def test_sad_maps_are_the_sum_of_absolute_differences() -> None:

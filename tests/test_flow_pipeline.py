@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
@@ -27,6 +28,9 @@ from protocol.mavlink.codec import MavlinkCodec
 from protocol.mavlink.messages import FlowFieldMessage, FlowFlags, FlowPredictionMessage, PredictionMode
 from protocol.video import VideoFrame
 from tests.flow_scenes import CAMERA, POINTS, grass, render_pair
+
+if TYPE_CHECKING:
+    from ofnav.flight import Flight, FlightResult
 
 
 def test_the_vector_kf_reduces_noise_on_a_constant_flow() -> None:
@@ -74,8 +78,12 @@ def test_the_vector_kf_takes_the_known_change_of_rotational_flow() -> None:
 
 
 def prediction(
-    time_us: int, valid: bool = True, velocity=(0.3, -0.2, 0.05), depth=1.5
+    time_us: int,
+    valid: bool = True,
+    velocity: tuple[float, float, float] = (0.3, -0.2, 0.05),
+    depth: float = 1.5,
 ) -> FlowPredictionMessage:
+    """The vehicle's prediction at ``time_us``: its velocity [m/s] and one depth [m] for every region."""
     return FlowPredictionMessage(
         time_us, np.array([0.2, -0.1, 0.5]), np.array(velocity), np.full(N_REGIONS, depth), valid
     )
@@ -113,7 +121,7 @@ def test_predictive_flow_uses_the_vehicle_prediction_and_ignores_older_ones() ->
     flow = PredictiveFlow(CAMERA, points_xy=POINTS)
     assert flow.on_prediction(prediction(200_000))
     assert not flow.on_prediction(prediction(100_000))
-    assert flow.prediction.time_us == 200_000
+    assert flow.prediction is not None and flow.prediction.time_us == 200_000
 
 
 def test_the_flow_field_survives_the_wire() -> None:
@@ -126,7 +134,9 @@ def test_the_flow_field_survives_the_wire() -> None:
     assert np.all(field.flags & FlowFlags.VALID)
     np.testing.assert_allclose(field.displacement_px, pair.truth_px, atol=0.1)
     codec = MavlinkCodec(255, 190)
-    decoded = FlowFieldMessage.from_message(codec.decode(codec.encode(field.message(7).to_message())))
+    message = codec.decode(codec.encode(field.message(7).to_message()))
+    assert message is not None, "the field does not decode"
+    decoded = FlowFieldMessage.from_message(message)
     assert (decoded.time_us, decoded.time_prev_us, decoded.seq) == (1_100_000, 1_000_000, 7)
     np.testing.assert_allclose(decoded.positions_px, field.positions_px)
     np.testing.assert_allclose(decoded.flow_pxps, field.flow_pxps, rtol=1e-6)
@@ -144,10 +154,11 @@ def test_invalid_vectors_are_nan_on_the_wire() -> None:
     assert all(math.isnan(v) for v in message.flow_x_pxps)
 
 
-def frames(times_us, seqs=None):
+def frames(times_us: list[int], seqs: list[int] | None = None) -> list[VideoFrame]:
+    """Blank frames at ``times_us``, numbered ``seqs`` (by default in order)."""
     pixels = np.zeros((240, 320), dtype=np.uint8)
-    seqs = range(len(times_us)) if seqs is None else seqs
-    return [VideoFrame(t, s, pixels) for t, s in zip(times_us, seqs, strict=True)]
+    numbers = range(len(times_us)) if seqs is None else seqs
+    return [VideoFrame(t, s, pixels) for t, s in zip(times_us, numbers, strict=True)]
 
 
 def test_25_hz_frames_pair_at_10_hz_with_the_exact_intervals() -> None:
@@ -177,7 +188,7 @@ def test_a_video_outage_restarts_the_pairing() -> None:
 
 
 def test_the_stage_counts_bad_frames_and_predictions_and_keeps_going() -> None:
-    sent = []
+    sent: list[mavlink.MAVLink_message] = []
     stage = FlowStage(camera=CAMERA, publish=sent.append)
     pair = render_pair(grass(), velocity_W_mps=(0.2, 0.0, 0.0))
     stage.on_frame(VideoFrame(0, 0, np.zeros((100, 100), dtype=np.uint8)))
@@ -189,11 +200,12 @@ def test_the_stage_counts_bad_frames_and_predictions_and_keeps_going() -> None:
     stage.on_frame(VideoFrame(120_000, 2, pair.curr))
     s = stage.stats
     assert (s.frames_bad, s.predictions_bad, s.fields_published) == (2, 1, 1)
-    assert sent[0].get_type() == "OFNAV_FLOW_FIELD" and sent[0].time_prev_usec == 0
+    published = sent[0]
+    assert isinstance(published, mavlink.MAVLink_ofnav_flow_field_message) and published.time_prev_usec == 0
 
 
 @pytest.fixture(scope="module")
-def flown():
+def flown() -> tuple[Flight, FlightResult]:
     from ofnav.flight import Flight
     from ofnav.scenarios.spec import load_scenario
 
@@ -203,14 +215,18 @@ def flown():
     return flight, flight.run()
 
 
-def test_the_ground_node_sends_the_flow_at_10_hz_over_a_lockstep_run(flown) -> None:
+def test_the_ground_node_sends_the_flow_at_10_hz_over_a_lockstep_run(
+    flown: tuple[Flight, FlightResult],
+) -> None:
     flight, result = flown
     flow = result.record.flow
+    assert flow is not None, "the flight recorded no flow"
     assert len(flow) == pytest.approx(10 * 14, abs=2)
     intervals = flow.time_us - flow.time_prev_us
     assert set(intervals.tolist()) == {80_000, 120_000}
     assert np.all(flow.time_prev_us[1:] == flow.time_us[:-1])
     assert np.all(flow.time_us % 40_000 == 0)  # frame times, not the ground's clock
+    assert flight.ground.flow is not None, "the ground measured no flow"
     stage = flight.ground.flow.stats
     assert stage.fields_published == len(flow)
     assert (stage.frames_bad, stage.frames_late, stage.frames_dropped) == (0, 0, 0)
@@ -219,7 +235,7 @@ def test_the_ground_node_sends_the_flow_at_10_hz_over_a_lockstep_run(flown) -> N
     assert result.metrics.flow.prediction_modes == {"NONE": len(flow)}
 
 
-def test_the_lockstep_flow_is_accurate_against_truth(flown) -> None:
+def test_the_lockstep_flow_is_accurate_against_truth(flown: tuple[Flight, FlightResult]) -> None:
     _, result = flown
     assert result.metrics.flow is not None and result.metrics.flow.vs_truth is not None
     vs_truth = result.metrics.flow.vs_truth

@@ -61,7 +61,7 @@ def test_a_folder_of_images_in_natural_order(tmp_path: Path) -> None:
 
 
 def write_video(path: Path, images: list[np.ndarray], fps: float = 25.0) -> None:
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (320, 240), isColor=True)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), fps, (320, 240), isColor=True)
     assert writer.isOpened()
     for image in images:
         writer.write(cv2.cvtColor(image, cv2.COLOR_GRAY2BGR))
@@ -102,7 +102,9 @@ def test_the_video_topic_source_queues_decoded_frames() -> None:
     assert source.overflowed == 1 and source.stats.bad == 1
 
 
-def test_ofnav_flow_runs_on_a_video_and_writes_vectors_and_a_strip(tmp_path: Path, capsys) -> None:
+def test_ofnav_flow_runs_on_a_video_and_writes_vectors_and_a_strip(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     video = tmp_path / "clip.avi"
     write_video(video, moving_frames(30))  # 0.3 m/s east at 1.5 m: 60 px/s in the image
     out = tmp_path / "out"
@@ -132,6 +134,6 @@ def test_ofnav_flow_writes_csv_and_uses_camera_rates(tmp_path: Path) -> None:
     assert all(row.endswith(",ROTATION") for row in rows[1:])
 
 
-def test_ofnav_flow_reports_a_bad_source(tmp_path: Path, capsys) -> None:
+def test_ofnav_flow_reports_a_bad_source(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["flow", str(tmp_path / "missing.avi"), "--out", str(tmp_path / "o")]) == 2
     assert "no such video file" in capsys.readouterr().err

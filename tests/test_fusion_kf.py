@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from onboard.estimation.fusion_kf import N_STATE, FusionKF
+from onboard.estimation.fusion_kf import N_STATE, FusionKF, FusionResult
 from protocol.camera import CameraModel, rotational_flow_matrices
 
 CAMERA = CameraModel()
@@ -24,7 +24,9 @@ def scene(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return V_C, Omega_C, Z
 
 
-def measurement(rng, V_C, Omega_C, Z):
+def measurement(
+    rng: np.random.Generator, V_C: np.ndarray, Omega_C: np.ndarray, Z: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Noisy flow (9, 2), noisy gyro (3,) and the true translational flow (9, 2) of eq. 14."""
     A_trans, A_rot = CAMERA.image_motion_matrices(XY, Z)
     trans = A_trans @ V_C
@@ -33,7 +35,11 @@ def measurement(rng, V_C, Omega_C, Z):
     return flow, gyro, trans
 
 
-def update(kf: FusionKF, k: int, flow, gyro, measured=None):
+def update(
+    kf: FusionKF, k: int, flow: np.ndarray, gyro: np.ndarray, measured: np.ndarray | None = None
+) -> FusionResult:
+    """The ``k``-th update with the flow (9, 2) [px/s] and gyro (3,) [rad/s]; all regions measured unless
+    ``measured`` (9,) says which."""
     measured = np.ones(9, dtype=bool) if measured is None else measured
     return kf.update(k * DT_US, XY, flow, np.full(9, FLOW_SIGMA), measured, gyro, RATE_SIGMA)
 
@@ -49,10 +55,10 @@ def test_the_translational_flow_is_recovered_within_its_covariance() -> None:
         error = (result.trans_flow_pxps - trans).ravel()
         errors.append(error)
         normalised.append(float(error @ np.linalg.solve(result.trans_cov_pxps2, error)))
-    errors = np.array(errors)
+    errors_pxps = np.array(errors)
     # The rotational flow (up to 300 px/s here) is removed to the flow noise and the gyro noise
     # times 1/beta (0.9 px/s): about 2.2 px/s per component.
-    assert np.sqrt(np.mean(errors**2)) < 2.6
+    assert np.sqrt(np.mean(errors_pxps**2)) < 2.6
     # Consistent: the mean NEES of the 18 components is 18 within the 99 % interval of 200 draws.
     assert 16.0 < np.mean(normalised) < 20.2
     assert np.all(result.measured)

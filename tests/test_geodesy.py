@@ -48,14 +48,14 @@ def _exact_tangent_plane_ned_m(origin: GeodeticOrigin, lat_deg, lon_deg, alt_m) 
     return offset @ R_NE.T
 
 
-def test_round_trip_ned_geodetic_ned_within_a_millimetre_at_500_m():
+def test_round_trip_ned_geodetic_ned_within_a_millimetre_at_500_m() -> None:
     ned = np.vstack([_ring(500.0, down_m=-100.0), _ring(350.0, down_m=30.0)])
     lat, lon, alt = geodetic_from_ned(CHIBA, ned)
     back = ned_from_geodetic(CHIBA, lat, lon, alt)
     assert np.max(np.abs(back - ned)) < 1e-3
 
 
-def test_round_trip_geodetic_ned_geodetic():
+def test_round_trip_geodetic_ned_geodetic() -> None:
     lat, lon, alt = 35.6301, 140.0987, 71.5
     ned = ned_from_geodetic(CHIBA, lat, lon, alt)
     assert ned.shape == (3,)
@@ -65,7 +65,7 @@ def test_round_trip_geodetic_ned_geodetic():
     assert alt2 == pytest.approx(alt, abs=1e-9)
 
 
-def test_one_degree_of_latitude_is_about_111_km():
+def test_one_degree_of_latitude_is_about_111_km() -> None:
     north_m = ned_from_geodetic(CHIBA, CHIBA.lat_deg + 1.0, CHIBA.lon_deg, CHIBA.alt_msl_m)[0]
     # Length of a degree of latitude at latitude phi (standard series for WGS-84), plus the
     # origin's 40 m altitude (40 m * pi / 180 = 0.7 m).
@@ -75,7 +75,7 @@ def test_one_degree_of_latitude_is_about_111_km():
     assert north_m == pytest.approx(series_m, rel=1e-4)
 
 
-def test_east_west_distance_shrinks_with_cos_latitude():
+def test_east_west_distance_shrinks_with_cos_latitude() -> None:
     def east_m_per_hundredth_degree(lat_deg: float) -> float:
         origin = GeodeticOrigin(lat_deg=lat_deg, lon_deg=10.0, alt_msl_m=0.0)
         return float(ned_from_geodetic(origin, lat_deg, 10.01, 0.0)[1])
@@ -89,7 +89,7 @@ def test_east_west_distance_shrinks_with_cos_latitude():
         assert ratio / np.cos(np.radians(lat_deg)) >= 1.0
 
 
-def test_approximation_error_against_exact_tangent_plane_is_as_documented():
+def test_approximation_error_against_exact_tangent_plane_is_as_documented() -> None:
     for radius_m, horizontal_bound_m, vertical_bound_m in ((100.0, 1e-3, 1e-3), (1000.0, 0.07, 0.085)):
         ned = _ring(radius_m)
         lat, lon, alt = geodetic_from_ned(CHIBA, ned)
@@ -102,7 +102,7 @@ def test_approximation_error_against_exact_tangent_plane_is_as_documented():
     assert error_down == pytest.approx(1000.0**2 / (2 * 6.36e6), rel=0.02)
 
 
-def test_down_is_minus_altitude_and_shapes_follow_the_input():
+def test_down_is_minus_altitude_and_shapes_follow_the_input() -> None:
     lat, lon, alt = geodetic_from_ned(CHIBA, [0.0, 0.0, -12.5])
     assert (lat, lon) == (CHIBA.lat_deg, CHIBA.lon_deg)
     assert alt == pytest.approx(52.5)
@@ -112,7 +112,7 @@ def test_down_is_minus_altitude_and_shapes_follow_the_input():
     assert ned_from_geodetic(CHIBA, lats, lons, alts).shape == (4, 3)
 
 
-def test_longitude_wraps_across_the_antimeridian():
+def test_longitude_wraps_across_the_antimeridian() -> None:
     origin = GeodeticOrigin(lat_deg=-17.0, lon_deg=179.999, alt_msl_m=5.0)
     ned = np.array([10.0, 500.0, -3.0])
     lat, lon, alt = geodetic_from_ned(origin, ned)
@@ -129,7 +129,7 @@ def test_bad_origin_is_rejected(lat_deg, lon_deg, alt_m):
         GeodeticOrigin(lat_deg=lat_deg, lon_deg=lon_deg, alt_msl_m=alt_m)
 
 
-def test_bad_inputs_are_rejected():
+def test_bad_inputs_are_rejected() -> None:
     with pytest.raises(ValueError, match="lat_deg"):
         ned_from_geodetic(CHIBA, 91.0, 140.0, 0.0)
     with pytest.raises(ValueError, match="lon_deg"):

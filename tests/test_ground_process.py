@@ -9,6 +9,7 @@ import io
 import json
 import math
 from types import SimpleNamespace
+from typing import Any, TypeVar
 
 import pytest
 from hypothesis import given
@@ -40,6 +41,7 @@ from protocol.runtime.operator_requests import (
 from protocol.topics import Link, Topics
 
 KEY = bytes(range(32))
+Message = TypeVar("Message", bound=mavlink.MAVLink_message)
 
 
 class Rig:
@@ -61,7 +63,16 @@ class Rig:
         self.station = GroundStation(self.node, process)  # type: ignore[arg-type]  # a stand-in process
         self.decoder = MavlinkCodec(1, 1, signing_key=KEY)
         self.sent: list[mavlink.MAVLink_message] = []
-        self.radio.subscribe(topics.uplink, lambda payload: self.sent.append(self.decoder.decode(payload)))
+        self.radio.subscribe(topics.uplink, self._hear)
+
+    def _hear(self, payload: bytes) -> None:
+        message = self.decoder.decode(payload)
+        assert message is not None, "the ground sent a packet the vehicle cannot decode"
+        self.sent.append(message)
+
+    def sent_of(self, kind: type[Message]) -> list[Message]:
+        """What the ground sent of one kind, in order."""
+        return [message for message in self.sent if isinstance(message, kind)]
 
     def run_tasks(self, until_us: int, step_us: int = 10_000) -> None:
         """The node's operator tasks and the bus, stepped to ``until_us``."""
@@ -78,7 +89,7 @@ class Rig:
     def deliver(self) -> None:
         self.radio.deliver_due(self.clock.now_us())
 
-    def events(self) -> list[dict]:
+    def events(self) -> list[dict[str, Any]]:
         return [json.loads(line) for line in self.out.getvalue().splitlines()]
 
     def heard_mode(self, mode: FlightMode, north: float = 0.0, east: float = 0.0) -> None:
@@ -105,7 +116,8 @@ def test_commands_become_standard_messages() -> None:
         "SET_POSITION_TARGET_LOCAL_NED",
         "SET_POSITION_TARGET_LOCAL_NED",
     ]
-    takeoff, velocity, position = rig.sent[1], rig.sent[2], rig.sent[3]
+    takeoff = rig.sent_of(mavlink.MAVLink_command_long_message)[1]
+    velocity, position = rig.sent_of(mavlink.MAVLink_set_position_target_local_ned_message)
     assert takeoff.command == mavlink.MAV_CMD_NAV_TAKEOFF and takeoff.param7 == 1.5
     assert velocity.vx == 0.5 and velocity.vz == pytest.approx(-0.1)
     assert (position.x, position.y, position.z) == (1.0, 2.0, -1.5)
@@ -176,7 +188,7 @@ def test_an_unacknowledged_command_is_sent_again_then_given_up() -> None:
     rig = Rig()
     rig.station.command(Arm())
     rig.run_tasks(3_000_000)
-    arms = [m for m in rig.sent if m.get_type() == "COMMAND_LONG"]
+    arms = rig.sent_of(mavlink.MAVLink_command_long_message)
     # The first send and two more (ground.command_retries = 2), 0.7 s apart, counting the attempts.
     assert [m.confirmation for m in arms] == [0, 1, 2]
     events = [e["event"] for e in rig.events()]
@@ -189,7 +201,9 @@ def test_an_acknowledged_command_is_not_sent_again() -> None:
     rig.station.command(Arm())
     pending = rig.node.commander.pending[mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
     ack = mavlink.MAVLink_command_ack_message(pending.command, mavlink.MAV_RESULT_ACCEPTED, 0, 0, 255, 190)
-    rig.node.operator.on_ack(rig.node.commander.on_ack(ack, 200_000))  # type: ignore[arg-type]
+    acknowledgement = rig.node.commander.on_ack(ack, 200_000)
+    assert acknowledgement is not None, "the ack answers the pending arm"
+    rig.node.operator.on_ack(acknowledgement)
     rig.run_tasks(3_000_000)
     assert [m.get_type() for m in rig.sent] == ["COMMAND_LONG"]
     assert rig.node.operator.command_log.records[-1].describe() == "arm: accepted (200 ms)"
@@ -202,7 +216,7 @@ def test_a_path_streams_its_references_on_its_own_grid_and_holds_its_end() -> No
     reply = rig.station.command(circle)
     assert reply.duration_s == pytest.approx(2 * math.pi * 2.0 / 0.5)
     rig.run_tasks(round((circle.duration_s + 1.0) * 1e6))
-    targets = [m for m in rig.sent if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    targets = rig.sent_of(mavlink.MAVLink_set_position_target_local_ned_message)
     # Every 0.2 s from the start, and the end point once more at the end; no hover after a path.
     assert len(targets) == math.ceil(circle.duration_s * 5.0) + 1
     assert (targets[0].x, targets[0].y) == pytest.approx((3.0, 2.0))  # the circle's north point
@@ -210,7 +224,7 @@ def test_a_path_streams_its_references_on_its_own_grid_and_holds_its_end() -> No
     assert (quarter.x, quarter.y) == pytest.approx((1.0, 4.0), abs=0.05)  # clockwise: then east
     assert (targets[-1].x, targets[-1].y) == pytest.approx((3.0, 2.0))
     assert all(t.z == -1.5 for t in targets)
-    assert not [m for m in rig.sent if m.get_type() == "COMMAND_LONG"]
+    assert not rig.sent_of(mavlink.MAVLink_command_long_message)
     assert [e["state"] for e in rig.events() if e["event"] == "trajectory"] == ["started", "finished"]
     assert rig.node.operator.trajectory is None
 
@@ -220,10 +234,12 @@ def test_a_pre_programmed_trajectory_starts_where_the_vehicle_is_and_hovers_at_i
     rig.heard_mode(FlightMode.HOVER, 4.0, -1.0)
     reply = rig.station.command(NamedTrajectory("velocity_profile"))
     assert reply.sent == "trajectory velocity_profile"
-    rig.run_tasks(round((reply.duration_s + 0.5) * 1e6))  # type: ignore[operator]
-    kinds = [m.get_type() for m in rig.sent]
-    assert kinds[-1] == "COMMAND_LONG" and rig.sent[-1].command == mavlink.MAV_CMD_NAV_LOITER_UNLIM
-    first = rig.sent[0]
+    assert reply.duration_s is not None, "a pre-programmed trajectory has a duration"
+    rig.run_tasks(round((reply.duration_s + 0.5) * 1e6))
+    last, first = rig.sent[-1], rig.sent[0]
+    assert isinstance(last, mavlink.MAVLink_command_long_message)
+    assert last.command == mavlink.MAV_CMD_NAV_LOITER_UNLIM
+    assert isinstance(first, mavlink.MAVLink_set_position_target_local_ned_message)
     assert (first.vx, first.vy) == pytest.approx((0.5, 0.0))  # forward, along the heading (north)
 
 

@@ -80,7 +80,7 @@ def test_the_barometric_height_filter_keeps_a_consistent_nis() -> None:
     height_filter = BaroHeightFilter()
     noise_m = height_filter.params.baro_noise_m
     reference_hpa = 1013.25
-    nis = []
+    draws: list[float] = []
     for k in range(5000):
         t = k * 20_000
         height_filter.predict(t, 0.0)
@@ -99,8 +99,8 @@ def test_the_barometric_height_filter_keeps_a_consistent_nis() -> None:
             np.testing.assert_allclose(last.gain, last.P_prior @ H.T / S, rtol=1e-12)
         else:
             assert last.nis > height_filter.params.baro_nis_gate and last.gain.size == 0
-        nis.append(last.nis)
-    nis = np.array(nis)
+        draws.append(last.nis)
+    nis = np.array(draws)
     assert 0.93 < nis.mean() < 1.07
     assert np.mean(nis > chi2.ppf(0.999, 1)) < 0.003
 

@@ -20,20 +20,20 @@ def airborne_detector() -> LandDetector:
     return detector
 
 
-def test_starts_landed_and_stays_landed_with_the_rotors_idle():
+def test_starts_landed_and_stays_landed_with_the_rotors_idle() -> None:
     detector = LandDetector()
     assert detector.landed
     for k in range(100):
         assert detector.update(k * PERIOD_US, 0.0, 0.5, HOVER_THRUST_N, np.zeros(3), False)
 
 
-def test_take_off_clears_landed_as_soon_as_the_thrust_exceeds_hover():
+def test_take_off_clears_landed_as_soon_as_the_thrust_exceeds_hover() -> None:
     detector = LandDetector()
     assert detector.update(0, 0.0, 0.99 * HOVER_THRUST_N, HOVER_THRUST_N, np.zeros(3), False)
     assert not detector.update(PERIOD_US, 0.0, 1.01 * HOVER_THRUST_N, HOVER_THRUST_N, np.zeros(3), False)
 
 
-def test_touchdown_is_detected_within_1_s():
+def test_touchdown_is_detected_within_1_s() -> None:
     # Descending at 0.25 m/s (the final landing rate) on the hover thrust; at t = 2 s the legs touch:
     # the climb rate stops within 0.1 s, the climb-rate loop now pushes down into the ground, so the
     # commanded thrust drops to 0.92 of hover at once and keeps falling as its integrator winds down.
@@ -83,7 +83,7 @@ def test_slow_descent_is_not_landed(descent_mps):
         assert not detector.update(k * PERIOD_US, climb, thrust, HOVER_THRUST_N, np.zeros(3), True)
 
 
-def test_a_brief_stop_in_the_air_is_not_confirmed():
+def test_a_brief_stop_in_the_air_is_not_confirmed() -> None:
     # The bottom of a bounce: still and on low thrust for 0.3 s, then climbing again on high thrust.
     detector = airborne_detector()
     k = 1
@@ -103,20 +103,27 @@ def test_a_brief_stop_in_the_air_is_not_confirmed():
     assert detector.update(k * PERIOD_US, 0.0, 0.6 * HOVER_THRUST_N, HOVER_THRUST_N, np.zeros(3), True)
 
 
-def test_no_landing_without_a_commanded_descent_rotation_or_climb_rate():
-    still_low = dict(climb_rate_mps=0.0, thrust_cmd_n=0.6 * HOVER_THRUST_N, hover_thrust_n=HOVER_THRUST_N)
+def test_no_landing_without_a_commanded_descent_rotation_or_climb_rate() -> None:
+    # Still and low thrust each time; (climb rate [m/s], body rates [rad/s], descent commanded).
     cases = [
-        dict(still_low, rates_frd_radps=np.zeros(3), descending_commanded=False),
-        dict(still_low, rates_frd_radps=np.array([0.0, 0.5, 0.0]), descending_commanded=True),
-        dict(still_low, climb_rate_mps=math.nan, rates_frd_radps=np.zeros(3), descending_commanded=True),
+        (0.0, np.zeros(3), False),
+        (0.0, np.array([0.0, 0.5, 0.0]), True),
+        (math.nan, np.zeros(3), True),
     ]
-    for case in cases:
+    for climb_rate_mps, rates_frd_radps, descending_commanded in cases:
         detector = airborne_detector()
         for k in range(1, 100):
-            assert not detector.update(k * PERIOD_US, **case)
+            assert not detector.update(
+                k * PERIOD_US,
+                climb_rate_mps=climb_rate_mps,
+                thrust_cmd_n=0.6 * HOVER_THRUST_N,
+                hover_thrust_n=HOVER_THRUST_N,
+                rates_frd_radps=rates_frd_radps,
+                descending_commanded=descending_commanded,
+            )
 
 
-def test_time_going_back_raises():
+def test_time_going_back_raises() -> None:
     detector = airborne_detector()
     detector.update(PERIOD_US, 0.0, HOVER_THRUST_N, HOVER_THRUST_N, np.zeros(3), False)
     with pytest.raises(ValueError, match="back"):

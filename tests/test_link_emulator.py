@@ -40,7 +40,9 @@ def test_latency_jitter_and_bandwidth_delay() -> None:
     link.configure("down", latency_ms=20.0)
     assert link.delivery_time_us("down", b"x", 1_000) == 21_000
     link.configure("down", jitter_ms=5.0)
-    delays = [link.delivery_time_us("down", b"x", 0) - 20_000 for _ in range(2000)]
+    delivered_us = [link.delivery_time_us("down", b"x", 0) for _ in range(2000)]
+    delays = [time_us - 20_000 for time_us in delivered_us if time_us is not None]
+    assert len(delays) == len(delivered_us), "a link without loss dropped packets"
     assert min(delays) >= 0 and np.mean(delays) == pytest.approx(5000 * np.sqrt(2 / np.pi), rel=0.1)
     link.configure("down", jitter_ms=0.0, latency_ms=0.0, bandwidth_bps=80_000.0)
     # 1000 bytes at 80 kbit/s take 100 ms; a second packet queues behind the first.

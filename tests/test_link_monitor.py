@@ -11,7 +11,7 @@ from onboard.modes.link_monitor import LinkMonitor
 S = 1_000_000  # microseconds per second
 
 
-def test_age_is_infinite_and_link_lost_before_the_first_message():
+def test_age_is_infinite_and_link_lost_before_the_first_message() -> None:
     monitor = LinkMonitor()
     assert monitor.age_s(0) == math.inf
     assert monitor.lost(3 * S)
@@ -20,7 +20,7 @@ def test_age_is_infinite_and_link_lost_before_the_first_message():
     assert monitor.last_uplink_us is None and monitor.last_loss_us is None
 
 
-def test_age_counts_from_the_last_valid_message():
+def test_age_counts_from_the_last_valid_message() -> None:
     monitor = LinkMonitor()
     monitor.on_valid_uplink(1 * S)
     monitor.on_valid_uplink(2 * S)
@@ -30,7 +30,7 @@ def test_age_counts_from_the_last_valid_message():
     assert monitor.last_uplink_us == 2 * S
 
 
-def test_link_is_lost_at_exactly_the_timeout_and_not_a_microsecond_before():
+def test_link_is_lost_at_exactly_the_timeout_and_not_a_microsecond_before() -> None:
     monitor = LinkMonitor(timeout_s=5.0)
     monitor.on_valid_uplink(10 * S)
     assert not monitor.lost(15 * S - 1)
@@ -41,7 +41,7 @@ def test_link_is_lost_at_exactly_the_timeout_and_not_a_microsecond_before():
     assert monitor.last_loss_us == 15 * S
 
 
-def test_a_loss_is_counted_once_and_the_link_recovers_with_the_next_message():
+def test_a_loss_is_counted_once_and_the_link_recovers_with_the_next_message() -> None:
     monitor = LinkMonitor(timeout_s=5.0)
     monitor.on_valid_uplink(0)
     # Silent for 8 s, polled every second: one loss, which began at 5 s.
@@ -59,7 +59,7 @@ def test_a_loss_is_counted_once_and_the_link_recovers_with_the_next_message():
     assert monitor.last_loss_us == 14 * S
 
 
-def test_a_loss_nobody_polled_during_is_counted_when_the_next_message_arrives():
+def test_a_loss_nobody_polled_during_is_counted_when_the_next_message_arrives() -> None:
     monitor = LinkMonitor(timeout_s=5.0)
     monitor.on_valid_uplink(0)
     monitor.on_valid_uplink(7 * S)
@@ -68,7 +68,7 @@ def test_a_loss_nobody_polled_during_is_counted_when_the_next_message_arrives():
     assert not monitor.lost(7 * S)
 
 
-def test_time_going_back_raises():
+def test_time_going_back_raises() -> None:
     monitor = LinkMonitor()
     monitor.on_valid_uplink(2 * S)
     with pytest.raises(ValueError, match="back"):

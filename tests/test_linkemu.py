@@ -25,8 +25,12 @@ def udp(host: str = "127.0.0.1") -> socket.socket:
     return s
 
 
+#: The relay, the ground's socket connected to it, and the onboard's socket it relays to.
+Rig = tuple[RadioRelay, socket.socket, socket.socket]
+
+
 @pytest.fixture
-def rig() -> Iterator[tuple[RadioRelay, socket.socket, socket.socket]]:
+def rig() -> Iterator[Rig]:
     onboard = udp()
     (port,) = free_udp_ports(1)
     relay = RadioRelay(
@@ -52,11 +56,12 @@ def pump(relay: RadioRelay, now_us: int, rounds: int = 20) -> None:
         if not ready:
             break
         for key, _ in ready:
+            assert isinstance(key.fileobj, socket.socket), "the relay registers its sockets"
             relay.handle_readable(key.fileobj, now_us, time.monotonic())
     relay.send_due(now_us)
 
 
-def test_datagrams_go_both_ways_each_ground_peer_on_its_own_socket(rig) -> None:
+def test_datagrams_go_both_ways_each_ground_peer_on_its_own_socket(rig: Rig) -> None:
     relay, ground, onboard = rig
     ground.send(b"up1")
     pump(relay, 0)
@@ -74,7 +79,7 @@ def test_datagrams_go_both_ways_each_ground_peer_on_its_own_socket(rig) -> None:
     assert len(relay.clients) == 2 and relay.counters.clients_seen == 2
 
 
-def test_a_cut_drops_one_direction_and_a_delay_holds_datagrams(rig) -> None:
+def test_a_cut_drops_one_direction_and_a_delay_holds_datagrams(rig: Rig) -> None:
     relay, ground, onboard = rig
     ground.send(b"hello")
     pump(relay, 0)
@@ -97,7 +102,7 @@ def test_a_cut_drops_one_direction_and_a_delay_holds_datagrams(rig) -> None:
     assert onboard.recvfrom(100)[0] == b"late"
 
 
-def test_peers_beyond_the_limit_are_refused_and_counted(rig) -> None:
+def test_peers_beyond_the_limit_are_refused_and_counted(rig: Rig) -> None:
     relay, _ground, _ = rig
     extra = [udp() for _ in range(3)]
     for s in extra:
@@ -110,7 +115,7 @@ def test_peers_beyond_the_limit_are_refused_and_counted(rig) -> None:
         s.close()
 
 
-def test_an_unreachable_onboard_is_counted_not_fatal(rig) -> None:
+def test_an_unreachable_onboard_is_counted_not_fatal(rig: Rig) -> None:
     relay, ground, onboard = rig
     onboard.close()  # nobody listens there any more: ICMP port unreachable
     for _ in range(3):
@@ -119,7 +124,7 @@ def test_an_unreachable_onboard_is_counted_not_fatal(rig) -> None:
     assert relay.counters.unreachable_uplink >= 1
 
 
-def test_control_requests(rig) -> None:
+def test_control_requests(rig: Rig) -> None:
     relay, _, _ = rig
     logged: list[tuple[str, dict]] = []
     control = LinkEmulatorControl(relay, lambda event, **fields: logged.append((event, fields)))
@@ -139,7 +144,7 @@ def test_control_requests(rig) -> None:
     assert from_json(LinkStatus, json.loads(json.dumps(to_json(status)))) == status
 
 
-def test_drops_are_logged_as_counts_per_period(rig) -> None:
+def test_drops_are_logged_as_counts_per_period(rig: Rig) -> None:
     relay, ground, _ = rig
     logged: list[dict] = []
     drops = DropLog(relay, lambda event, **fields: logged.append(fields))

@@ -12,6 +12,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -119,10 +120,14 @@ def key_tree(value: object) -> object:
     return names[type(value)]
 
 
+#: Each flight's name: its result and the metrics.json it wrote.
+Flown = dict[str, tuple[FlightResult, dict[str, Any]]]
+
+
 @pytest.fixture(scope="module")
-def flown(tmp_path_factory) -> dict[str, tuple[FlightResult, dict]]:
+def flown(tmp_path_factory: pytest.TempPathFactory) -> Flown:
     """Both flights: the result and the metrics.json written."""
-    out = {}
+    out: Flown = {}
     for text in (EVERY_METRIC, NO_TAKEOFF):
         scenario = parse_scenario(text, "test")
         result = Flight(scenario, tmp_path_factory.mktemp(scenario.name)).run()
@@ -132,12 +137,12 @@ def flown(tmp_path_factory) -> dict[str, tuple[FlightResult, dict]]:
 
 
 @pytest.mark.parametrize("name", ["every_metric", "no_takeoff"])
-def test_metrics_json_has_the_keys_nesting_and_types_it_always_had(flown, name: str) -> None:
+def test_metrics_json_has_the_keys_nesting_and_types_it_always_had(flown: Flown, name: str) -> None:
     expected = json.loads(KEY_TREE.read_text())[name]
     assert key_tree(flown[name][1]) == expected
 
 
-def test_the_file_holds_the_typed_figures_rounded(flown) -> None:
+def test_the_file_holds_the_typed_figures_rounded(flown: Flown) -> None:
     result, written = flown["every_metric"]
     m = result.metrics
     hover = m.phase("hover", HoverPhase)
@@ -166,7 +171,7 @@ def test_the_file_holds_the_typed_figures_rounded(flown) -> None:
     assert m.phase("circle", TrajectoryPhase).tracking_rmse_m is not None
 
 
-def test_what_did_not_happen_stays_null_never_zero(flown) -> None:
+def test_what_did_not_happen_stays_null_never_zero(flown: Flown) -> None:
     result, written = flown["no_takeoff"]
     m = result.metrics
     assert m.takeoff is None and written["takeoff"] == {}
@@ -185,7 +190,7 @@ def test_what_did_not_happen_stays_null_never_zero(flown) -> None:
     assert "emergency_after_cover_s" not in written["camera_cover"]["covers"][0]
 
 
-def test_asking_for_a_phase_of_the_wrong_kind_or_name_says_so(flown) -> None:
+def test_asking_for_a_phase_of_the_wrong_kind_or_name_says_so(flown: Flown) -> None:
     m = flown["every_metric"][0].metrics
     with pytest.raises(TypeError, match="phase 'hover' is a HoverPhase, not a VelocityPhase"):
         m.phase("hover", VelocityPhase)
@@ -195,7 +200,7 @@ def test_asking_for_a_phase_of_the_wrong_kind_or_name_says_so(flown) -> None:
         m.phase("landing", HoverPhase)
 
 
-def test_the_run_summary_reads_each_phase(flown) -> None:
+def test_the_run_summary_reads_each_phase(flown: Flown) -> None:
     lines = _summary(flown["every_metric"][0].metrics)
     assert lines[0].startswith("estimator: vision")
     assert any(line.startswith("circle (trajectory): ") and "tracking_rmse_m" in line for line in lines)

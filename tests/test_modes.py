@@ -9,6 +9,7 @@ cut.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -23,6 +24,7 @@ from onboard.control.controller import (
 from onboard.estimation.estimate import StateEstimate
 from onboard.modes.commands import (
     Arm,
+    Command,
     CommandResult,
     Disarm,
     EmergencyLand,
@@ -85,7 +87,7 @@ class Flight:
             uplink_age_s=age_s,
         )
 
-    def send(self, command):
+    def send(self, command: Command) -> CommandResult:
         """A command arrives over the uplink."""
         self.last_uplink_us = self.now_us
         return self.machine.handle(command, self.inputs())
@@ -101,6 +103,7 @@ class Flight:
     def run(self, seconds: float) -> ModeOutput:
         for _ in range(round(seconds * 1e6 / PERIOD_US)):
             self.step()
+        assert self.output is not None, f"{seconds} s is shorter than one step and none was taken before"
         return self.output
 
     def set_height(self, height_m: float) -> None:
@@ -116,6 +119,33 @@ class Flight:
         self.run(6.0)
         assert self.mode == FlightMode.HOVER
         self.events.clear()
+
+
+def translation(output: ModeOutput) -> TranslationSetpoint:
+    """The output's control, which the test's mode flies on a translation setpoint."""
+    control = output.control
+    assert isinstance(control, TranslationSetpoint), f"{output.mode.name} flies {control}"
+    return control
+
+
+def attitude(output: ModeOutput) -> AttitudeSetpoint:
+    """The output's control, which the test's mode (manual, emergency landing, blind) flies on attitude."""
+    control = output.control
+    assert isinstance(control, AttitudeSetpoint), f"{output.mode.name} flies {control}"
+    return control
+
+
+def reference_height_m(output: ModeOutput) -> float:
+    """The height reference of a translation setpoint that holds one (take-off, hover, position) [m]."""
+    height_m = translation(output).height_m
+    assert height_m is not None, f"{output.mode.name} flies no height reference"
+    return height_m
+
+
+def position_reference_ne_m(setpoint: TranslationSetpoint) -> np.ndarray:
+    """The (2,) north/east position reference of a setpoint that holds one [m]."""
+    assert setpoint.position_ne_m is not None, f"{setpoint} holds no position"
+    return setpoint.position_ne_m
 
 
 def flight_in(mode: FlightMode) -> Flight:
@@ -149,14 +179,14 @@ def flight_in(mode: FlightMode) -> Flight:
 # --- arming, take-off, idle ---------------------------------------------------------------------------
 
 
-def test_starts_disarmed_with_motors_off():
+def test_starts_disarmed_with_motors_off() -> None:
     flight = Flight()
     output = flight.step()
     assert output.mode == FlightMode.DISARMED and not output.armed
     assert isinstance(output.control, MotorsOff)
 
 
-def test_arm_on_the_ground_goes_to_idle_with_motors_idle_and_a_controller_reset():
+def test_arm_on_the_ground_goes_to_idle_with_motors_idle_and_a_controller_reset() -> None:
     flight = Flight()
     result = flight.send(Arm())
     assert result.accepted
@@ -168,7 +198,7 @@ def test_arm_on_the_ground_goes_to_idle_with_motors_idle_and_a_controller_reset(
     assert not flight.step().reset_controller  # only once
 
 
-def test_arm_refused_when_not_landed():
+def test_arm_refused_when_not_landed() -> None:
     flight = Flight()
     flight.landed = False
     result = flight.send(Arm())
@@ -176,25 +206,25 @@ def test_arm_refused_when_not_landed():
     assert flight.mode == FlightMode.DISARMED
 
 
-def test_arm_refused_while_airborne():
+def test_arm_refused_while_airborne() -> None:
     flight = flight_in(FlightMode.HOVER)
     assert flight.send(Arm()).refusal is Refusal.AIRBORNE
 
 
-def test_takeoff_refused_while_disarmed():
+def test_takeoff_refused_while_disarmed() -> None:
     flight = Flight()
     result = flight.send(Takeoff(1.5))
     assert not result.accepted and result.refusal is Refusal.ARM_FIRST
 
 
-def test_takeoff_refused_while_airborne():
+def test_takeoff_refused_while_airborne() -> None:
     flight = flight_in(FlightMode.HOVER)
     result = flight.send(Takeoff(3.0))
     assert not result.accepted and result.refusal is Refusal.ALREADY_AIRBORNE
     assert flight.mode == FlightMode.HOVER
 
 
-def test_takeoff_refused_without_a_usable_estimate():
+def test_takeoff_refused_without_a_usable_estimate() -> None:
     flight = Flight()
     flight.send(Arm())
     flight.estimate.healthy = False
@@ -202,7 +232,7 @@ def test_takeoff_refused_without_a_usable_estimate():
     assert not result.accepted and result.refusal is Refusal.NO_USABLE_ESTIMATE
 
 
-def test_takeoff_climbs_at_the_climb_rate_holding_the_takeoff_position_then_hovers():
+def test_takeoff_climbs_at_the_climb_rate_holding_the_takeoff_position_then_hovers() -> None:
     flight = Flight()
     flight.send(Arm())
     flight.step()
@@ -216,22 +246,21 @@ def test_takeoff_climbs_at_the_climb_rate_holding_the_takeoff_position_then_hove
     # no more than the maximum lead above it instead of running away.
     output = flight.run(1.0)
     lead = ModeParams().takeoff_max_lead_m
-    assert output.control.height_m == pytest.approx(0.05 + lead)
+    assert translation(output).height_m == pytest.approx(0.05 + lead)
     flight.landed = False
     # Once it climbs with the reference, the climb speeds up at the take-off acceleration...
     accel = ModeParams().takeoff_decel_mps2
     for _ in range(25):
-        flight.set_height(flight.output.control.height_m)
+        flight.set_height(reference_height_m(output))
         output = flight.step()
-    setpoint = output.control
-    assert isinstance(setpoint, TranslationSetpoint)
+    setpoint = translation(output)
     assert setpoint.climb_rate_mps == pytest.approx(accel * 0.02 * 25)
     assert setpoint.accel_ff_ned_mps2[2] == pytest.approx(-accel)
     # ... to the climb rate, and holds it.
     for _ in range(50):
-        flight.set_height(flight.output.control.height_m)
+        flight.set_height(reference_height_m(output))
         output = flight.step()
-    setpoint = output.control
+    setpoint = translation(output)
     assert setpoint.climb_rate_mps == pytest.approx(0.5)
     assert setpoint.accel_ff_ned_mps2[2] == pytest.approx(0.0)
     np.testing.assert_array_equal(setpoint.position_ne_m, [2.0, -1.0])
@@ -240,17 +269,18 @@ def test_takeoff_climbs_at_the_climb_rate_holding_the_takeoff_position_then_hove
     flight.set_height(1.4)
     for _ in range(200):
         output = flight.step()
-        if output.control.height_m > 1.5 - 0.05:
+        if reference_height_m(output) > 1.5 - 0.05:
             break
-    remaining = 1.5 - output.control.height_m
+    remaining = 1.5 - reference_height_m(output)
     expected_rate = np.sqrt(2 * ModeParams().takeoff_decel_mps2 * remaining)
-    assert output.control.climb_rate_mps == pytest.approx(expected_rate, abs=0.03)
+    assert translation(output).climb_rate_mps == pytest.approx(expected_rate, abs=0.03)
     # The reference reaches 1.5 m; the vehicle lags behind (but within the lead), so the take-off
     # goes on.
     flight.set_height(1.4)
     output = flight.run(3.0)
     assert output.mode == FlightMode.TAKEOFF
-    assert output.control.height_m == 1.5 and output.control.climb_rate_mps == 0.0
+    setpoint = translation(output)
+    assert setpoint.height_m == 1.5 and setpoint.climb_rate_mps == 0.0
     # Within the tolerance of the target: hover there.
     flight.set_height(1.45)
     output = flight.step()
@@ -258,11 +288,12 @@ def test_takeoff_climbs_at_the_climb_rate_holding_the_takeoff_position_then_hove
     assert said(output.events) == [(Kind.TAKEOFF_HEIGHT_REACHED, FlightMode.HOVER)]
     assert output.events[0].height_m == 1.5
     assert not output.reset_controller  # the same kind of control: keep the integrators
-    assert output.control.height_m == 1.5
-    np.testing.assert_array_equal(output.control.position_ne_m, [2.0, -1.0])
+    setpoint = translation(output)
+    assert setpoint.height_m == 1.5
+    np.testing.assert_array_equal(setpoint.position_ne_m, [2.0, -1.0])
 
 
-def test_idle_disarms_after_10_s_without_takeoff():
+def test_idle_disarms_after_10_s_without_takeoff() -> None:
     flight = Flight()
     flight.send(Arm())
     flight.run(10.0 - 0.02)
@@ -273,7 +304,7 @@ def test_idle_disarms_after_10_s_without_takeoff():
     assert output.events[0].timeout_s == 10.0 and output.events[0].time_us == flight.now_us
 
 
-def test_disarm_on_the_ground():
+def test_disarm_on_the_ground() -> None:
     flight = Flight()
     flight.send(Arm())
     flight.step()
@@ -283,7 +314,7 @@ def test_disarm_on_the_ground():
     assert flight.send(Disarm()).reason == "already disarmed"
 
 
-def test_disarm_in_the_air_refused_unless_forced_which_kills_the_motors_at_once():
+def test_disarm_in_the_air_refused_unless_forced_which_kills_the_motors_at_once() -> None:
     flight = flight_in(FlightMode.HOVER)
     result = flight.send(Disarm())
     assert not result.accepted
@@ -291,7 +322,7 @@ def test_disarm_in_the_air_refused_unless_forced_which_kills_the_motors_at_once(
     assert flight.mode == FlightMode.HOVER
     result = flight.send(Disarm(force=True))
     assert result.accepted and result.reason == "motors killed in the air"
-    assert flight.mode == FlightMode.DISARMED and not flight.machine.armed
+    assert flight.machine.mode == FlightMode.DISARMED and not flight.machine.armed
     output = flight.step()
     assert isinstance(output.control, MotorsOff)
     assert said(output.events) == [(Kind.MOTORS_KILLED, FlightMode.DISARMED)]
@@ -347,7 +378,7 @@ def test_modes_that_need_their_own_command_cannot_be_set(mode, instead):
 # --- hover, velocity, position --------------------------------------------------------------------------
 
 
-def test_velocity_mode_flies_the_reference_and_integrates_the_height_from_the_climb_rate():
+def test_velocity_mode_flies_the_reference_and_integrates_the_height_from_the_climb_rate() -> None:
     flight = flight_in(FlightMode.HOVER)
     result = flight.send(SetVelocity(np.array([1.0, -0.5]), climb_rate_mps=0.2, yaw_rate_radps=0.1))
     assert result.accepted
@@ -356,7 +387,7 @@ def test_velocity_mode_flies_the_reference_and_integrates_the_height_from_the_cl
     assert said(output.events) == [(Kind.VELOCITY_REFERENCE, FlightMode.VELOCITY)]
     assert not output.reset_controller  # HOVER -> VELOCITY keeps the wind integrator
     output = flight.run(2.0)
-    setpoint = output.control
+    setpoint = translation(output)
     assert setpoint.position_ne_m is None
     np.testing.assert_array_equal(setpoint.velocity_ne_mps, [1.0, -0.5])
     assert setpoint.height_m == pytest.approx(1.5 + 0.2 * 2.02)
@@ -365,7 +396,7 @@ def test_velocity_mode_flies_the_reference_and_integrates_the_height_from_the_cl
     # A new reference replaces the velocity but the height carries on from where it was.
     flight.send(SetVelocity(np.array([0.0, 0.0])))
     output = flight.step()
-    assert output.control.height_m == pytest.approx(1.5 + 0.2 * 2.02)
+    assert translation(output).height_m == pytest.approx(1.5 + 0.2 * 2.02)
     assert output.events == []
 
 
@@ -379,23 +410,24 @@ def test_hover_brings_velocity_and_position_modes_back_holding_the_place_reached
     output = flight.step()
     assert output.mode == FlightMode.HOVER and said(output.events) == [(Kind.COMMANDED, FlightMode.HOVER)]
     assert output.events[0].previous == mode
-    np.testing.assert_array_equal(output.control.position_ne_m, [5.0, 1.0])
-    assert output.control.height_m == 1.7
-    np.testing.assert_array_equal(output.control.velocity_ne_mps, [0.0, 0.0])
+    setpoint = translation(output)
+    np.testing.assert_array_equal(setpoint.position_ne_m, [5.0, 1.0])
+    assert setpoint.height_m == 1.7
+    np.testing.assert_array_equal(setpoint.velocity_ne_mps, [0.0, 0.0])
     assert flight.send(Hover()).reason == "already hovering"
 
 
-def test_velocity_based_hover_when_configured():
+def test_velocity_based_hover_when_configured() -> None:
     # The paper's velocity-based hover (6.2): zero velocity, no position feedback.
     flight = Flight(ModeParams(hover_uses_position=False))
     flight.take_off_to_hover()
-    setpoint = flight.step().control
+    setpoint = translation(flight.step())
     assert setpoint.position_ne_m is None
     np.testing.assert_array_equal(setpoint.velocity_ne_mps, [0.0, 0.0])
     assert setpoint.height_m == 1.5
 
 
-def test_position_mode_approaches_at_the_speed_limit_then_holds_the_target():
+def test_position_mode_approaches_at_the_speed_limit_then_holds_the_target() -> None:
     flight = flight_in(FlightMode.HOVER)  # at (2, -1), 1.5 m
     result = flight.send(SetPosition(np.array([2.0 + 3.0, -1.0 + 4.0]), 1.5, yaw_rad=1.0))
     assert result.accepted
@@ -403,35 +435,36 @@ def test_position_mode_approaches_at_the_speed_limit_then_holds_the_target():
     assert said(output.events) == [(Kind.POSITION_REFERENCE, FlightMode.POSITION)]
     # 5 m away at 1 m/s: after 1 s the reference is 1 m along the line, moving at 1 m/s, and the
     # heading has turned at 0.8 rad/s towards 1 rad.
-    setpoint = flight.run(1.0 - 0.02).control
-    np.testing.assert_allclose(setpoint.position_ne_m, [2.0 + 0.6, -1.0 + 0.8], atol=1e-9)
+    setpoint = translation(flight.run(1.0 - 0.02))
+    np.testing.assert_allclose(position_reference_ne_m(setpoint), [2.0 + 0.6, -1.0 + 0.8], atol=1e-9)
     np.testing.assert_allclose(setpoint.velocity_ne_mps, [0.6, 0.8], atol=1e-9)
     assert setpoint.height_m == pytest.approx(1.5) and setpoint.climb_rate_mps == pytest.approx(0.0)
     assert setpoint.yaw_rad == pytest.approx(0.8)
     assert setpoint.yaw_rate_radps == pytest.approx(0.8)
     # After 2 s: 2 m along, and the heading is there.
-    setpoint = flight.run(1.0).control
-    np.testing.assert_allclose(setpoint.position_ne_m, [2.0 + 1.2, -1.0 + 1.6], atol=1e-9)
+    setpoint = translation(flight.run(1.0))
+    np.testing.assert_allclose(position_reference_ne_m(setpoint), [2.0 + 1.2, -1.0 + 1.6], atol=1e-9)
     assert setpoint.yaw_rad == pytest.approx(1.0) and setpoint.yaw_rate_radps == 0.0
     # After 5 s the reference sits on the target and stops.
     output = flight.run(3.5)
-    np.testing.assert_allclose(output.control.position_ne_m, [5.0, 3.0])
-    np.testing.assert_allclose(output.control.velocity_ne_mps, [0.0, 0.0])
-    assert output.control.yaw_rad == pytest.approx(1.0)
+    setpoint = translation(output)
+    np.testing.assert_allclose(position_reference_ne_m(setpoint), [5.0, 3.0])
+    np.testing.assert_allclose(setpoint.velocity_ne_mps, [0.0, 0.0])
+    assert setpoint.yaw_rad == pytest.approx(1.0)
     assert output.mode == FlightMode.POSITION
 
 
-def test_position_reference_moves_in_height_at_the_same_speed_limit():
+def test_position_reference_moves_in_height_at_the_same_speed_limit() -> None:
     flight = flight_in(FlightMode.HOVER)
     flight.send(SetPosition(np.array([2.0, -1.0]), 3.5))
     flight.step()
-    output = flight.run(1.0)
-    assert output.control.height_m == pytest.approx(1.5 + 1.02)
-    assert output.control.climb_rate_mps == pytest.approx(1.0)
-    np.testing.assert_allclose(output.control.position_ne_m, [2.0, -1.0])
+    setpoint = translation(flight.run(1.0))
+    assert setpoint.height_m == pytest.approx(1.5 + 1.02)
+    assert setpoint.climb_rate_mps == pytest.approx(1.0)
+    np.testing.assert_allclose(position_reference_ne_m(setpoint), [2.0, -1.0])
 
 
-def test_position_command_refused_without_a_position_estimate():
+def test_position_command_refused_without_a_position_estimate() -> None:
     flight = flight_in(FlightMode.HOVER)
     flight.estimate.position_ne_m = np.full(2, np.nan)
     result = flight.send(SetPosition(np.array([1.0, 0.0]), 1.0))
@@ -458,20 +491,20 @@ def test_autonomous_commands_refused_on_an_unusable_estimate(command, what):
 # --- landing --------------------------------------------------------------------------------------------
 
 
-def test_land_descends_fast_then_slow_and_disarms_on_touchdown():
+def test_land_descends_fast_then_slow_and_disarms_on_touchdown() -> None:
     flight = flight_in(FlightMode.HOVER)
     result = flight.send(Land())
     assert result.accepted and result.reason == "landing"
     output = flight.step()
     assert said(output.events) == [(Kind.COMMANDED, FlightMode.LAND)]
     # Above 1 m: 0.5 m/s down on climb-rate control, holding the place.
-    setpoint = output.control
+    setpoint = translation(output)
     assert setpoint.height_m is None and setpoint.climb_rate_mps == -0.5
     np.testing.assert_array_equal(setpoint.position_ne_m, [2.0, -1.0])
     assert flight.send(Land()).reason == "already landing"
     # Below 1 m: 0.25 m/s.
     flight.set_height(0.9)
-    assert flight.step().control.climb_rate_mps == -0.25
+    assert translation(flight.step()).climb_rate_mps == -0.25
     # The land detector confirms the touchdown: disarmed, motors off.
     flight.landed = True
     output = flight.step()
@@ -496,7 +529,7 @@ def test_land_accepted_from_every_airborne_mode(mode):
     assert flight.step().mode == FlightMode.LAND
 
 
-def test_touchdown_in_velocity_mode_idles_the_motors_then_disarms_after_the_idle_timeout():
+def test_touchdown_in_velocity_mode_idles_the_motors_then_disarms_after_the_idle_timeout() -> None:
     # The operator flew the vehicle down onto the ground with a descent rate.
     flight = flight_in(FlightMode.VELOCITY)
     flight.landed = True
@@ -507,7 +540,7 @@ def test_touchdown_in_velocity_mode_idles_the_motors_then_disarms_after_the_idle
     assert flight.run(10.0).mode == FlightMode.DISARMED
 
 
-def test_takeoff_ignores_the_landed_verdict_until_airborne():
+def test_takeoff_ignores_the_landed_verdict_until_airborne() -> None:
     # Right after the take-off command the detector still says landed: the take-off must go on.
     flight = Flight()
     flight.send(Arm())
@@ -519,7 +552,7 @@ def test_takeoff_ignores_the_landed_verdict_until_airborne():
 # --- manual ---------------------------------------------------------------------------------------------
 
 
-def test_manual_takeover_and_back():
+def test_manual_takeover_and_back() -> None:
     flight = flight_in(FlightMode.HOVER)
     result = flight.send(SetMode(FlightMode.MANUAL))
     assert result.accepted and result.reason == "manual control"
@@ -528,19 +561,18 @@ def test_manual_takeover_and_back():
     assert said(output.events) == [(Kind.PILOT_IN_CONTROL, FlightMode.MANUAL)]
     assert output.flight_estimate == "main"
     # Until the first stick input: level, no yaw rate, hover thrust.
-    setpoint = output.control
-    assert isinstance(setpoint, AttitudeSetpoint)
+    setpoint = attitude(output)
     assert (setpoint.roll_rad, setpoint.pitch_rad, setpoint.yaw_rate_radps) == (0.0, 0.0, 0.0)
     assert setpoint.thrust_n == pytest.approx(HOVER_THRUST_N) and setpoint.climb_rate_mps is None
     # Full right, half forward, a quarter clockwise, top thrust.
     assert flight.send(ManualInput(roll=1.0, pitch=0.5, yaw=0.25, thrust=1.0)).accepted
-    setpoint = flight.step().control
+    setpoint = attitude(flight.step())
     assert setpoint.roll_rad == pytest.approx(0.35)
     assert setpoint.pitch_rad == pytest.approx(-0.175)  # stick forward = nose down
     assert setpoint.yaw_rate_radps == pytest.approx(0.375)
     assert setpoint.thrust_n == pytest.approx(2 * HOVER_THRUST_N)
     flight.send(ManualInput(0.0, 0.0, 0.0, 0.0))
-    assert flight.step().control.thrust_n == pytest.approx(0.5)
+    assert attitude(flight.step()).thrust_n == pytest.approx(0.5)
     # The pilot hands back: hover where the vehicle is, with a fresh controller.
     assert flight.send(SetMode(FlightMode.HOVER)).accepted
     output = flight.step()
@@ -548,18 +580,18 @@ def test_manual_takeover_and_back():
     assert said(output.events) == [(Kind.COMMANDED, FlightMode.HOVER)]
 
 
-def test_manual_sticks_are_neutral_again_on_the_next_takeover():
+def test_manual_sticks_are_neutral_again_on_the_next_takeover() -> None:
     flight = flight_in(FlightMode.MANUAL)
     flight.send(ManualInput(0.5, 0.5, 0.5, 0.8))
     flight.send(Hover())
     flight.step()
     flight.send(SetMode(FlightMode.MANUAL))
-    setpoint = flight.step().control
+    setpoint = attitude(flight.step())
     assert (setpoint.roll_rad, setpoint.pitch_rad, setpoint.yaw_rate_radps) == (0.0, 0.0, 0.0)
     assert setpoint.thrust_n == pytest.approx(HOVER_THRUST_N)
 
 
-def test_an_autonomous_command_takes_the_vehicle_out_of_manual():
+def test_an_autonomous_command_takes_the_vehicle_out_of_manual() -> None:
     flight = flight_in(FlightMode.MANUAL)
     flight.send(SetVelocity(np.array([0.5, 0.0])))
     assert flight.step().mode == FlightMode.VELOCITY
@@ -568,7 +600,7 @@ def test_an_autonomous_command_takes_the_vehicle_out_of_manual():
 # --- emergency landing and the failsafes ------------------------------------------------------------------
 
 
-def test_emergency_land_command_levels_and_descends_on_the_baro_inertial_channel_then_disarms():
+def test_emergency_land_command_levels_and_descends_on_the_baro_inertial_channel_then_disarms() -> None:
     flight = flight_in(FlightMode.POSITION)
     result = flight.send(EmergencyLand())
     assert result.accepted
@@ -577,8 +609,7 @@ def test_emergency_land_command_levels_and_descends_on_the_baro_inertial_channel
     assert said(output.events) == [(Kind.COMMANDED, FlightMode.EMERGENCY_LAND)]
     assert output.flight_estimate == "baro_inertial"
     assert output.reset_controller
-    setpoint = output.control
-    assert isinstance(setpoint, AttitudeSetpoint)
+    setpoint = attitude(output)
     assert (setpoint.roll_rad, setpoint.pitch_rad, setpoint.yaw_rate_radps) == (0.0, 0.0, 0.0)
     assert setpoint.thrust_n is None and setpoint.climb_rate_mps == -0.4
     flight.landed = True
@@ -613,7 +644,7 @@ def test_link_loss_for_5_s_starts_an_emergency_landing_from_every_airborne_mode(
     assert isinstance(output.control, AttitudeSetpoint) and output.control.climb_rate_mps == -0.4
 
 
-def test_link_back_keeps_the_emergency_landing_until_the_operator_commands():
+def test_link_back_keeps_the_emergency_landing_until_the_operator_commands() -> None:
     flight = flight_in(FlightMode.VELOCITY)
     flight.link_up = False
     flight.run(6.0)
@@ -629,7 +660,7 @@ def test_link_back_keeps_the_emergency_landing_until_the_operator_commands():
     assert flight.step().mode == FlightMode.HOVER
 
 
-def test_link_back_then_manual_takes_the_vehicle_out_of_the_emergency_landing():
+def test_link_back_then_manual_takes_the_vehicle_out_of_the_emergency_landing() -> None:
     flight = flight_in(FlightMode.HOVER)
     flight.link_up = False
     flight.run(5.0)
@@ -639,7 +670,7 @@ def test_link_back_then_manual_takes_the_vehicle_out_of_the_emergency_landing():
     assert flight.step().mode == FlightMode.MANUAL
 
 
-def test_a_second_link_loss_after_recovery_fails_safe_again():
+def test_a_second_link_loss_after_recovery_fails_safe_again() -> None:
     flight = flight_in(FlightMode.HOVER)
     flight.link_up = False
     flight.run(5.0)
@@ -665,7 +696,7 @@ def test_link_loss_on_the_ground_changes_nothing(armed):
     assert not {Kind.LINK_LOST, Kind.LINK_RESTORED} & {event.kind for event in flight.events}
 
 
-def test_link_never_heard_on_the_ground_changes_nothing():
+def test_link_never_heard_on_the_ground_changes_nothing() -> None:
     flight = Flight()
     flight.link_up = False
     assert flight.run(20.0).mode == FlightMode.DISARMED
@@ -702,21 +733,21 @@ def test_estimator_loss_flies_blind_then_lands_after_5_s(mode):
     assert flight.events[-1].timeout_s == 5.0 and flight.events[-1].previous == mode
 
 
-def test_blind_hover_holds_the_height_it_was_lost_at():
+def test_blind_hover_holds_the_height_it_was_lost_at() -> None:
     flight = flight_in(FlightMode.HOVER)
     flight.estimate.healthy = False
     flight.step()
     flight.set_height(1.3)  # sinking below the 1.5 m it was lost at
-    assert flight.step().control.climb_rate_mps == pytest.approx(0.2)
+    assert attitude(flight.step()).climb_rate_mps == pytest.approx(0.2)
     flight.set_height(1.6)
-    assert flight.step().control.climb_rate_mps == pytest.approx(-0.1)
+    assert attitude(flight.step()).climb_rate_mps == pytest.approx(-0.1)
 
 
-def test_blind_take_off_climbs_on_and_resumes_from_the_height_reached():
+def test_blind_take_off_climbs_on_and_resumes_from_the_height_reached() -> None:
     flight = flight_in(FlightMode.TAKEOFF)  # to 3.0 m, at 0.5 m
     flight.estimate.healthy = False
     output = flight.step()
-    assert is_blind(output) and output.control.climb_rate_mps == pytest.approx(0.5)
+    assert is_blind(output) and attitude(output).climb_rate_mps == pytest.approx(0.5)
     flight.run(2.0)
     flight.set_height(1.5)  # climbed blind
     flight.step()
@@ -725,38 +756,36 @@ def test_blind_take_off_climbs_on_and_resumes_from_the_height_reached():
     assert output.mode == FlightMode.TAKEOFF and output.flight_estimate == "main" and output.reset_controller
     assert said(flight.events[-1:]) == [(Kind.BLIND_ENDED, FlightMode.TAKEOFF)]
     # The take-off reference goes on from where the vehicle is, not from 0.5 m.
-    assert isinstance(output.control, TranslationSetpoint)
-    assert output.control.height_m == pytest.approx(1.5, abs=0.02)
+    assert translation(output).height_m == pytest.approx(1.5, abs=0.02)
 
 
-def test_land_without_an_estimate_goes_on_down_level():
+def test_land_without_an_estimate_goes_on_down_level() -> None:
     flight = flight_in(FlightMode.LAND)
     flight.estimate.healthy = False
     output = flight.step()
-    assert is_blind(output) and output.control.climb_rate_mps == pytest.approx(-0.5)
+    assert is_blind(output) and attitude(output).climb_rate_mps == pytest.approx(-0.5)
     assert said(flight.events[-1:]) == [(Kind.BLIND_LANDING, FlightMode.LAND)]
     flight.set_height(0.5)
     output = flight.run(10.0)
-    assert output.mode == FlightMode.LAND and output.control.climb_rate_mps == pytest.approx(-0.25)
+    assert output.mode == FlightMode.LAND and attitude(output).climb_rate_mps == pytest.approx(-0.25)
     flight.landed = True
     assert flight.step().mode == FlightMode.DISARMED
 
 
-def test_a_short_estimator_dropout_is_ridden_through_and_the_mode_resumes():
+def test_a_short_estimator_dropout_is_ridden_through_and_the_mode_resumes() -> None:
     flight = flight_in(FlightMode.VELOCITY)
     flight.estimate.healthy = False
     flight.run(4.0)
     flight.estimate.healthy = True
     output = flight.step()
     assert output.mode == FlightMode.VELOCITY and output.flight_estimate == "main"
-    assert isinstance(output.control, TranslationSetpoint)
-    np.testing.assert_allclose(output.control.velocity_ne_mps, [1.0, 0.0])
+    np.testing.assert_allclose(translation(output).velocity_ne_mps, [1.0, 0.0])
     assert said(flight.events[-1:]) == [(Kind.BLIND_ENDED, FlightMode.VELOCITY)]
     flight.estimate.healthy = False
     assert flight.run(4.0).mode == FlightMode.VELOCITY
 
 
-def test_manual_flight_does_not_need_the_estimate():
+def test_manual_flight_does_not_need_the_estimate() -> None:
     flight = flight_in(FlightMode.MANUAL)
     flight.estimate.velocity_ned_mps = np.full(3, np.nan)
     flight.estimate.healthy = False
@@ -766,13 +795,14 @@ def test_manual_flight_does_not_need_the_estimate():
     assert not blind_kinds & {event.kind for event in flight.events}
 
 
-def test_land_accepted_on_an_unusable_estimate_during_an_emergency_landing():
+def test_land_accepted_on_an_unusable_estimate_during_an_emergency_landing() -> None:
     flight = flight_in(FlightMode.HOVER)
     flight.estimate.healthy = False
     flight.run(5.02)
     assert flight.mode == FlightMode.EMERGENCY_LAND
     assert flight.send(Land()).accepted
-    assert is_blind(flight.step()) and flight.mode == FlightMode.LAND
+    output = flight.step()
+    assert is_blind(output) and output.mode == FlightMode.LAND
     # The autonomous modes that need the estimate stay refused.
     result = flight.send(Hover())
     assert not result.accepted and result.refusal is Refusal.NO_USABLE_ESTIMATE
@@ -781,22 +811,22 @@ def test_land_accepted_on_an_unusable_estimate_during_an_emergency_landing():
 # --- the vehicle's thrust ----------------------------------------------------------------------------------
 
 
-def test_the_thrust_stick_follows_the_vehicle_the_controller_flies():
+def test_the_thrust_stick_follows_the_vehicle_the_controller_flies() -> None:
     # A heavier vehicle: the stick's centre is its own hover thrust, the bottom its rotor idle.
     vehicle = ControllerParams(mass_kg=0.8, min_thrust_n=0.7)
     flight = Flight(vehicle=vehicle)
     flight.take_off_to_hover()
     assert flight.send(SetMode(FlightMode.MANUAL)).accepted
-    assert flight.step().control.thrust_n == pytest.approx(0.8 * 9.80665)
+    assert attitude(flight.step()).thrust_n == pytest.approx(0.8 * 9.80665)
     flight.send(ManualInput(0.0, 0.0, 0.0, 1.0))
-    assert flight.step().control.thrust_n == pytest.approx(2 * 0.8 * 9.80665)
+    assert attitude(flight.step()).thrust_n == pytest.approx(2 * 0.8 * 9.80665)
     flight.send(ManualInput(0.0, 0.0, 0.0, 0.25))
-    assert flight.step().control.thrust_n == pytest.approx(0.7 + (0.8 * 9.80665 - 0.7) / 2)
+    assert attitude(flight.step()).thrust_n == pytest.approx(0.7 + (0.8 * 9.80665 - 0.7) / 2)
     flight.send(ManualInput(0.0, 0.0, 0.0, 0.0))
-    assert flight.step().control.thrust_n == pytest.approx(0.7)
+    assert attitude(flight.step()).thrust_n == pytest.approx(0.7)
 
 
-def test_a_thrust_stick_whose_top_is_not_above_hover_is_refused():
+def test_a_thrust_stick_whose_top_is_not_above_hover_is_refused() -> None:
     with pytest.raises(ValueError, match="manual_max_thrust_per_hover"):
         ModeParams(manual_max_thrust_per_hover=1.0)
     with pytest.raises(ValueError, match="thrust stick"):
@@ -844,7 +874,7 @@ def test_events_keep_the_statustext_words_stock_ground_stations_show(event, word
     assert event.text == words
 
 
-def test_refusals_read_as_the_operator_expects():
+def test_refusals_read_as_the_operator_expects() -> None:
     assert (
         CommandResult.refused("take-off", Refusal.ARM_FIRST).reason == "take-off refused: disarmed, arm first"
     )
@@ -861,7 +891,7 @@ def test_refusals_read_as_the_operator_expects():
 # --- time --------------------------------------------------------------------------------------------------
 
 
-def test_time_going_back_raises():
+def test_time_going_back_raises() -> None:
     flight = Flight()
     flight.run(1.0)
     inputs = flight.inputs()
@@ -873,9 +903,10 @@ def test_time_going_back_raises():
 
 
 @pytest.mark.parametrize("field", ["link_loss_timeout_s", "takeoff_climb_rate_mps", "emergency_descent_mps"])
-def test_bad_params_raise(field):
+def test_bad_params_raise(field: str) -> None:
+    zeroed: dict[str, Any] = {field: 0.0}
     with pytest.raises(ValueError, match=field):
-        ModeParams(**{field: 0.0})
+        ModeParams(**zeroed)
 
 
 # --- commands ----------------------------------------------------------------------------------------------
@@ -893,7 +924,7 @@ def test_bad_params_raise(field):
         (lambda: SetPosition(np.zeros(2), 1.0, yaw_rad=math.nan), "yaw_rad"),
         (lambda: ManualInput(1.5, 0.0, 0.0, 0.5), "roll"),
         (lambda: ManualInput(0.0, 0.0, 0.0, -0.1), "thrust"),
-        (lambda: SetMode(99), "mode"),
+        (lambda: SetMode(99), "mode"),  # type: ignore[arg-type]  # not a FlightMode: the error under test
     ],
 )
 def test_malformed_commands_raise_naming_the_field(make, field):
@@ -901,7 +932,7 @@ def test_malformed_commands_raise_naming_the_field(make, field):
         make()
 
 
-def test_command_arrays_cannot_be_changed_afterwards():
-    command = SetVelocity([1.0, 2.0])
+def test_command_arrays_cannot_be_changed_afterwards() -> None:
+    command = SetVelocity(np.array([1.0, 2.0]))
     with pytest.raises(ValueError):
         command.velocity_ne_mps[0] = 5.0

@@ -27,7 +27,7 @@ from onboard.node import OnboardConfig, OnboardNode
 from onboard.process import translation_estimator
 from onboard.testing.truth_estimator import TruthEstimator
 from protocol.mavlink.codec import MavlinkCodec
-from protocol.runtime.bus import InMemoryBus
+from protocol.runtime.bus import Callback, InMemoryBus
 from protocol.runtime.clock import SimClock
 from protocol.runtime.config import load_config
 from protocol.topics import Link, Topics
@@ -44,7 +44,7 @@ class RecordingBus(InMemoryBus):
         super().__init__(clock)
         self.topics: list[str] = []
 
-    def subscribe(self, topic, callback) -> None:
+    def subscribe(self, topic: str, callback: Callback) -> None:
         self.topics.append(topic)
         super().subscribe(topic, callback)
 
@@ -109,16 +109,23 @@ def test_in_a_lockstep_vision_flight_only_sensors_and_ground_messages_reach_the_
     # The truth link's only listener is the ground station (display and evaluation).
     listeners = [callback for callbacks in truth_bus._subscribers.values() for callback in callbacks]
     assert listeners and all(getattr(callback, "__self__", None) is flight.ground for callback in listeners)
-    received: dict[Link, Counter] = {Link.RADIO: Counter(), Link.WIRING: Counter()}
+    received: dict[Link, Counter[str]] = {Link.RADIO: Counter(), Link.WIRING: Counter()}
     codec = MavlinkCodec(0, 0)
     wrapped = {
         Link.RADIO: (flight.buses[Link.RADIO], flight.topics.uplink),
         Link.WIRING: (flight.buses[Link.WIRING], flight.topics.sensors),
     }
+
+    def counting(link: Link) -> Callback:
+        def count(payload: bytes) -> None:
+            message = codec.decode(payload)
+            assert message is not None, f"a packet on the {link.name} link that does not decode"
+            received[link].update([message.get_type()])
+
+        return count
+
     for link, (bus, topic) in wrapped.items():
-        bus.subscribe(
-            topic, lambda payload, link=link: received[link].update([codec.decode(payload).get_type()])
-        )
+        bus.subscribe(topic, counting(link))
     result = flight.run()
     assert result.metrics.run.estimator == "vision"
     assert set(received[Link.WIRING]) == {"HIGHRES_IMU", "SCALED_PRESSURE"}
@@ -147,26 +154,26 @@ class StubProcess:
         self.topics = Topics(config.vehicle.id)
         self.opened: list[str] = []
 
-    def open_link(self, name: str, **endpoints) -> InMemoryBus:
+    def open_link(self, name: str, **endpoints: object) -> InMemoryBus:
         self.opened.append(name)
         return InMemoryBus(SimClock())
 
 
 def test_the_real_time_onboard_opens_no_truth_link_unless_the_test_switch_is_on() -> None:
     process = StubProcess(test_truth_estimator=False)
-    estimator, notice = translation_estimator(process)  # type: ignore[arg-type]
+    estimator, notice = translation_estimator(process)  # type: ignore[arg-type]  # a stand-in for RealtimeProcess
     assert estimator is None and notice is None  # the node makes its own vision estimator
     assert process.opened == []
     switched = StubProcess(test_truth_estimator=True)
-    estimator, notice = translation_estimator(switched)  # type: ignore[arg-type]
-    assert isinstance(estimator, TruthEstimator) and "TEST ONLY" in notice
+    estimator, notice = translation_estimator(switched)  # type: ignore[arg-type]  # a stand-in for RealtimeProcess
+    assert isinstance(estimator, TruthEstimator) and notice is not None and "TEST ONLY" in notice
     assert switched.opened == ["truth_feed"]
 
 
 def test_the_real_time_onboard_opens_the_radio_and_the_wiring_only() -> None:
     tree = ast.parse((ROOT / "onboard/process.py").read_text())
     links = [
-        call.args[0].value
+        str(call.args[0].value)
         for call in ast.walk(tree)
         if isinstance(call, ast.Call)
         and isinstance(call.func, ast.Attribute)

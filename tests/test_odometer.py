@@ -9,6 +9,7 @@ from onboard.estimation.odometer import OdometerParams, VisualOdometer
 from protocol.camera import CENTRE_REGION, CameraModel, rotational_flow_matrices
 from sim import truth_flow
 from sim.analytic_trajectory import EAST, NORTH, YAW, AnalyticTrajectory, Sinusoid, SmoothStep
+from sim.state import VehicleState
 
 CAMERA = CameraModel()
 CENTRE_XY = CAMERA.region_centres_xy()[CENTRE_REGION : CENTRE_REGION + 1]
@@ -26,10 +27,12 @@ LOOP = AnalyticTrajectory(
 END_S = 22.0
 
 
-def translational_centre_flow(older, newer) -> tuple[np.ndarray, np.ndarray]:
-    """The flow (2,) [px/s] of the ground seen at the image centre of the older frame, with the
-    rotational flow of eq. 14 at the point's position in the middle of the interval taken out (as the
-    fusion KF does), and that position (2,) [px]."""
+def translational_centre_flow(
+    older: tuple[int, VehicleState], newer: tuple[int, VehicleState]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The flow (2,) [px/s] of the ground seen at the image centre of the older frame (each frame: its
+    time [us] and the true state), with the rotational flow of eq. 14 at the point's position in the
+    middle of the interval taken out (as the fusion KF does), and that position (2,) [px]."""
     (t0, s0), (t1, s1) = older, newer
     interval_s = (t1 - t0) / 1e6
     xy1, flow = truth_flow.frame_flow(

@@ -23,7 +23,7 @@ def test_a_mode_event_is_logged_with_its_kind_and_its_words() -> None:
     assert isinstance(clock, SimClock)
     out = io.StringIO()
     process = SimpleNamespace(clock=clock, log=EventLog("onboard", clock, out), topics=node.topics)
-    OnboardLog(node, process, None)
+    OnboardLog(node, process, None)  # type: ignore[arg-type]  # a stand-in for RealtimeProcess: clock, log, topics
     # The ground arms the vehicle; the next control period reports it.
     ground = MavlinkCodec(node.config.gcs_system_id, 190)
     arm = mavlink.MAVLink_command_long_message(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 
@@ -28,7 +30,8 @@ def test_messages_wait_for_their_latency_and_keep_their_order() -> None:
 def test_only_subscribers_of_the_topic_receive() -> None:
     clock = SimClock()
     bus = InMemoryBus(clock)
-    a, b = [], []
+    a: list[bytes] = []
+    b: list[bytes] = []
     bus.subscribe("a", a.append)
     bus.subscribe("b", b.append)
     bus.publish("a", b"x")
@@ -48,7 +51,8 @@ class DropEverySecond:
 def test_a_delivery_model_can_drop_and_taps_see_everything() -> None:
     clock = SimClock()
     bus = InMemoryBus(clock, DropEverySecond())
-    seen, got = [], []
+    seen: list[bytes] = []
+    got: list[bytes] = []
     bus.tap(lambda t, topic, p: seen.append(p))
     bus.subscribe("a", got.append)
     for i in range(4):
@@ -61,7 +65,7 @@ def test_a_delivery_model_can_drop_and_taps_see_everything() -> None:
 def test_messages_published_while_delivering_are_delivered_when_due() -> None:
     clock = SimClock()
     bus = InMemoryBus(clock)
-    got = []
+    got: list[bytes] = []
     bus.subscribe("ping", lambda p: bus.publish("pong", p))
     bus.subscribe("pong", got.append)
     bus.publish("ping", b"x")
@@ -108,7 +112,7 @@ def test_video_frame_round_trip() -> None:
         (lambda p: p + b"\x00", "needs"),
     ],
 )
-def test_bad_frames_say_what_is_wrong(mangle, message: str) -> None:
+def test_bad_frames_say_what_is_wrong(mangle: Callable[[bytes], bytes], message: str) -> None:
     payload = encode_frame(VideoFrame(0, 0, np.zeros((240, 320), np.uint8)))
     with pytest.raises(FrameError, match=message):
         decode_frame(mangle(payload))

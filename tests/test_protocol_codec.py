@@ -39,7 +39,7 @@ def flow_field() -> mavlink.MAVLink_ofnav_flow_field_message:
 def test_round_trip_of_a_dialect_message() -> None:
     tx, rx = MavlinkCodec(255, 190), MavlinkCodec(1, 1)
     message = rx.decode(tx.encode(flow_field()))
-    assert message is not None and message.get_type() == "OFNAV_FLOW_FIELD"
+    assert isinstance(message, mavlink.MAVLink_ofnav_flow_field_message)
     assert message.time_prev_usec == 100_000 and list(message.flow_x_pxps) == [float(i) for i in range(9)]
     assert message.get_srcSystem() == 255
     assert rx.stats.received == 1 and rx.stats.dropped == 0
@@ -131,4 +131,5 @@ def test_nan_survives_the_wire() -> None:
     msg = flow_field()
     msg.flow_x_pxps = [float("nan")] * 9
     decoded = rx.decode(tx.encode(msg))
-    assert decoded is not None and np.all(np.isnan(decoded.flow_x_pxps))
+    assert isinstance(decoded, mavlink.MAVLink_ofnav_flow_field_message)
+    assert np.all(np.isnan(decoded.flow_x_pxps))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import pytest
 
@@ -45,10 +46,11 @@ class RecordingNode:
         return self.tasks
 
 
-def make(tasks: list[PeriodicTask], **kwargs) -> tuple[RealTimeRunner, SimClock, ScriptedInbox]:
+def make(tasks: list[PeriodicTask], **runner_options: Any) -> tuple[RealTimeRunner, SimClock, ScriptedInbox]:
+    """A runner of ``tasks`` on a simulated clock and a scripted inbox (``runner_options``: the runner's)."""
     clock = SimClock()
     inbox = ScriptedInbox(clock)
-    return RealTimeRunner(RecordingNode(tasks=tasks), clock, inbox, **kwargs), clock, inbox
+    return RealTimeRunner(RecordingNode(tasks=tasks), clock, inbox, **runner_options), clock, inbox
 
 
 def test_tasks_run_at_their_rates_in_declaration_order() -> None:

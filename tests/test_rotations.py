@@ -27,18 +27,18 @@ quaternions = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda q
 
 
 @given(vectors, vectors)
-def test_cross3_is_numpy_cross(a, b) -> None:
+def test_cross3_is_numpy_cross(a: np.ndarray, b: np.ndarray) -> None:
     np.testing.assert_allclose(cross3(a, b), np.cross(a, b), atol=1e-9)
 
 
 @given(small_or_large_rotvecs)
-def test_exp_so3_is_scipy_from_rotvec(rotvec) -> None:
+def test_exp_so3_is_scipy_from_rotvec(rotvec: np.ndarray) -> None:
     np.testing.assert_allclose(exp_so3(rotvec), Rotation.from_rotvec(rotvec).as_matrix(), atol=1e-12)
 
 
 @settings(max_examples=200)
 @given(quaternions)
-def test_quaternion_and_euler_round_trips(q) -> None:
+def test_quaternion_and_euler_round_trips(q: list[float]) -> None:
     rotation = Rotation.from_quat(q)
     R = rotation.as_matrix()
     x, y, z, w = rotation.as_quat()
@@ -55,7 +55,7 @@ def test_quaternion_and_euler_round_trips(q) -> None:
 
 
 @given(st.floats(-100, 100))
-def test_wrap_pi(angle) -> None:
+def test_wrap_pi(angle: float) -> None:
     wrapped = wrap_pi(angle)
     assert -np.pi <= wrapped < np.pi
     assert np.isclose(np.cos(wrapped), np.cos(angle)) and np.isclose(np.sin(wrapped), np.sin(angle))
@@ -63,7 +63,9 @@ def test_wrap_pi(angle) -> None:
 
 @settings(max_examples=100)
 @given(quaternions, st.lists(st.floats(-1e-3, 1e-3), min_size=9, max_size=9))
-def test_orthonormalised_takes_a_drifted_matrix_back_to_its_rotation(q, drift) -> None:
+def test_orthonormalised_takes_a_drifted_matrix_back_to_its_rotation(
+    q: list[float], drift: list[float]
+) -> None:
     R = Rotation.from_quat(q).as_matrix()
     drifted = R + np.reshape(drift, (3, 3))
     fixed = orthonormalised(drifted)
@@ -72,6 +74,6 @@ def test_orthonormalised_takes_a_drifted_matrix_back_to_its_rotation(q, drift) -
     # The nearest rotation (Frobenius): no farther from the drifted matrix than the original rotation,
     # and within the drift of it.
     assert np.linalg.norm(drifted - fixed) <= np.linalg.norm(drifted - R) + 1e-12
-    np.testing.assert_allclose(fixed, R, atol=3 * np.linalg.norm(drift) + 1e-12)
+    np.testing.assert_allclose(fixed, R, atol=3 * float(np.linalg.norm(drift)) + 1e-12)
     # A rotation is its own nearest.
     np.testing.assert_allclose(orthonormalised(R), R, atol=1e-12)

@@ -71,7 +71,7 @@ def _imu_run(params: ImuParams, state: VehicleState, n: int, seed: int) -> tuple
 # ------------------------------------------------------------------------------------ noise model
 
 
-def test_discrete_white_noise_std_is_density_times_root_half_rate():
+def test_discrete_white_noise_std_is_density_times_root_half_rate() -> None:
     assert discrete_white_noise_std(2.0, 50.0) == pytest.approx(2.0 * 5.0)
     # MPU-6000 at 50 Hz: 0.005 deg/s/sqrt(Hz) -> 0.025 deg/s; 400 ug/sqrt(Hz) -> 2 mg.
     params = ImuParams()
@@ -81,7 +81,7 @@ def test_discrete_white_noise_std_is_density_times_root_half_rate():
         discrete_white_noise_std(1.0, 0.0)
 
 
-def test_gauss_markov_process_is_stationary_with_exponential_correlation_for_any_steps():
+def test_gauss_markov_process_is_stationary_with_exponential_correlation_for_any_steps() -> None:
     n, sigma, tau_s = 20_000, 1.5, 10.0
     one_step = GaussMarkovProcess(sigma, tau_s, np.random.default_rng(1), size=n)
     many_steps = GaussMarkovProcess(sigma, tau_s, np.random.default_rng(2), size=n)
@@ -101,7 +101,7 @@ def test_gauss_markov_process_is_stationary_with_exponential_correlation_for_any
 # ------------------------------------------------------------------------------------------- IMU
 
 
-def test_imu_noise_and_bias_of_each_axis_match_the_configuration():
+def test_imu_noise_and_bias_of_each_axis_match_the_configuration() -> None:
     n = 20_000
     params = _imu_without_random_walk()
     state = VehicleState(omega_B=np.array([0.1, -0.2, 0.3]))
@@ -118,7 +118,7 @@ def test_imu_noise_and_bias_of_each_axis_match_the_configuration():
         np.testing.assert_allclose(data[name].std(axis=0), std, rtol=_std_rel_tol(n), err_msg=name)
 
 
-def test_turn_on_biases_have_the_configured_spread():
+def test_turn_on_biases_have_the_configured_spread() -> None:
     params = ImuParams()
     imus = [Imu(params, np.random.default_rng(seed)) for seed in range(2000)]
     n = 3 * len(imus)  # three axes each
@@ -127,12 +127,12 @@ def test_turn_on_biases_have_the_configured_spread():
         ([imu.accel_bias_mps2 for imu in imus], params.accel_turn_on_bias_sigma_mps2),
         ([imu.hard_iron_gauss for imu in imus], params.magnetometer.hard_iron_sigma_gauss),
     ):
-        values = np.array(values)
-        assert np.sqrt(np.mean(values**2)) == pytest.approx(sigma, rel=_std_rel_tol(n))
-        assert abs(values.mean()) < 5 * sigma / math.sqrt(n)
+        biases = np.array(values)
+        assert np.sqrt(np.mean(biases**2)) == pytest.approx(sigma, rel=_std_rel_tol(n))
+        assert abs(biases.mean()) < 5 * sigma / math.sqrt(n)
 
 
-def test_bias_random_walk_variance_grows_linearly_with_time():
+def test_bias_random_walk_variance_grows_linearly_with_time() -> None:
     params = ImuParams()
     state = VehicleState()
     checkpoints_s = (25.0, 100.0, 400.0)
@@ -159,7 +159,7 @@ def test_bias_random_walk_variance_grows_linearly_with_time():
             assert variance == pytest.approx(sigma_rw**2 * checkpoint_s, rel=5 * math.sqrt(2.0 / n))
 
 
-def test_rotated_vehicle_at_rest_reads_gravity_and_field_in_body_axes():
+def test_rotated_vehicle_at_rest_reads_gravity_and_field_in_body_axes() -> None:
     n = 5000
     params = _imu_without_random_walk()
     state = _rotated_state_at_rest()
@@ -186,7 +186,7 @@ def test_rotated_vehicle_at_rest_reads_gravity_and_field_in_body_axes():
     )
 
 
-def test_magnetic_field_at_chiba_has_the_configured_intensity_inclination_and_declination():
+def test_magnetic_field_at_chiba_has_the_configured_intensity_inclination_and_declination() -> None:
     field_W = MagneticField().field_W_gauss()
     horizontal = math.hypot(field_W[0], field_W[1])
     assert np.linalg.norm(field_W) == pytest.approx(0.46)
@@ -202,7 +202,7 @@ def _state_at_height(height_m: float) -> VehicleState:
     return VehicleState(position_W=np.array([0.0, 0.0, -height_m]))
 
 
-def test_barometer_noise_and_mean_match_the_configuration():
+def test_barometer_noise_and_mean_match_the_configuration() -> None:
     n = 20_000
     params = dataclasses.replace(BaroParams(), drift_sigma_m=0.0)
     baro = Barometer(params, np.random.default_rng(7))
@@ -218,7 +218,7 @@ def test_barometer_noise_and_mean_match_the_configuration():
     )
 
 
-def test_barometer_pressure_falls_with_height_at_the_isa_gradient():
+def test_barometer_pressure_falls_with_height_at_the_isa_gradient() -> None:
     params = dataclasses.replace(BaroParams(), drift_sigma_m=0.0, pressure_noise_hpa=0.0)
     baro = Barometer(params, np.random.default_rng(0))
     heights_m = np.arange(0.0, 101.0, 10.0)
@@ -230,17 +230,17 @@ def test_barometer_pressure_falls_with_height_at_the_isa_gradient():
     np.testing.assert_allclose(gradient_hpa_per_m, -0.12, atol=0.003)
 
 
-def test_barometer_pressure_altitude_recovers_the_height_to_within_the_noise():
+def test_barometer_pressure_altitude_recovers_the_height_to_within_the_noise() -> None:
     params = BaroParams()
     baro = Barometer(params, np.random.default_rng(21))
     reference_hpa = float(atmosphere.pressure_hpa(params.ground_altitude_msl_m))
     noise_m = params.pressure_noise_hpa / 0.1196  # ISA gradient at 40-90 m MSL [hPa/m]
-    errors_m = []
+    recovered_errors_m = []
     for k, height_m in enumerate(np.linspace(0.0, 50.0, 1000)):
         sample = baro.sample(_state_at_height(height_m), k * IMU_PERIOD_US)
         recovered_m = atmosphere.height_above_reference_m(sample.pressure_hpa, reference_hpa)
-        errors_m.append(recovered_m - (height_m + baro.drift_m))
-    errors_m = np.array(errors_m)
+        recovered_errors_m.append(recovered_m - (height_m + baro.drift_m))
+    errors_m = np.array(recovered_errors_m)
     assert np.max(np.abs(errors_m)) < 5 * noise_m
     assert np.std(errors_m) == pytest.approx(
         noise_m, rel=0.15
@@ -248,7 +248,7 @@ def test_barometer_pressure_altitude_recovers_the_height_to_within_the_noise():
     assert abs(errors_m.mean()) < 5 * noise_m / math.sqrt(len(errors_m))
 
 
-def test_barometer_drift_is_gauss_markov_with_the_configured_sigma_and_correlation_time():
+def test_barometer_drift_is_gauss_markov_with_the_configured_sigma_and_correlation_time() -> None:
     params = BaroParams()
     seeds = 3000
     start_m, later_m = np.empty(seeds), np.empty(seeds)
@@ -273,7 +273,7 @@ def _autocorrelation(x: np.ndarray, lag: int) -> float:
     return float(np.dot(x[:-lag], x[lag:]) / np.dot(x, x))
 
 
-def test_gps_errors_meet_the_paper_accuracy_and_are_time_correlated():
+def test_gps_errors_meet_the_paper_accuracy_and_are_time_correlated() -> None:
     params = GpsParams()
     gps = Gps(params, np.random.default_rng(2009))
     velocity_W = np.array([1.5, -0.5, 0.2])
@@ -343,7 +343,7 @@ def test_same_seed_gives_the_same_samples(make, period_us):
     assert first[-1, 0] == 49 * period_us  # the sample carries the caller's time
 
 
-def test_sample_times_must_not_go_backwards():
+def test_sample_times_must_not_go_backwards() -> None:
     for model in (
         Imu(ImuParams(), np.random.default_rng(0)),
         Barometer(BaroParams(), np.random.default_rng(0)),

@@ -6,14 +6,25 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 
-from onboard.estimation.sfm_ekf import BARO_BIAS, DEPTHS, N_STATE, TILT, VELOCITY, SfmEkf, SfmEkfParams
+from onboard.estimation.sfm_ekf import (
+    BARO_BIAS,
+    DEPTHS,
+    N_STATE,
+    TILT,
+    VELOCITY,
+    FlowUpdateInfo,
+    SfmEkf,
+    SfmEkfParams,
+)
 from protocol.camera import CameraModel
 from protocol.conventions import GRAVITY_MPS2
 from protocol.geometry.rotations import exp_so3, matrix_from_euler_321
 from sim import truth_flow
 from sim.analytic_trajectory import AnalyticTrajectory, Sinusoid
+from sim.state import VehicleState
 
 CAMERA = CameraModel()
 XY = CAMERA.region_centres_xy()
@@ -24,7 +35,7 @@ FLOW_SIGMA = 2.0  # px/s, per component of the translational flow
 BARO_SIGMA = 0.1  # m
 
 
-def start(ekf: SfmEkf, velocity, depth_scale: float, baro_bias_sigma: float = 0.02) -> None:
+def start(ekf: SfmEkf, velocity: np.ndarray, depth_scale: float, baro_bias_sigma: float = 0.02) -> None:
     """Start at the wrong velocity and depths ``depth_scale`` times the true ones, uncertain enough
     to cover them; the barometer referenced well (its bias known to ``baro_bias_sigma``)."""
     x = np.zeros(N_STATE)
@@ -34,17 +45,26 @@ def start(ekf: SfmEkf, velocity, depth_scale: float, baro_bias_sigma: float = 0.
     ekf.initialise(0, x, np.diag(sigma**2))
 
 
-def fly_level(ekf, V_B, seconds, rng, t_us=0, baro=True, flow=True, outliers=None):
+def fly_level(
+    ekf: SfmEkf,
+    V_B: npt.ArrayLike,
+    seconds: float,
+    rng: np.random.Generator,
+    t_us: int = 0,
+    baro: bool = True,
+    flow: bool = True,
+    outliers: dict[int, tuple[list[int], float]] | None = None,
+) -> tuple[int, list[FlowUpdateInfo]]:
     """Constant-velocity level flight over flat ground: exact IMU at 50 Hz (the specific force that
     holds the velocity), barometer at 50 Hz, translational flow of eq. 14 with noise at 10 Hz.
-    ``outliers``: {update index: (regions, error px/s)}. Returns the time and the info of each flow
-    update."""
+    ``V_B``: (3,) body velocity [m/s]. ``outliers``: {update index: (regions, error px/s)}. Returns the
+    time [us] and the info of each flow update."""
     V_B = np.asarray(V_B, dtype=float)
     model = ekf.propagation_model(R_LEVEL, np.zeros(3), -GRAVITY_MPS2 * R_LEVEL[2])
     Z = HEIGHT_M / ekf.ray_down(R_LEVEL)
     A_trans, _ = CAMERA.image_motion_matrices(XY, Z)
     trans = A_trans @ (ekf.R_CB @ V_B)
-    infos = []
+    infos: list[FlowUpdateInfo] = []
     for k in range(round(seconds * 50)):
         t_us += 20_000
         ekf.predict(t_us, model)
@@ -66,13 +86,18 @@ def true_depths() -> np.ndarray:
 # ------------------------------------------------------------------------------------ the model
 
 
-def trajectory_truth(trajectory: AnalyticTrajectory, camera: CameraModel, t_s: float):
+def trajectory_truth(
+    trajectory: AnalyticTrajectory, camera: CameraModel, t_s: float
+) -> tuple[np.ndarray, VehicleState]:
+    """The true filter state (body velocity [m/s], then the depths [m]) at ``t_s``, and the vehicle state."""
     s = trajectory.state(t_s)
     return np.concatenate([s.R_WB.T @ s.velocity_W, truth_flow.depths_m(camera, s.R_WB, s.position_W)]), s
 
 
 @pytest.mark.parametrize("t_B_m", [(0.0, 0.0, 0.0), (0.04, -0.03, 0.06)])
-def test_the_prediction_model_is_the_derivative_of_the_true_velocity_and_depths(t_B_m) -> None:
+def test_the_prediction_model_is_the_derivative_of_the_true_velocity_and_depths(
+    t_B_m: tuple[float, float, float],
+) -> None:
     """Eqs. 16-17 for a tilted, rotating camera over flat ground, with an AHRS attitude off by a tilt
     error the state knows: the derivative of the exact V_B and Z_i, to second order in the tilt."""
     camera = CameraModel(t_B_m=np.array(t_B_m))
@@ -241,6 +266,7 @@ def test_coasting_on_the_imu_grows_the_covariance_and_ends_in_ill_health() -> No
     V_true = np.array([0.5, 0.2, 0.0])
     start(ekf, velocity=V_true, depth_scale=1.0)
     t_us, _ = fly_level(ekf, V_true, 5.0, rng)
+    assert ekf.last_flow is not None, "five seconds of flight updated on the flow"
     last_flow_us = ekf.last_flow.time_us
     variances = []
     for _ in range(10):  # 1 s without flow, the barometer still there

@@ -45,7 +45,7 @@ def quadratic_drag_fall(t_s: np.ndarray, params: QuadrotorParams) -> tuple[np.nd
 # --- parameters -------------------------------------------------------------------------------------
 
 
-def test_default_parameters_hover_and_rotor_drag():
+def test_default_parameters_hover_and_rotor_drag() -> None:
     assert PARAMS.hover_rotor_speed_radps == pytest.approx(533.45, abs=0.01)
     drag_per_mass_at_hover = PARAMS.rotor_drag_coeff * 4 * PARAMS.hover_rotor_speed_radps / PARAMS.mass_kg
     assert drag_per_mass_at_hover == pytest.approx(0.35, rel=1e-4)
@@ -68,7 +68,7 @@ def test_bad_parameters_raise(change):
         QuadrotorParams(**change)
 
 
-def test_bad_step_length_raises():
+def test_bad_step_length_raises() -> None:
     with pytest.raises(ValueError, match="dt_us"):
         Quadrotor(PARAMS).step(0, np.zeros(4), CALM)
 
@@ -76,7 +76,7 @@ def test_bad_step_length_raises():
 # --- mixer ------------------------------------------------------------------------------------------
 
 
-def test_mixer_round_trip_unsaturated():
+def test_mixer_round_trip_unsaturated() -> None:
     rng = np.random.default_rng(7)
     for _ in range(200):
         thrust = rng.uniform(0.5, 1.5) * PARAMS.weight_n
@@ -89,7 +89,7 @@ def test_mixer_round_trip_unsaturated():
         assert np.linalg.norm(torque_back - torque) <= 1e-6 * np.linalg.norm(torque)
 
 
-def test_mixer_torque_signs_follow_frd():
+def test_mixer_torque_signs_follow_frd() -> None:
     hover = MIXER.hover_speeds()
     front, right, back, left = range(4)
     roll = MIXER.speeds_from_wrench(PARAMS.weight_n, np.array([0.05, 0, 0]), True)
@@ -100,7 +100,7 @@ def test_mixer_torque_signs_follow_frd():
     assert yaw[right] > yaw[front]  # right/left spin anticlockwise, their drag turns the nose right
 
 
-def test_mixer_disarmed_is_zero_and_armed_idles_at_minimum():
+def test_mixer_disarmed_is_zero_and_armed_idles_at_minimum() -> None:
     assert np.array_equal(MIXER.speeds_from_wrench(PARAMS.weight_n, np.zeros(3), armed=False), np.zeros(4))
     idle = MIXER.speeds_from_wrench(0.0, np.zeros(3), armed=True)
     np.testing.assert_allclose(idle, PARAMS.rotor_speed_min_radps, rtol=1e-12)
@@ -121,7 +121,7 @@ def test_mixer_huge_roll_demand_stays_in_limits_and_keeps_its_sign(sign):
     assert abs(torque[1]) < 1e-9 and abs(torque[2]) < 1e-9
 
 
-def test_mixer_saturated_tilt_keeps_direction_and_roll_pitch_beat_yaw():
+def test_mixer_saturated_tilt_keeps_direction_and_roll_pitch_beat_yaw() -> None:
     demand = np.array([60.0, -30.0, 5.0])
     speeds = MIXER.speeds_from_wrench(PARAMS.weight_n, demand, armed=True)
     assert np.all((speeds >= PARAMS.rotor_speed_min_radps) & (speeds <= PARAMS.rotor_speed_max_radps))
@@ -130,7 +130,7 @@ def test_mixer_saturated_tilt_keeps_direction_and_roll_pitch_beat_yaw():
     assert 0.0 <= torque[2] < demand[2]  # yaw is what gives way
 
 
-def test_mixer_attitude_beats_collective_thrust():
+def test_mixer_attitude_beats_collective_thrust() -> None:
     demand_torque = np.array([0.2, -0.1, 0.02])
     speeds = MIXER.speeds_from_wrench(PARAMS.max_thrust_n, demand_torque, armed=True)
     assert np.all(speeds <= PARAMS.rotor_speed_max_radps)
@@ -142,7 +142,7 @@ def test_mixer_attitude_beats_collective_thrust():
 # --- free flight ------------------------------------------------------------------------------------
 
 
-def test_hover_equilibrium():
+def test_hover_equilibrium() -> None:
     quad = Quadrotor(PARAMS, hovering_state(PARAMS, np.array([0.0, 0.0, -2.0])))
     states = run(quad, 5.0, MIXER.speeds_from_wrench(PARAMS.weight_n, np.zeros(3), armed=True))
     heights = np.array([-s.position_W[2] for s in states])
@@ -153,7 +153,7 @@ def test_hover_equilibrium():
     assert quad.state.time_us == 5_000_000
 
 
-def test_motor_lag_is_first_order():
+def test_motor_lag_is_first_order() -> None:
     quad = Quadrotor(PARAMS)
     command = np.full(4, 600.0)
     run(quad, 0.1, command)
@@ -174,7 +174,7 @@ def test_torque_step_gives_angular_acceleration_inverse_inertia_times_torque(tor
     np.testing.assert_allclose(angular_acceleration, expected, rtol=0.02, atol=0.02 * np.abs(expected).max())
 
 
-def test_torque_free_tumble_conserves_angular_momentum_and_energy():
+def test_torque_free_tumble_conserves_angular_momentum_and_energy() -> None:
     inertia = np.array(PARAMS.inertia_kgm2)
     omega0 = np.array([3.0, -2.0, 5.0])
     state = VehicleState(position_W=np.array([0.0, 0.0, -1000.0]), omega_B=omega0.copy(), on_ground=False)
@@ -188,7 +188,7 @@ def test_torque_free_tumble_conserves_angular_momentum_and_energy():
     np.testing.assert_allclose(quad.state.R_WB.T @ quad.state.R_WB, np.eye(3), atol=1e-12)
 
 
-def test_rotor_drag_pushes_downwind():
+def test_rotor_drag_pushes_downwind() -> None:
     wind_W = np.array([3.0, -2.0, 0.0])
     no_body_drag = dataclasses.replace(PARAMS, body_drag_area_m2=0.0)
     quad = Quadrotor(no_body_drag, hovering_state(no_body_drag, np.array([0.0, 0.0, -2.0])))
@@ -209,7 +209,7 @@ def test_rotor_drag_pushes_downwind():
 # --- ground contact ---------------------------------------------------------------------------------
 
 
-def test_free_fall_from_10_m_lands_and_rests():
+def test_free_fall_from_10_m_lands_and_rests() -> None:
     start_height_m = 10.0
     quad = Quadrotor(PARAMS, VehicleState(position_W=np.array([0.0, 0.0, -start_height_m]), on_ground=False))
     states = run(quad, 3.0, np.zeros(4))
@@ -254,7 +254,7 @@ def test_resting_on_the_ground_with_idle_rotors_does_not_move(wind_W):
     assert quad.touchdowns == []
 
 
-def test_landing_at_0p4_mps_does_not_bounce():
+def test_landing_at_0p4_mps_does_not_bounce() -> None:
     state = hovering_state(PARAMS, np.array([0.0, 0.0, GEAR_Z - 0.1]))
     state.velocity_W = np.array([0.0, 0.0, 0.4])
     quad = Quadrotor(PARAMS, state)
@@ -269,7 +269,7 @@ def test_landing_at_0p4_mps_does_not_bounce():
     assert quad.touchdowns[0].vertical_speed_mps == pytest.approx(0.4, rel=0.01)
 
 
-def test_tilted_touchdown_settles_level_and_stops_sliding():
+def test_tilted_touchdown_settles_level_and_stops_sliding() -> None:
     state = VehicleState(
         position_W=np.array([0.0, 0.0, GEAR_Z - 0.05]),
         velocity_W=np.array([0.5, 0.0, 0.5]),

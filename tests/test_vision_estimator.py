@@ -14,6 +14,7 @@ from onboard.estimation.estimate import StateEstimate, TranslationEstimator
 from onboard.estimation.vision_estimator import ImuInput, VisionEstimator, VisionParams
 from protocol.camera import CameraModel
 from protocol.conventions import GRAVITY_MPS2
+from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
 from protocol.mavlink.messages import (
     FlowFieldMessage,
@@ -88,6 +89,7 @@ def test_a_late_flow_field_is_applied_at_its_own_time() -> None:
     np.testing.assert_allclose(late.x, on_time.x, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(late.P, on_time.P, rtol=1e-9, atol=1e-15)
     last = late.estimator.ekf.last_flow
+    assert last is not None, "ten seconds of flight updated on the flow"
     # Frames every 40 ms, so the middle of an 80 or 120 ms interval is on the 20 ms grid, 40 or 60 ms
     # before the newer frame, and the newer frame is the one the 100 ms flow tick found.
     newer_frame_us = last.time_us + np.array([40_000, 60_000])
@@ -143,7 +145,7 @@ def test_the_position_source_is_a_parameter() -> None:
     estimator.fill(estimate, 4_000_000)
     np.testing.assert_allclose(estimate.position_ne_m, estimator.position_ne_m("ekf"), atol=1e-3)
     with pytest.raises(ValueError, match="position_source"):
-        VisionParams(position_source="gps")
+        VisionParams(position_source="gps")  # type: ignore[arg-type]  # not a source: the error under test
 
 
 def flow_field(time_us: int = 2_100_000, time_prev_us: int = 2_000_000) -> FlowFieldMessage:
@@ -161,6 +163,13 @@ def flow_field(time_us: int = 2_100_000, time_prev_us: int = 2_000_000) -> FlowF
     )
 
 
+def over_the_wire(codec: MavlinkCodec, message: mavlink.MAVLink_message) -> mavlink.MAVLink_message:
+    """``message`` encoded and decoded again."""
+    decoded = codec.decode(codec.encode(message))
+    assert decoded is not None, f"{message.get_type()} does not decode"
+    return decoded
+
+
 def test_the_estimator_s_prediction_and_state_go_through_mavlink() -> None:
     codec = MavlinkCodec(1, 1)
     field = flow_field()
@@ -171,12 +180,12 @@ def test_the_estimator_s_prediction_and_state_go_through_mavlink() -> None:
     estimator = record.estimator
     prediction = estimator.prediction()
     assert prediction is not None and prediction.valid and prediction.depth_m.shape == (9,)
-    decoded = FlowPredictionMessage.from_message(codec.decode(codec.encode(prediction.to_message())))
+    decoded = FlowPredictionMessage.from_message(over_the_wire(codec, prediction.to_message()))
     assert decoded.valid
     np.testing.assert_allclose(decoded.depth_m, prediction.depth_m, rtol=1e-6)
     state = estimator.vision_state(3_000_000)
     assert state is not None
-    decoded_state = VisionStateMessage.from_message(codec.decode(codec.encode(state.to_message())))
+    decoded_state = VisionStateMessage.from_message(over_the_wire(codec, state.to_message()))
     assert decoded_state.vectors_used == 9
     assert decoded_state.health & VisionHealth.FLOW_OK
     assert not decoded_state.health & VisionHealth.UNHEALTHY

@@ -11,6 +11,7 @@ these seeds fly (bench/vision_scenarios.py measures the long versions over sever
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 import pytest
 
@@ -173,7 +174,8 @@ end_s = 27.5
 )
 
 
-def fly(text: str, duration_s: float | None = None, **flight_spec) -> FlightResult:
+def fly(text: str, duration_s: float | None = None, **flight_spec: Any) -> FlightResult:
+    """The scenario ``text`` flown (for ``duration_s`` [s] if given), ``flight_spec`` set in its flight."""
     scenario = parse_scenario(text, "test")
     if duration_s is not None:
         scenario = scenario.with_duration(duration_s)
@@ -236,7 +238,9 @@ def landed_softly(result: FlightResult, last_mode_before: str = "LAND") -> None:
 # --- 1. the paper's 6.2: velocity-based hover, velocity references -----------------------------------
 
 
-def test_velocity_hover_flies_on_vision_and_holds_without_position_feedback(velocity_hover) -> None:
+def test_velocity_hover_flies_on_vision_and_holds_without_position_feedback(
+    velocity_hover: FlightResult,
+) -> None:
     m = velocity_hover.metrics
     assert m.run.estimator == "vision"
     hover = m.phase("hover", HoverPhase)
@@ -249,7 +253,7 @@ def test_velocity_hover_flies_on_vision_and_holds_without_position_feedback(velo
     assert hover.height_rmse_m is not None and hover.height_rmse_m <= 0.10
 
 
-def test_velocity_references_are_tracked_on_vision(velocity_hover) -> None:
+def test_velocity_references_are_tracked_on_vision(velocity_hover: FlightResult) -> None:
     m = velocity_hover.metrics
     assert modes(velocity_hover)[:5] == ["DISARMED", "IDLE", "TAKEOFF", "HOVER", "VELOCITY"]
     for leg in ("forward", "left"):
@@ -262,7 +266,7 @@ def test_velocity_references_are_tracked_on_vision(velocity_hover) -> None:
     landed_softly(velocity_hover)
 
 
-def test_the_flow_prediction_closes_the_loop(velocity_hover) -> None:
+def test_the_flow_prediction_closes_the_loop(velocity_hover: FlightResult) -> None:
     m = velocity_hover.metrics
     fields = flow(velocity_hover).fields
     assert m.run.flow_predictions_sent >= fields - 2
@@ -283,7 +287,7 @@ def test_without_the_prediction_the_search_is_larger() -> None:
 # --- 2. the paper's 6.3: position hold on the odometer over a poorly textured ground -----------------
 
 
-def test_position_hover_over_low_texture_holds_within_0_2_m(position_hover) -> None:
+def test_position_hover_over_low_texture_holds_within_0_2_m(position_hover: FlightResult) -> None:
     hover = position_hover.metrics.phase("hover", HoverPhase)
     assert hover.max_horizontal_drift_m <= 0.2
     assert estimate(hover).horizontal_position_max_error_m <= 0.2
@@ -292,7 +296,7 @@ def test_position_hover_over_low_texture_holds_within_0_2_m(position_hover) -> N
     landed_softly(position_hover)
 
 
-def test_both_odometers_are_measured(position_hover) -> None:
+def test_both_odometers_are_measured(position_hover: FlightResult) -> None:
     odometers = position_hover.metrics.odometers
     assert set(odometers) == {"flow", "ekf"}
     assert all(o.rmse_m < 0.2 for o in odometers.values())
@@ -303,7 +307,7 @@ def test_both_odometers_are_measured(position_hover) -> None:
 # --- 3. the paper's 6.4: indoor floor, a few seconds of manual flight --------------------------------
 
 
-def test_indoor_manual_interlude_and_back_to_hover(indoor) -> None:
+def test_indoor_manual_interlude_and_back_to_hover(indoor: FlightResult) -> None:
     m = indoor.metrics
     assert modes(indoor)[:6] == ["DISARMED", "IDLE", "TAKEOFF", "HOVER", "MANUAL", "HOVER"]
     hover = m.phase("hover_after_manual", HoverPhase)
@@ -316,7 +320,7 @@ def test_indoor_manual_interlude_and_back_to_hover(indoor) -> None:
 # --- 4. a pre-programmed trajectory in a gust ----------------------------------------------------------
 
 
-def test_a_circle_streamed_as_position_references_is_tracked_in_a_gust(circle) -> None:
+def test_a_circle_streamed_as_position_references_is_tracked_in_a_gust(circle: FlightResult) -> None:
     phase = circle.metrics.phase("circle", TrajectoryPhase)
     assert phase.tracking_rmse_m is not None and phase.tracking_rmse_m < 0.3
     assert estimate(phase).horizontal_velocity_rmse_mps <= 0.05
@@ -328,7 +332,7 @@ def test_a_circle_streamed_as_position_references_is_tracked_in_a_gust(circle) -
 # --- 5. vision loss: the camera covered -----------------------------------------------------------------
 
 
-def test_a_short_cover_is_flown_blind_and_the_hover_resumes(covered) -> None:
+def test_a_short_cover_is_flown_blind_and_the_hover_resumes(covered: FlightResult) -> None:
     first = covers(covered)[0]
     assert first.emergency_land_s is None
     assert first.unhealthy_s is not None and first.last_valid_flow_field_mid_s is not None
@@ -351,7 +355,7 @@ def test_a_short_cover_is_flown_blind_and_the_hover_resumes(covered) -> None:
     assert blind[0].text in texts and back[0].text in texts
 
 
-def test_a_lasting_cover_lands_the_vehicle_on_barometer_and_imu(covered) -> None:
+def test_a_lasting_cover_lands_the_vehicle_on_barometer_and_imu(covered: FlightResult) -> None:
     m = covered.metrics
     second = covers(covered)[1]
     # 0.7 s without an accepted vector, then 5.0 s of blind flight (onboard/modes/machine.py).

@@ -37,7 +37,7 @@ def test_turbulence_statistics_match_parameters_at_any_step(dt_s):
         assert autocorrelation(gusty[:, axis], lag) == pytest.approx(math.exp(-1.0), rel=0.1)
 
 
-def test_gust_peaks_at_mid_duration():
+def test_gust_peaks_at_mid_duration() -> None:
     gust = Gust(start_s=1.0, duration_s=2.0, peak_W_mps=(0.0, 4.0, -1.0))
     params = WindParams(steady_W_mps=(1.0, 0.0, 0.0), turbulence_sigma_mps=(0.0, 0.0, 0.0), gusts=(gust,))
     dt_s = 0.01
@@ -53,7 +53,7 @@ def test_gust_peaks_at_mid_duration():
     assert np.all(np.diff(added[(times >= 2.0) & (times < 3.0), 1]) < 0)  # ...and fall
 
 
-def test_same_seed_same_wind_and_different_seed_different_wind():
+def test_same_seed_same_wind_and_different_seed_different_wind() -> None:
     params = WindParams(steady_W_mps=(1.0, 0.0, 0.0), turbulence_sigma_mps=(0.5, 0.5, 0.25))
     first = record(WindModel(params, np.random.default_rng(42)), 0.002, 1000)
     second = record(WindModel(params, np.random.default_rng(42)), 0.002, 1000)
@@ -62,7 +62,7 @@ def test_same_seed_same_wind_and_different_seed_different_wind():
     assert not np.allclose(first, other)
 
 
-def test_wind_property_is_the_latest_step():
+def test_wind_property_is_the_latest_step() -> None:
     model = WindModel(WindParams(), np.random.default_rng(1))
     returned = model.step(0.1)
     np.testing.assert_array_equal(model.wind_W, returned)
@@ -71,7 +71,7 @@ def test_wind_property_is_the_latest_step():
     assert model.wind_W[0] != returned[0]
 
 
-def test_calm_is_zero():
+def test_calm_is_zero() -> None:
     model = WindModel(WindParams.calm(), np.random.default_rng(1))
     np.testing.assert_array_equal(record(model, 0.01, 100), 0.0)
 
@@ -82,7 +82,7 @@ def test_calm_is_zero():
         lambda: WindParams(turbulence_sigma_mps=(-0.1, 0.0, 0.0)),
         lambda: WindParams(turbulence_time_constant_s=0.0),
         lambda: WindParams(turbulence_time_constant_s=-1.0),
-        lambda: WindParams(steady_W_mps=(1.0, 2.0)),
+        lambda: WindParams(steady_W_mps=(1.0, 2.0)),  # type: ignore[arg-type]  # two components: the error under test
         lambda: WindParams(steady_W_mps=(math.nan, 0.0, 0.0)),
         lambda: Gust(start_s=1.0, duration_s=0.0, peak_W_mps=(1.0, 0.0, 0.0)),
         lambda: Gust(start_s=-1.0, duration_s=1.0, peak_W_mps=(1.0, 0.0, 0.0)),
@@ -93,6 +93,6 @@ def test_bad_parameters_raise(make):
         make()
 
 
-def test_negative_step_raises():
+def test_negative_step_raises() -> None:
     with pytest.raises(ValueError, match="dt_s"):
         WindModel(WindParams(), np.random.default_rng(0)).step(-0.01)

@@ -37,8 +37,12 @@ def drain(inbox: Inbox, count: int, timeout_s: float = 10.0) -> list[Delivery]:
     return got
 
 
+#: Two connected sessions (the listener, the connector) and a link watch on each.
+Pair = tuple[zenoh.Session, zenoh.Session, list[LinkWatch]]
+
+
 @pytest.fixture
-def pair() -> Iterator[tuple[zenoh.Session, zenoh.Session, list[LinkWatch]]]:
+def pair() -> Iterator[Pair]:
     (port,) = free_udp_ports(1)
     endpoint = f"udp/127.0.0.1:{port}"
     listener = open_session([endpoint], [])
@@ -77,7 +81,7 @@ def test_video_drops_under_congestion_and_conflates_radio_does_not() -> None:
     assert radio.express and not radio.conflate
 
 
-def test_payloads_arrive_whole_with_their_probe(pair) -> None:
+def test_payloads_arrive_whole_with_their_probe(pair: Pair) -> None:
     listener, connector, _ = pair
     sender_inbox, receiver_inbox = Inbox(), Inbox()
     sender = ZenohBus(connector, sender_inbox, TOPICS, "c")
@@ -103,7 +107,7 @@ def test_payloads_arrive_whole_with_their_probe(pair) -> None:
         assert d.publish_ns is not None and d.publish_ns <= d.received_ns
 
 
-def test_an_attachment_that_is_not_a_probe_is_counted(pair) -> None:
+def test_an_attachment_that_is_not_a_probe_is_counted(pair: Pair) -> None:
     listener, connector, _ = pair
     inbox = Inbox()
     receiver = ZenohBus(listener, inbox, TOPICS, "l")
@@ -114,7 +118,7 @@ def test_an_attachment_that_is_not_a_probe_is_counted(pair) -> None:
     assert delivery.publish_ns is None and receiver.bad_probes == 1
 
 
-def test_link_watch_follows_the_peer(pair) -> None:
+def test_link_watch_follows_the_peer(pair: Pair) -> None:
     _listener, connector, watches = pair
     assert watches[0].peers == 1 and watches[1].up
     connector.close()
