@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
@@ -46,7 +47,7 @@ class ImuData:
 
 def synthesise(
     R_WB: Rotation,
-    gyro_bias_radps,
+    gyro_bias_radps: npt.ArrayLike,
     rng: np.random.Generator,
     accel_W_mps2: np.ndarray | None = None,
     mag_disturbance_W_gauss: np.ndarray | None = None,
@@ -65,7 +66,10 @@ def synthesise(
     return ImuData(time_us, R_WB, gyro, accel, mag)
 
 
-def stationary(duration_s: float, roll_deg=0.0, pitch_deg=0.0, yaw_deg=0.0) -> Rotation:
+def stationary(
+    duration_s: float, roll_deg: float = 0.0, pitch_deg: float = 0.0, yaw_deg: float = 0.0
+) -> Rotation:
+    """A vehicle held still at one attitude [deg] for ``duration_s`` [s], one rotation a sample."""
     n = round(duration_s * RATE_HZ)
     R = rotation_from_euler_321(math.radians(roll_deg), math.radians(pitch_deg), math.radians(yaw_deg))
     return Rotation.concatenate([R] * n)
@@ -185,7 +189,7 @@ def test_tracks_a_sinusoidal_attitude_motion() -> None:
     assert error_deg.max() < 2.0, error_deg.max()
 
 
-def _converged_stationary_ahrs(truth: Rotation, bias, rng) -> Ahrs:
+def _converged_stationary_ahrs(truth: Rotation, bias: npt.ArrayLike, rng: np.random.Generator) -> Ahrs:
     ahrs = Ahrs()
     run(ahrs, synthesise(truth, bias, rng))
     return ahrs
@@ -336,6 +340,6 @@ def test_rates_are_bias_corrected() -> None:
     ("name", "value"),
     [("accel_nis_gate", 0.0), ("gyro_noise_density_radps_per_rthz", -1.0), ("mag_field_tolerance", 1.5)],
 )
-def test_bad_parameters_raise_naming_them(name, value):
+def test_bad_parameters_raise_naming_them(name: str, value: float) -> None:
     with pytest.raises(ValueError, match=name):
         replace(AhrsParams(), **{name: value})

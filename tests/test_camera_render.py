@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import cv2
 import numpy as np
 import pytest
@@ -78,14 +80,16 @@ def indoor() -> GroundTexture:
         ((0.62, 0.41), (0.30, 0.75, -1.2), (-0.10, 0.05, -2.4)),
     ],
 )
-def test_dot_lands_where_the_camera_model_projects_it(point_ne, p_W, attitude):
+def test_dot_lands_where_the_camera_model_projects_it(
+    point_ne: tuple[float, float], p_W: tuple[float, float, float], attitude: tuple[float, float, float]
+) -> None:
     camera = CameraModel(t_B_m=np.array([0.03, -0.02, 0.05]))
     point_W = np.array([*point_ne, 0.0])
     renderer = CameraRenderer(camera, dot_ground(point_W[:2]), CLEAN)
-    R_WB, p_W = R_WB_from(*attitude), np.array(p_W)
-    expected = expected_pixel(camera, R_WB, p_W, point_W)
+    R_WB, position_W = R_WB_from(*attitude), np.array(p_W)
+    expected = expected_pixel(camera, R_WB, position_W, point_W)
     assert 20 < expected[0] < 300 and 20 < expected[1] < 220  # well inside the image
-    image = renderer.render(R_WB, p_W, np.random.default_rng(0))
+    image = renderer.render(R_WB, position_W, np.random.default_rng(0))
     assert image.shape == (240, 320) and image.dtype == np.uint8
     np.testing.assert_allclose(dot_centroid_px(image), expected, atol=0.3)
 
@@ -129,8 +133,12 @@ def phase_shift_px(before: np.ndarray, after: np.ndarray) -> np.ndarray:
     ],
 )
 def test_translation_by_ten_pixels_of_ground_shifts_the_image_by_ten_pixels(
-    grass, height_m, yaw, step_ne_px, expected_shift_px
-):
+    grass: GroundTexture,
+    height_m: float,
+    yaw: float,
+    step_ne_px: tuple[int, int],
+    expected_shift_px: tuple[int, int],
+) -> None:
     camera = CameraModel()
     renderer = CameraRenderer(camera, grass, CLEAN)
     rng = np.random.default_rng(0)
@@ -176,7 +184,7 @@ def test_checkerboard_the_camera_resolves_keeps_its_contrast_from_high_up() -> N
 
 
 @pytest.mark.parametrize("sigma_dn", [2.0, 5.0])
-def test_read_noise_on_uniform_ground_has_the_configured_sigma(sigma_dn):
+def test_read_noise_on_uniform_ground_has_the_configured_sigma(sigma_dn: float) -> None:
     flat = GroundTexture(np.full((64, 64), 100, np.uint8), 0.05, np.zeros(2))
     renderer = CameraRenderer(CameraModel(), flat, RenderParams(noise_sigma_dn=sigma_dn))
     image = renderer.render(R_WB_from(0.02, 0.01, 0.5), np.array([0.3, 0.2, -1.5]), np.random.default_rng(5))
@@ -232,7 +240,7 @@ def ground_points_ne(camera: CameraModel, R_WB: np.ndarray, p_W: np.ndarray) -> 
     return c_W[:2] + t[:, None] * rays_W[:, :2]
 
 
-def test_indoor_floor_is_nearly_uniform_except_on_its_objects(indoor):
+def test_indoor_floor_is_nearly_uniform_except_on_its_objects(indoor: GroundTexture) -> None:
     camera = CameraModel()
     renderer = CameraRenderer(camera, indoor, CLEAN)
     rng = np.random.default_rng(0)
@@ -261,7 +269,7 @@ def test_indoor_floor_is_nearly_uniform_except_on_its_objects(indoor):
         assert np.mean(gradient_magnitude(image)[~near_any] < 2.0) > 0.95
 
 
-def test_low_texture_field_has_a_fraction_of_the_grass_contrast(grass):
+def test_low_texture_field_has_a_fraction_of_the_grass_contrast(grass: GroundTexture) -> None:
     low = make_ground("outdoor_low_texture", np.random.default_rng(11))
     camera = CameraModel()
     pose = (R_WB_from(), np.array([0.5, 0.5, -HOVER_HEIGHT_M]))
@@ -272,7 +280,7 @@ def test_low_texture_field_has_a_fraction_of_the_grass_contrast(grass):
     assert gradient_magnitude(lo).mean() > 0.5  # still some texture to measure flow on
 
 
-def test_grounds_are_deterministic_per_seed_and_names_are_checked(indoor):
+def test_grounds_are_deterministic_per_seed_and_names_are_checked(indoor: GroundTexture) -> None:
     again = make_ground("indoor_floor", np.random.default_rng(12))
     other = make_ground("indoor_floor", np.random.default_rng(13))
     assert np.array_equal(again.image, indoor.image)
@@ -282,7 +290,7 @@ def test_grounds_are_deterministic_per_seed_and_names_are_checked(indoor):
     assert set(GROUND_NAMES) == {"grass", "outdoor_low_texture", "indoor_floor"}
 
 
-def test_texture_beyond_its_edge_is_mirrored(grass):
+def test_texture_beyond_its_edge_is_mirrored(grass: GroundTexture) -> None:
     renderer = CameraRenderer(CameraModel(), grass, CLEAN)
     edge_n = grass.extent_ne_m[0][1]  # the northern edge
     R_WB = R_WB_from()
@@ -298,7 +306,7 @@ def test_texture_beyond_its_edge_is_mirrored(grass):
 # Degenerate views
 
 
-def test_horizon_and_sky_views_do_not_crash(grass):
+def test_horizon_and_sky_views_do_not_crash(grass: GroundTexture) -> None:
     renderer = CameraRenderer(CameraModel(), grass, CLEAN)
     rng = np.random.default_rng(0)
     p_W = np.array([0.0, 0.0, -HOVER_HEIGHT_M])
@@ -313,7 +321,7 @@ def test_horizon_and_sky_views_do_not_crash(grass):
 
 
 @pytest.mark.parametrize("down_m", [0.1, 0.0])
-def test_camera_at_or_below_the_ground_raises(down_m):
+def test_camera_at_or_below_the_ground_raises(down_m: float) -> None:
     renderer = CameraRenderer(CameraModel(), checkerboard(0.05), CLEAN)
     with pytest.raises(ValueError, match="above the ground"):
         renderer.render(R_WB_from(), np.array([0.0, 0.0, down_m]), np.random.default_rng(0))
@@ -325,7 +333,7 @@ def test_camera_at_or_below_the_ground_raises(down_m):
 @pytest.mark.parametrize(
     "kwargs", [{"supersample": 0}, {"noise_sigma_dn": -1.0}, {"blur_samples": 0}, {"vignetting": 1.0}]
 )
-def test_bad_render_params_raise(kwargs):
+def test_bad_render_params_raise(kwargs: dict[str, Any]) -> None:
     with pytest.raises(ValueError, match=next(iter(kwargs))):
         RenderParams(**kwargs)
 

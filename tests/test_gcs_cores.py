@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -242,7 +243,7 @@ def test_repeated_setpoints_are_one_record_and_keep_the_history() -> None:
 
 
 def _snapshot(**changes: object) -> Snapshot:
-    fields = {f.name: None for f in dataclasses.fields(Snapshot)}
+    fields: dict[str, Any] = {f.name: None for f in dataclasses.fields(Snapshot)}
     fields.update(
         time_us=10_000_000,
         mode="HOVER",
@@ -259,7 +260,7 @@ def _snapshot(**changes: object) -> Snapshot:
         frames_received=0,
     )
     fields.update(changes)
-    return Snapshot(**fields)  # type: ignore[arg-type]
+    return Snapshot(**fields)
 
 
 def test_controls_fit_the_mode() -> None:

@@ -21,7 +21,10 @@ def _ring(radius_m: float, n: int = 72, down_m: float = -20.0) -> np.ndarray:
     return np.column_stack([radius_m * np.cos(angles), radius_m * np.sin(angles), np.full(n, down_m)])
 
 
-def _ecef_m(lat_deg, lon_deg, alt_m) -> np.ndarray:
+def _ecef_m(
+    lat_deg: float | np.ndarray, lon_deg: float | np.ndarray, alt_m: float | np.ndarray
+) -> np.ndarray:
+    """Earth-centred, Earth-fixed coordinates [m] of geodetic points (the WGS-84 ellipsoid), (..., 3)."""
     lat, lon = np.radians(lat_deg), np.radians(lon_deg)
     n = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * np.sin(lat) ** 2)
     return np.stack(
@@ -34,7 +37,12 @@ def _ecef_m(lat_deg, lon_deg, alt_m) -> np.ndarray:
     )
 
 
-def _exact_tangent_plane_ned_m(origin: GeodeticOrigin, lat_deg, lon_deg, alt_m) -> np.ndarray:
+def _exact_tangent_plane_ned_m(
+    origin: GeodeticOrigin,
+    lat_deg: float | np.ndarray,
+    lon_deg: float | np.ndarray,
+    alt_m: float | np.ndarray,
+) -> np.ndarray:
     """The exact NED coordinates (ECEF offset rotated into the origin's tangent plane), as a reference."""
     lat, lon = np.radians(origin.lat_deg), np.radians(origin.lon_deg)
     R_NE = np.array(
@@ -124,7 +132,7 @@ def test_longitude_wraps_across_the_antimeridian() -> None:
     ("lat_deg", "lon_deg", "alt_m"),
     [(90.0, 0.0, 0.0), (-95.0, 0.0, 0.0), (float("nan"), 0.0, 0.0), (10.0, 181.0, 0.0), (10.0, 0.0, np.inf)],
 )
-def test_bad_origin_is_rejected(lat_deg, lon_deg, alt_m):
+def test_bad_origin_is_rejected(lat_deg: float, lon_deg: float, alt_m: float) -> None:
     with pytest.raises(ValueError, match=r"(lat_deg|lon_deg|alt_msl_m)"):
         GeodeticOrigin(lat_deg=lat_deg, lon_deg=lon_deg, alt_msl_m=alt_m)
 

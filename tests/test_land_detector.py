@@ -61,7 +61,7 @@ def test_touchdown_is_detected_within_1_s() -> None:
 
 
 @pytest.mark.parametrize("descending_commanded", [False, True])
-def test_hovering_is_not_landed(descending_commanded):
+def test_hovering_is_not_landed(descending_commanded: bool) -> None:
     # 30 s of hover with estimate noise and thrust wobble, even if a descent were being commanded.
     rng = np.random.default_rng(11)
     detector = airborne_detector()
@@ -73,7 +73,7 @@ def test_hovering_is_not_landed(descending_commanded):
 
 
 @pytest.mark.parametrize("descent_mps", [0.15, 0.25, 0.4, 0.5])
-def test_slow_descent_is_not_landed(descent_mps):
+def test_slow_descent_is_not_landed(descent_mps: float) -> None:
     # A steady descent needs slightly less than the hover thrust (drag helps), never 10 % less.
     rng = np.random.default_rng(13)
     detector = airborne_detector()
@@ -139,6 +139,6 @@ def test_time_going_back_raises() -> None:
         ("confirm_time_s", -1),
     ],
 )
-def test_bad_params_raise(field, value):
+def test_bad_params_raise(field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):
         LandDetectorParams(**{field: value})

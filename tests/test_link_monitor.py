@@ -81,6 +81,6 @@ def test_time_going_back_raises() -> None:
 
 
 @pytest.mark.parametrize("timeout_s", [0.0, -1.0, math.nan, math.inf])
-def test_bad_timeout_raises(timeout_s):
+def test_bad_timeout_raises(timeout_s: float) -> None:
     with pytest.raises(ValueError, match="timeout_s"):
         LinkMonitor(timeout_s=timeout_s)

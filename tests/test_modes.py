@@ -9,6 +9,7 @@ cut.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -345,7 +346,7 @@ def test_disarm_in_the_air_refused_unless_forced_which_kills_the_motors_at_once(
         (ManualInput(0.0, 0.0, 0.0, 0.9), Refusal.NOT_IN_MANUAL),
     ],
 )
-def test_flight_commands_refused_on_the_ground(armed, command, refusal):
+def test_flight_commands_refused_on_the_ground(armed: bool, command: Command, refusal: Refusal) -> None:
     flight = Flight()
     if armed:
         flight.send(Arm())
@@ -366,7 +367,7 @@ def test_flight_commands_refused_on_the_ground(armed, command, refusal):
         (FlightMode.DISARMED, "a disarm command"),
     ],
 )
-def test_modes_that_need_their_own_command_cannot_be_set(mode, instead):
+def test_modes_that_need_their_own_command_cannot_be_set(mode: FlightMode, instead: str) -> None:
     flight = flight_in(FlightMode.HOVER)
     result = flight.send(SetMode(mode))
     assert not result.accepted and result.refusal is Refusal.NEEDS_ITS_OWN_COMMAND
@@ -401,7 +402,7 @@ def test_velocity_mode_flies_the_reference_and_integrates_the_height_from_the_cl
 
 
 @pytest.mark.parametrize("mode", [FlightMode.VELOCITY, FlightMode.POSITION])
-def test_hover_brings_velocity_and_position_modes_back_holding_the_place_reached(mode):
+def test_hover_brings_velocity_and_position_modes_back_holding_the_place_reached(mode: FlightMode) -> None:
     flight = flight_in(mode)
     flight.estimate.position_ne_m = np.array([5.0, 1.0])
     flight.set_height(1.7)
@@ -479,7 +480,7 @@ def test_position_command_refused_without_a_position_estimate() -> None:
         (SetPosition(np.zeros(2), 1.0), "position command"),
     ],
 )
-def test_autonomous_commands_refused_on_an_unusable_estimate(command, what):
+def test_autonomous_commands_refused_on_an_unusable_estimate(command: Command, what: str) -> None:
     flight = flight_in(FlightMode.MANUAL)
     flight.estimate.healthy = False
     result = flight.send(command)
@@ -523,7 +524,7 @@ def test_land_descends_fast_then_slow_and_disarms_on_touchdown() -> None:
         FlightMode.EMERGENCY_LAND,
     ],
 )
-def test_land_accepted_from_every_airborne_mode(mode):
+def test_land_accepted_from_every_airborne_mode(mode: FlightMode) -> None:
     flight = flight_in(mode)
     assert flight.send(Land()).accepted
     assert flight.step().mode == FlightMode.LAND
@@ -628,7 +629,7 @@ AIRBORNE_MODES = [
 
 
 @pytest.mark.parametrize("mode", AIRBORNE_MODES)
-def test_link_loss_for_5_s_starts_an_emergency_landing_from_every_airborne_mode(mode):
+def test_link_loss_for_5_s_starts_an_emergency_landing_from_every_airborne_mode(mode: FlightMode) -> None:
     flight = flight_in(mode)
     # The radio goes silent. 4.9 s later nothing has happened yet...
     flight.link_up = False
@@ -686,7 +687,7 @@ def test_a_second_link_loss_after_recovery_fails_safe_again() -> None:
 
 
 @pytest.mark.parametrize("armed", [False, True])
-def test_link_loss_on_the_ground_changes_nothing(armed):
+def test_link_loss_on_the_ground_changes_nothing(armed: bool) -> None:
     flight = Flight()
     if armed:
         flight.send(Arm())
@@ -716,7 +717,7 @@ def is_blind(output: ModeOutput) -> bool:
 @pytest.mark.parametrize(
     "mode", [FlightMode.TAKEOFF, FlightMode.HOVER, FlightMode.VELOCITY, FlightMode.POSITION]
 )
-def test_estimator_loss_flies_blind_then_lands_after_5_s(mode):
+def test_estimator_loss_flies_blind_then_lands_after_5_s(mode: FlightMode) -> None:
     flight = flight_in(mode)
     # The estimator flags its output unusable (say the ground lost its texture)...
     flight.estimate.healthy = False
@@ -870,7 +871,7 @@ def test_a_thrust_stick_whose_top_is_not_above_hover_is_refused() -> None:
         ),
     ],
 )
-def test_events_keep_the_statustext_words_stock_ground_stations_show(event, words):
+def test_events_keep_the_statustext_words_stock_ground_stations_show(event: ModeEvent, words: str) -> None:
     assert event.text == words
 
 
@@ -927,7 +928,7 @@ def test_bad_params_raise(field: str) -> None:
         (lambda: SetMode(99), "mode"),  # type: ignore[arg-type]  # not a FlightMode: the error under test
     ],
 )
-def test_malformed_commands_raise_naming_the_field(make, field):
+def test_malformed_commands_raise_naming_the_field(make: Callable[[], Command], field: str) -> None:
     with pytest.raises(ValueError, match=field):
         make()
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -310,7 +311,8 @@ def test_gps_errors_meet_the_paper_accuracy_and_are_time_correlated() -> None:
 # ----------------------------------------------------------------------- determinism and validation
 
 
-def _samples_as_arrays(model, n: int, period_us: int) -> np.ndarray:
+def _samples_as_arrays(model: Imu | Barometer | Gps, n: int, period_us: int) -> np.ndarray:
+    """``n`` samples every ``period_us`` as rows of their fields' values, in field order."""
     state = _rotated_state_at_rest()
     rows = []
     for k in range(n):
@@ -334,7 +336,9 @@ def _samples_as_arrays(model, n: int, period_us: int) -> np.ndarray:
         (lambda rng: Gps(GpsParams(), rng), GPS_PERIOD_US),
     ],
 )
-def test_same_seed_gives_the_same_samples(make, period_us):
+def test_same_seed_gives_the_same_samples(
+    make: Callable[[np.random.Generator], Imu | Barometer | Gps], period_us: int
+) -> None:
     first = _samples_as_arrays(make(np.random.default_rng(42)), 50, period_us)
     again = _samples_as_arrays(make(np.random.default_rng(42)), 50, period_us)
     other = _samples_as_arrays(make(np.random.default_rng(43)), 50, period_us)
@@ -373,6 +377,8 @@ def test_sample_times_must_not_go_backwards() -> None:
         (GpsParams, {"satellites": -1}, "satellites"),
     ],
 )
-def test_bad_parameters_are_rejected_by_name(factory, kwargs, name):
+def test_bad_parameters_are_rejected_by_name(
+    factory: Callable[..., object], kwargs: dict[str, float], name: str
+) -> None:
     with pytest.raises(ValueError, match=name):
         factory(**kwargs)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -63,7 +64,7 @@ def test_default_parameters_hover_and_rotor_drag() -> None:
         {"ground_friction_coeff": -0.1},
     ],
 )
-def test_bad_parameters_raise(change):
+def test_bad_parameters_raise(change: dict[str, Any]) -> None:
     with pytest.raises(ValueError):
         QuadrotorParams(**change)
 
@@ -107,7 +108,7 @@ def test_mixer_disarmed_is_zero_and_armed_idles_at_minimum() -> None:
 
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
-def test_mixer_huge_roll_demand_stays_in_limits_and_keeps_its_sign(sign):
+def test_mixer_huge_roll_demand_stays_in_limits_and_keeps_its_sign(sign: float) -> None:
     speeds = MIXER.speeds_from_wrench(PARAMS.weight_n, np.array([sign * 100.0, 0.0, 0.0]), armed=True)
     assert np.all(speeds >= PARAMS.rotor_speed_min_radps)
     assert np.all(speeds <= PARAMS.rotor_speed_max_radps)
@@ -162,7 +163,9 @@ def test_motor_lag_is_first_order() -> None:
 
 
 @pytest.mark.parametrize("torque", [(0.02, 0.0, 0.0), (0.0, -0.02, 0.0), (0.0, 0.0, 0.004)])
-def test_torque_step_gives_angular_acceleration_inverse_inertia_times_torque(torque):
+def test_torque_step_gives_angular_acceleration_inverse_inertia_times_torque(
+    torque: tuple[float, float, float],
+) -> None:
     torque_B = np.array(torque)
     quad = Quadrotor(PARAMS, hovering_state(PARAMS, np.array([0.0, 0.0, -20.0])))
     command = MIXER.speeds_from_wrench(PARAMS.weight_n, torque_B, armed=True)
@@ -240,7 +243,7 @@ def test_free_fall_from_10_m_lands_and_rests() -> None:
 
 
 @pytest.mark.parametrize("wind_W", [CALM, np.array([3.0, 2.0, 0.0])])
-def test_resting_on_the_ground_with_idle_rotors_does_not_move(wind_W):
+def test_resting_on_the_ground_with_idle_rotors_does_not_move(wind_W: np.ndarray) -> None:
     quad = Quadrotor(PARAMS)
     start = quad.state.copy()
     idle = MIXER.speeds_from_wrench(0.0, np.zeros(3), armed=True)
@@ -286,7 +289,7 @@ def test_tilted_touchdown_settles_level_and_stops_sliding() -> None:
 
 
 @pytest.mark.parametrize(("thrust_to_weight", "lifts_off"), [(1.3, True), (0.9, False)])
-def test_take_off_needs_thrust_above_weight(thrust_to_weight, lifts_off):
+def test_take_off_needs_thrust_above_weight(thrust_to_weight: float, lifts_off: bool) -> None:
     quad = Quadrotor(PARAMS)
     command = MIXER.speeds_from_wrench(thrust_to_weight * PARAMS.weight_n, np.zeros(3), armed=True)
     states = run(quad, 2.0, command)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -20,7 +21,7 @@ def autocorrelation(x: np.ndarray, lag: int) -> float:
 
 
 @pytest.mark.parametrize("dt_s", [0.25, 1.0])
-def test_turbulence_statistics_match_parameters_at_any_step(dt_s):
+def test_turbulence_statistics_match_parameters_at_any_step(dt_s: float) -> None:
     tau_s = 2.0
     params = WindParams(
         steady_W_mps=(2.0, -1.0, 0.0), turbulence_sigma_mps=(1.0, 0.6, 0.3), turbulence_time_constant_s=tau_s
@@ -88,7 +89,7 @@ def test_calm_is_zero() -> None:
         lambda: Gust(start_s=-1.0, duration_s=1.0, peak_W_mps=(1.0, 0.0, 0.0)),
     ],
 )
-def test_bad_parameters_raise(make):
+def test_bad_parameters_raise(make: Callable[[], object]) -> None:
     with pytest.raises(ValueError):
         make()
 
