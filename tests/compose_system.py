@@ -31,7 +31,7 @@ from protocol.runtime.config import (
     load_config,
     write_signing_key,
 )
-from tests.e2e_system import FlyingSystem
+from tests.e2e_system import Event, FlyingSystem
 
 ROOT = Path(__file__).resolve().parent.parent
 SETUP = ROOT / "scripts" / "docker" / "setup.sh"
@@ -398,7 +398,7 @@ class ComposeSystem(FlyingSystem):
             ("ground", "video"),
             ("ground", "truth"),
         ]
-        if self.logs["onboard"].last("ready").get("test_truth_estimator"):
+        if self.last_logged("onboard", "ready").get("test_truth_estimator"):
             wanted.append(("onboard", "truth_feed"))
         deadline = time.monotonic() + LINK_TIMEOUT_S
         while True:
@@ -456,17 +456,20 @@ class ComposeSystem(FlyingSystem):
 
     # --- reading the logs ----------------------------------------------------------------------------
 
-    def events(self, service: str, event: str, after_mono_ns: int = 0, **match: Any) -> list[dict]:
+    def events(self, service: str, event: str, after_mono_ns: int = 0, **match: Any) -> list[Event]:
         return self.logs[service].find(event, after_mono_ns, **match)
+
+    def last_event(self, process: str, event: str) -> dict[str, Any] | None:
+        return self.logs[process].last(event)
 
     def wait_event(
         self,
         service: str,
         event: str,
-        predicate: Callable[[dict], bool] = lambda e: True,
+        predicate: Callable[[Event], bool] = lambda e: True,
         timeout_s: float = 30.0,
         after_mono_ns: int = 0,
-    ) -> dict:
+    ) -> Event:
         """The first ``event`` of ``service`` logged after ``after_mono_ns`` that satisfies
         ``predicate``; RuntimeError on a timeout or when the container stopped."""
         log = self.logs[service]

@@ -17,9 +17,12 @@ from typing import Any
 
 from ofnav.launch import Controls, Launcher
 from protocol.runtime.config import SIGNING_KEY_BYTES, OfnavConfig, load_config, write_signing_key
+from protocol.runtime.ground_status import GroundStatus, TruthStatus
 from protocol.runtime.operator_requests import Arm, Land, Takeoff
 from tests.udp_ports import free_udp_ports
 
+#: One record of a process's event log, as the JSON it was written as.
+Event = dict[str, Any]
 #: Generous: the tests run on a loaded 2-core machine.
 READY_TIMEOUT_S = 90.0
 LINK_TIMEOUT_S = 30.0
@@ -34,6 +37,19 @@ _LINK_KEYS = (
     "LINKEMU_CONTROL_LISTEN",
     "GCS_CONTROL_LISTEN",
 )
+
+
+def heartbeat_age_s(status: GroundStatus) -> float:
+    """The age of the last heartbeat the ground heard from the vehicle [s] (it has heard one)."""
+    age_s = status.vehicle.heartbeat_age_s
+    assert age_s is not None, "the ground has heard no heartbeat from the vehicle"
+    return age_s
+
+
+def truth_of(status: GroundStatus) -> TruthStatus:
+    """The simulator's truth as the ground shows it (the ground listens to the truth link)."""
+    assert status.truth is not None, "the ground has no truth from the simulator"
+    return status.truth
 
 
 def local_endpoints(ports: Sequence[int], hosts: Mapping[str, str] | None = None) -> dict[str, str]:
@@ -63,25 +79,39 @@ class FlyingSystem(ABC):
         self,
         process: str,
         event: str,
-        predicate: Callable[[dict], bool] = lambda e: True,
+        predicate: Callable[[Event], bool] = lambda e: True,
         timeout_s: float = 30.0,
         after_mono_ns: int = 0,
-    ) -> dict:
+    ) -> Event:
         """The first ``event`` of ``process`` logged after ``after_mono_ns`` satisfying ``predicate``."""
 
+    @abstractmethod
+    def last_event(self, process: str, event: str) -> dict[str, Any] | None:
+        """The last ``event`` ``process`` logged (None before the first)."""
+
+    def last_logged(self, process: str, event: str) -> dict[str, Any]:
+        """The last ``event`` ``process`` logged, one the caller knows is there (``ready`` once started)."""
+        found = self.last_event(process, event)
+        assert found is not None, f"{process} has logged no {event} event"
+        return found
+
     def wait_status(
-        self, process: str, predicate: Callable[[dict], bool], timeout_s: float = 30.0, after_mono_ns: int = 0
-    ) -> dict:
+        self,
+        process: str,
+        predicate: Callable[[Event], bool],
+        timeout_s: float = 30.0,
+        after_mono_ns: int = 0,
+    ) -> Event:
         return self.wait_event(process, "status", predicate, timeout_s, after_mono_ns)
 
-    def wait_mode(self, mode: str, timeout_s: float = 30.0, after_mono_ns: int = 0) -> dict:
+    def wait_mode(self, mode: str, timeout_s: float = 30.0, after_mono_ns: int = 0) -> Event:
         """The onboard's next change into ``mode``."""
         return self.wait_event("onboard", "mode", lambda e: e["mode"] == mode, timeout_s, after_mono_ns)
 
     def wait_flyable(self, timeout_s: float = 60.0) -> None:
         """Until the onboard has its attitude and a healthy translation estimate and the ground hears it."""
 
-        def flyable(e: dict) -> bool:
+        def flyable(e: Event) -> bool:
             return bool(e.get("ahrs_initialised") and e.get("height_m") is not None and e["estimate_healthy"])
 
         self.wait_status("onboard", flyable, timeout_s)
@@ -90,7 +120,7 @@ class FlyingSystem(ABC):
             assert time.monotonic() < deadline, "the ground never heard the vehicle's heartbeat"
             time.sleep(0.1)
 
-    def take_off(self, height_m: float = 1.5, wait_for_hover: bool = True) -> dict:
+    def take_off(self, height_m: float = 1.5, wait_for_hover: bool = True) -> Event:
         """Arm and take off; returns the onboard's TAKEOFF (or, waiting, HOVER) mode event."""
         start = time.monotonic_ns()
         self.ctl.command(Arm())
@@ -101,7 +131,7 @@ class FlyingSystem(ABC):
             event = self.wait_mode("HOVER", 20.0 + 2.0 * height_m, start)
         return event
 
-    def land(self) -> dict:
+    def land(self) -> Event:
         """Land and wait for the disarm; returns the onboard's DISARMED mode event."""
         start = time.monotonic_ns()
         self.ctl.command(Land())
@@ -185,7 +215,7 @@ class System(FlyingSystem):
 
     # --- reading the logs ----------------------------------------------------------------------------
 
-    def events(self, process: str, event: str, after_mono_ns: int = 0, **match: Any) -> list[dict]:
+    def events(self, process: str, event: str, after_mono_ns: int = 0, **match: Any) -> list[Event]:
         return [
             e
             for e in self.launcher.children[process].find(event, **match)
@@ -196,13 +226,14 @@ class System(FlyingSystem):
         self,
         process: str,
         event: str,
-        predicate: Callable[[dict], bool] = lambda e: True,
+        predicate: Callable[[Event], bool] = lambda e: True,
         timeout_s: float = 30.0,
         after_mono_ns: int = 0,
-    ) -> dict:
+    ) -> Event:
         return self.launcher.wait_for(process, event, predicate, timeout_s, after_mono_ns)
 
-    def last_status(self, process: str) -> dict:
-        status = self.launcher.children[process].last("status")
-        assert status is not None, f"{process} has logged no status yet"
-        return status
+    def last_event(self, process: str, event: str) -> dict[str, Any] | None:
+        return self.launcher.children[process].last(event)
+
+    def last_status(self, process: str) -> dict[str, Any]:
+        return self.last_logged(process, "status")

@@ -14,9 +14,13 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:
+    from playwright.sync_api import BrowserContext, Locator, Page
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -50,7 +54,7 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
 
 
 @contextmanager
-def chromium(profile_prefix: str = "ofnav-chromium-") -> Iterator[object]:
+def chromium(profile_prefix: str = "ofnav-chromium-") -> Iterator[BrowserContext]:
     """A headless Chromium (a Playwright ``BrowserContext``) with a fresh profile, a temporary folder
     whose name starts with ``profile_prefix`` (its processes' command lines name it)."""
     from playwright.sync_api import sync_playwright
@@ -74,9 +78,9 @@ def chromium(profile_prefix: str = "ofnav-chromium-") -> Iterator[object]:
         shutil.rmtree(profile, ignore_errors=True)
 
 
-def mode_heading(page: object, mode: str) -> object:
+def mode_heading(page: Page, mode: str) -> Locator:
     """The status's heading when it shows ``mode`` (with or without a note after it)."""
-    return page.get_by_role("heading", name=re.compile(rf"^{re.escape(mode)}\b"))  # type: ignore[attr-defined]
+    return page.get_by_role("heading", name=re.compile(rf"^{re.escape(mode)}\b"))
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float, what: str, poll_s: float = 0.25) -> None:
@@ -90,6 +94,7 @@ def wait_until(predicate: Callable[[], bool], timeout_s: float, what: str, poll_
 def decode_png(data: bytes) -> np.ndarray:
     """An element screenshot as RGB (H, W, 3) uint8."""
     bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    assert bgr is not None, "the screenshot is not an image"
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 

@@ -26,6 +26,7 @@ import pytest
 from protocol.runtime.link_requests import LinkRequest
 from tests.compose_system import NETWORKS, SERVICES, ComposeSystem, Docker, DockerUnavailableError
 from tests.e2e_figures import record
+from tests.e2e_system import heartbeat_age_s, truth_of
 
 pytestmark = [pytest.mark.e2e, pytest.mark.compose]
 
@@ -90,8 +91,9 @@ def test_up_runs_each_process_in_its_container_on_its_links_networks(
     radio_ip = system.address("ground", "radio_ground")
     clients = system.ctl.link(LinkRequest.status()).clients
     assert clients and all(address.split(":")[0] == radio_ip for address in clients), clients
-    onboard_ready = system.logs["onboard"].last("ready")
+    onboard_ready = system.last_logged("onboard", "ready")
     assert onboard_ready["estimator"] == "vision"
+    assert system.up_s is not None, "the system was brought up"
     record("compose_up", up_to_ready_s=round(system.up_s, 1), gcs_host_port=system.gcs_port)
 
 
@@ -101,7 +103,7 @@ def test_gcs_port_is_published_on_localhost_only(system: ComposeSystem) -> None:
 
 
 def test_gcs_answers_on_localhost(system: ComposeSystem) -> None:
-    ready = system.logs["ground"].last("ready")
+    ready = system.last_logged("ground", "ready")
     assert ready.get("gcs_panel"), f"the ground serves no GCS panel (ready event: {ready})"
     url = f"http://127.0.0.1:{system.gcs_port}/"
     deadline = time.monotonic() + 30.0
@@ -123,9 +125,9 @@ def test_take_off_hover_land_over_the_radio(system: ComposeSystem) -> None:
     time.sleep(3.0)
     ground = system.ctl.ground_status()
     assert ground.vehicle.mode == "HOVER" and ground.vehicle.armed
-    assert ground.vehicle.heartbeat_age_s < 2.5
+    assert heartbeat_age_s(ground) < 2.5
     assert ground.vehicle.height_m == pytest.approx(1.5, abs=0.2)
-    assert ground.truth.height_m == pytest.approx(1.5, abs=0.25)
+    assert truth_of(ground).height_m == pytest.approx(1.5, abs=0.25)
     assert ground.video.frames_received > 100 and ground.video.frames_malformed == 0
     disarmed = system.land()
     assert disarmed["previous"] == "LAND"
@@ -160,7 +162,7 @@ def test_onboard_off_the_radio_network_lands_5_s_after_the_last_uplink(system: C
     # The last valid uplink is the last one before the disconnection (the machine's monotonic clock):
     # it came before the disconnection was done, and not more than the ground's longest gap between
     # uplinks (its heartbeat period) before it began, so the 5 s are counted from the disconnection.
-    origin_ns = system.logs["onboard"].last("ready")["clock_origin_mono_ns"]
+    origin_ns = system.last_logged("onboard", "ready")["clock_origin_mono_ns"]
     last_uplink_ns = origin_ns + failsafe["last_uplink_us"] * 1000
     assert last_uplink_ns <= cut_done_ns
     assert cut_ns - last_uplink_ns <= UPLINK_GAP_NS, (

@@ -18,7 +18,7 @@ import pytest
 from protocol.runtime.link_requests import LinkRequest
 from protocol.runtime.operator_requests import ManualMode, ManualSticks
 from tests.e2e_figures import record
-from tests.e2e_system import System
+from tests.e2e_system import Event, System
 
 pytestmark = pytest.mark.e2e
 
@@ -34,7 +34,7 @@ def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
         yield running
 
 
-def fly_into(system: System, case: str) -> dict:
+def fly_into(system: System, case: str) -> Event:
     """Take off and get into the case's mode; returns the onboard's event of entering it."""
     if case == "takeoff":
         # High enough that the climb (0.5 m/s) outlasts the cut plus the 5 s timeout.
@@ -75,7 +75,7 @@ def test_radio_cut_lands_the_vehicle_5_s_after_the_last_uplink(
         f"failsafe {delay_s:.3f} s after the last uplink"
     )
     # The last valid uplink came before the cut took effect (both on the machine's monotonic clock).
-    origin_ns = system.launcher.children["onboard"].last("ready")["clock_origin_mono_ns"]
+    origin_ns = system.last_logged("onboard", "ready")["clock_origin_mono_ns"]
     assert origin_ns + failsafe["last_uplink_us"] * 1000 <= cut_done_ns
     lost = system.wait_event("onboard", "uplink_lost", timeout_s=5.0, after_mono_ns=cut_mono_ns)
     assert lost["last_uplink_us"] == failsafe["last_uplink_us"]

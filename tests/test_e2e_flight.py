@@ -13,7 +13,7 @@ import pytest
 
 from protocol.runtime.link_requests import LinkRequest
 from tests.e2e_figures import record
-from tests.e2e_system import System
+from tests.e2e_system import System, heartbeat_age_s, truth_of
 
 pytestmark = pytest.mark.e2e
 
@@ -37,9 +37,9 @@ def test_take_off_hover_land_on_vision_with_telemetry_at_the_ground(system: Syst
     ground = system.ctl.ground_status()
     # Telemetry: the ground sees the mode, a fresh heartbeat and the height the vehicle reports.
     assert ground.vehicle.mode == "HOVER" and ground.vehicle.armed
-    assert ground.vehicle.heartbeat_age_s < 2.5
+    assert heartbeat_age_s(ground) < 2.5
     assert ground.vehicle.height_m == pytest.approx(1.5, abs=0.2)
-    assert ground.truth.height_m == pytest.approx(1.5, abs=0.25)
+    assert truth_of(ground).height_m == pytest.approx(1.5, abs=0.25)
     assert ground.radio.dropped == 0
     # Video: 76,824-byte frames at 25 Hz over UDP, each arriving whole or not at all.
     video = ground.video
@@ -105,9 +105,9 @@ def test_a_radio_cut_in_a_vision_hover_flies_blind_then_fails_safe_at_5_s(system
 def test_every_process_exits_cleanly(system: System) -> None:
     statuses = system.stop()
     assert statuses == {"ground": 0, "onboard": 0, "linkemu": 0, "sim": 0}
-    sim_stopped = system.launcher.children["sim"].last("stopped")
-    ground_stopped = system.launcher.children["ground"].last("stopped")
-    onboard_stopped = system.launcher.children["onboard"].last("stopped")
+    sim_stopped = system.last_logged("sim", "stopped")
+    ground_stopped = system.last_logged("ground", "stopped")
+    onboard_stopped = system.last_logged("onboard", "stopped")
     record(
         "flight_processes",
         frames_rendered=sim_stopped["frames_rendered"],

@@ -23,6 +23,7 @@ import socket
 import threading
 import time
 from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 import pytest
@@ -36,7 +37,7 @@ from protocol.runtime.json_dataclass import to_json
 from protocol.runtime.link_requests import LinkRequest
 from protocol.runtime.zenoh_bus import open_session
 from tests.e2e_figures import record
-from tests.e2e_system import System
+from tests.e2e_system import Event, System, heartbeat_age_s
 
 pytestmark = pytest.mark.e2e
 
@@ -179,7 +180,7 @@ def test_random_and_mutated_datagrams_to_every_endpoint(hovering: System) -> Non
     # Still flying, still talking.
     assert [m["mode"] for m in system.events("onboard", "mode", start)] == []
     ground = system.ctl.ground_status()
-    assert ground.vehicle.mode == "HOVER" and ground.vehicle.heartbeat_age_s < 2.0
+    assert ground.vehicle.mode == "HOVER" and heartbeat_age_s(ground) < 2.0
     assert all(
         system.launcher.link_states()[(p, link)] for p, link in [("ground", "radio"), ("onboard", "wiring")]
     )
@@ -221,7 +222,7 @@ def publish_all(
         time.sleep(0.002)
 
 
-def counts(status: dict, key: str) -> dict:
+def counts(status: Event, key: str) -> dict[str, Any]:
     return {k: v for k, v in status[key].items() if k != "last_error"}
 
 
@@ -259,7 +260,7 @@ def test_bad_payloads_are_each_counted_by_reason(hovering: System) -> None:
         to_sim.close()
     bad_uplink = sum(len(v) for k, v in uplink.items() if k != "first_of_a_replay")
 
-    def settled(status: dict) -> bool:
+    def settled(status: Event) -> bool:
         return status["radio"]["dropped"] - onboard_before["radio"]["dropped"] >= bad_uplink
 
     onboard_after = system.wait_status("onboard", settled, 15.0, time.monotonic_ns())
@@ -288,7 +289,8 @@ def test_bad_payloads_are_each_counted_by_reason(hovering: System) -> None:
     for body in bad_requests:
         for client, k in ((system.ctl.gcs, gcs_key), (system.ctl.linkemu, emu_key)):
             replies = list(client.session.get(k, payload=body, timeout=3.0))
-            assert replies and not json.loads(replies[0].ok.payload.to_bytes())["ok"]
+            answer = replies[0].ok if replies else None
+            assert answer is not None and not json.loads(answer.payload.to_bytes())["ok"]
     # JSON objects whose requests do not parse: refused with the reason, counted as bad requests.
     bad_commands = [{"do": "self-destruct"}, {"do": "takeoff", "height_m": "high"}, {"do": "velocity"}]
     for request in bad_commands:

@@ -19,7 +19,7 @@ import pytest
 
 from protocol.runtime.link_requests import LinkRequest
 from tests.e2e_figures import record
-from tests.e2e_system import System
+from tests.e2e_system import System, heartbeat_age_s
 
 pytestmark = pytest.mark.e2e
 
@@ -127,7 +127,7 @@ def test_hard_cut_of_the_onboard_radio_interface(tmp_path: Path, namespace: Name
         )
         back = system.wait_event("onboard", "uplink_back", timeout_s=20.0, after_mono_ns=up_ns)
         time.sleep(1.5)
-        assert system.ctl.ground_status().vehicle.heartbeat_age_s < 2.0
+        assert heartbeat_age_s(system.ctl.ground_status()) < 2.0
         record(
             "hard_cut_netns",
             failsafe_after_last_uplink_s=delay_s,

@@ -33,7 +33,7 @@ def test_ground_restart_in_flight_within_5_s(tmp_path: Path) -> None:
         assert system.launcher.stop_one("ground") == 0
         system.launcher.start_one("ground")
         system.launcher.wait_ready(30.0, ["ground"])
-        ready_ns = system.launcher.children["ground"].last("ready")["mono_ns"]
+        ready_ns = system.last_logged("ground", "ready")["mono_ns"]
         session = system.wait_event(
             "onboard", "link", lambda e: e["link"] == "radio" and e["state"] == "up", 10.0, stop_ns
         )

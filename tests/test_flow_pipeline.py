@@ -38,7 +38,8 @@ def test_the_vector_kf_reduces_noise_on_a_constant_flow() -> None:
     kf = VectorKalmanFilter(1, VectorKalmanParams(process_noise_pxps_per_sqrt_s=2.0))
     truth = np.array([[40.0, -25.0]])
     R = np.eye(2)[None] * 3.0**2
-    raw, filtered = [], []
+    raw: list[np.ndarray] = []
+    filtered: list[np.ndarray] = []
     for k in range(60):
         z = truth + rng.normal(0.0, 3.0, (1, 2))
         accepted, gated = kf.update(k * 100_000, z, R, np.array([True]))
@@ -46,7 +47,10 @@ def test_the_vector_kf_reduces_noise_on_a_constant_flow() -> None:
         if k >= 20:
             raw.append(z[0] - truth[0])
             filtered.append(kf.x_pxps[0] - truth[0])
-    rms = lambda e: math.sqrt(np.mean(np.sum(np.square(e), axis=1)))  # noqa: E731
+
+    def rms(errors: list[np.ndarray]) -> float:
+        return math.sqrt(np.mean(np.sum(np.square(errors), axis=1)))
+
     assert rms(filtered) < 0.5 * rms(raw)
 
 

@@ -23,6 +23,7 @@ import re
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
@@ -31,7 +32,7 @@ from protocol.runtime.json_dataclass import to_json
 from protocol.runtime.link_requests import LinkDirection, LinkRequest
 from protocol.runtime.operator_requests import Land
 from tests.e2e_figures import record
-from tests.e2e_system import System
+from tests.e2e_system import System, heartbeat_age_s, truth_of
 from tests.gcs_browser import (
     chromium,
     chromium_available,
@@ -41,6 +42,9 @@ from tests.gcs_browser import (
     mode_heading,
     wait_until,
 )
+
+if TYPE_CHECKING:
+    from playwright.sync_api import BrowserContext, Locator, Page, ViewportSize
 
 pytestmark = [pytest.mark.e2e, pytest.mark.browser]
 
@@ -53,8 +57,8 @@ if not chromium_available():
 
 ARTEFACTS = Path(__file__).resolve().parent.parent / "out" / "gcs"
 TAKEOFF_HEIGHT_M = 1.5
-VIEWPORT = {"width": 1600, "height": 1000}
-SCREENSHOT_VIEWPORT = {"width": 1600, "height": 2200}
+VIEWPORT: ViewportSize = {"width": 1600, "height": 1000}
+SCREENSHOT_VIEWPORT: ViewportSize = {"width": 1600, "height": 2200}
 #: The camera view's colours (ground.gcs.overlay), as a JPEG in the browser shows them.
 GREEN, RED = (40, 220, 40), (255, 40, 40)
 
@@ -68,35 +72,35 @@ def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
 
 
 @pytest.fixture(scope="module")
-def browser(system: System) -> Iterator[object]:
+def browser(system: System) -> Iterator[BrowserContext]:
     with chromium() as context:
         yield context
 
 
 @pytest.fixture(scope="module")
-def page(system: System, browser: object) -> object:
-    address = system.launcher.children["ground"].last("ready")["gcs_panel"]
+def page(system: System, browser: BrowserContext) -> Page:
+    address = system.last_logged("ground", "ready")["gcs_panel"]
     print(f"GCS panel at {address}")
-    page = browser.new_page()  # type: ignore[attr-defined]
+    page = browser.new_page()
     page.goto(address)
     mode_heading(page, "DISARMED").wait_for()
     return page
 
 
-def click(page: object, label: str) -> None:
-    button = page.get_by_role("button", name=label, exact=True)  # type: ignore[attr-defined]
+def click(page: Page, label: str) -> None:
+    button = page.get_by_role("button", name=label, exact=True)
     button.click()
 
 
-def open_folder(page: object, title: str) -> None:
+def open_folder(page: Page, title: str) -> None:
     """Expand a folder of the control panel (those collapsed at first)."""
-    page.get_by_text(title, exact=True).first.click()  # type: ignore[attr-defined]
+    page.get_by_text(title, exact=True).first.click()
 
 
-def input_after(page: object, label: str, n: int = 1) -> object:
+def input_after(page: Page, label: str, n: int = 1) -> Locator:
     """The ``n``-th input box after a control's label (a slider's hidden input skipped)."""
     xpath = f"xpath=(following::input[not(@type='hidden')])[{n}]"
-    return page.get_by_text(label, exact=True).locator(xpath)  # type: ignore[attr-defined]
+    return page.get_by_text(label, exact=True).locator(xpath)
 
 
 def truth_ned_m(system: System) -> np.ndarray:
@@ -117,14 +121,14 @@ def truth_height_m(system: System) -> float | None:
     return None if truth is None else truth.height_m
 
 
-def take_off(system: System, page: object) -> None:
+def take_off(system: System, page: Page) -> None:
     click(page, "Arm")
     mode_heading(page, "IDLE").wait_for()
     click(page, "Take off")
     mode_heading(page, "HOVER").wait_for(timeout=40_000)
 
 
-def hovering(system: System, page: object) -> None:
+def hovering(system: System, page: Page) -> None:
     """Hovering, from wherever the last step left the vehicle (taking off when it is not flying)."""
     mode = system.ctl.ground_status().vehicle.mode
     if mode in ("VELOCITY", "POSITION"):
@@ -137,22 +141,22 @@ def hovering(system: System, page: object) -> None:
     mode_heading(page, "HOVER").wait_for(timeout=10_000)
 
 
-def dismiss_notifications(page: object) -> None:
+def dismiss_notifications(page: Page) -> None:
     """Close the browser's notices (software WebGL here): they hide part of the 3D scene."""
-    close = page.locator(".mantine-Notification-closeButton")  # type: ignore[attr-defined]
+    close = page.locator(".mantine-Notification-closeButton")
     for _ in range(close.count()):
         close.first.click()
 
 
-def wait_landed_and_disarmed(page: object, timeout_ms: int = 40_000) -> None:
+def wait_landed_and_disarmed(page: Page, timeout_ms: int = 40_000) -> None:
     mode_heading(page, "DISARMED").wait_for(timeout=timeout_ms)
-    page.get_by_text(re.compile("landed state on the ground")).wait_for(timeout=timeout_ms)  # type: ignore[attr-defined]
+    page.get_by_text(re.compile("landed state on the ground")).wait_for(timeout=timeout_ms)
 
 
-def camera_markers(page: object) -> tuple[np.ndarray, int, int, int]:
+def camera_markers(page: Page) -> tuple[np.ndarray, int, int, int]:
     """The camera view as the browser shows it, and how many regions have a valid marker (green),
     an invalid one (red), and green pixels beyond their dot (an arrow)."""
-    label = page.get_by_text("camera (320x240, shown x2)")  # type: ignore[attr-defined]
+    label = page.get_by_text("camera (320x240, shown x2)")
     image = decode_png(label.locator("xpath=following::img[1]").screenshot())
     h, w = image.shape[:2]
     green, red = colour_mask(image, GREEN), colour_mask(image, RED)
@@ -170,13 +174,13 @@ def camera_markers(page: object) -> tuple[np.ndarray, int, int, int]:
     return image, valid, invalid, arrows
 
 
-def test_a_refused_take_off_shows_the_vehicle_s_reason(system: System, page: object) -> None:
+def test_a_refused_take_off_shows_the_vehicle_s_reason(system: System, page: Page) -> None:
     click(page, "Take off")
-    page.get_by_text(re.compile("take-off refused: disarmed, arm first")).first.wait_for()  # type: ignore[attr-defined]
+    page.get_by_text(re.compile("take-off refused: disarmed, arm first")).first.wait_for()
     assert system.ctl.ground_status().vehicle.mode == "DISARMED"
 
 
-def test_take_off_from_the_browser_hovers_at_the_commanded_height(system: System, page: object) -> None:
+def test_take_off_from_the_browser_hovers_at_the_commanded_height(system: System, page: Page) -> None:
     take_off(system, page)
     wait_until(
         lambda: abs((truth_height_m(system) or 0.0) - TAKEOFF_HEIGHT_M) < 0.15,
@@ -188,10 +192,10 @@ def test_take_off_from_the_browser_hovers_at_the_commanded_height(system: System
     ARTEFACTS.mkdir(parents=True, exist_ok=True)
     shot = ARTEFACTS / "panel_in_flight.png"
     # A tall window shows the camera view and every plot at once, and the status on top.
-    page.set_viewport_size(SCREENSHOT_VIEWPORT)  # type: ignore[attr-defined]
+    page.set_viewport_size(SCREENSHOT_VIEWPORT)
     time.sleep(1.0)
-    page.screenshot(path=str(shot))  # type: ignore[attr-defined]
-    page.set_viewport_size(VIEWPORT)  # type: ignore[attr-defined]
+    page.screenshot(path=str(shot))
+    page.set_viewport_size(VIEWPORT)
     print(f"screenshot of the panel in flight: {shot}")
 
     # The camera view: a marker at every region, valid vectors in hover over grass.
@@ -200,21 +204,22 @@ def test_take_off_from_the_browser_hovers_at_the_commanded_height(system: System
     assert valid >= 3, (valid, invalid)
 
 
-def test_jog_held_shows_the_flow_s_arrows_and_released_hovers(system: System, page: object) -> None:
+def test_jog_held_shows_the_flow_s_arrows_and_released_hovers(system: System, page: Page) -> None:
     hovering(system, page)
-    jog = page.get_by_role("button", name="Jog forward", exact=True)  # type: ignore[attr-defined]
+    jog = page.get_by_role("button", name="Jog forward", exact=True)
     box = jog.bounding_box()
-    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)  # type: ignore[attr-defined]
-    page.mouse.down()  # type: ignore[attr-defined]
+    assert box is not None, "the jog button is not shown"
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.mouse.down()
     mode_heading(page, "VELOCITY").wait_for(timeout=10_000)
     time.sleep(2.0)
     _, valid, invalid, arrows = camera_markers(page)
-    page.mouse.up()  # type: ignore[attr-defined]
+    page.mouse.up()
     assert arrows >= 3, (valid, invalid, arrows)
     mode_heading(page, "HOVER").wait_for(timeout=10_000)
 
 
-def test_go_to_position_then_a_square_trajectory_stopped_by_a_click(system: System, page: object) -> None:
+def test_go_to_position_then_a_square_trajectory_stopped_by_a_click(system: System, page: Page) -> None:
     hovering(system, page)
     # Positions are the vehicle's own (its visual odometer's, from the take-off point): the goal is
     # given and reached in them; the truth moves by the same step, give or take the odometer's drift.
@@ -224,8 +229,8 @@ def test_go_to_position_then_a_square_trajectory_stopped_by_a_click(system: Syst
     open_folder(page, "Go to position")
     for n, value in enumerate((goal[0], goal[1], -goal[2]), start=1):
         field = input_after(page, "north, east, height [m]", n)
-        field.fill(f"{value:.2f}")  # type: ignore[attr-defined]
-        field.press("Enter")  # type: ignore[attr-defined]
+        field.fill(f"{value:.2f}")
+        field.press("Enter")
     time.sleep(0.3)  # the values reach the server before the click
     click(page, "Go to position")
     mode_heading(page, "POSITION").wait_for(timeout=10_000)
@@ -237,7 +242,7 @@ def test_go_to_position_then_a_square_trajectory_stopped_by_a_click(system: Syst
 
     open_folder(page, "Trajectories (from the ground, every 0.1 s)")
     click(page, "Start trajectory")  # the square, the default
-    page.get_by_text(re.compile(r"trajectory square: \d+ of \d+ s")).wait_for(timeout=10_000)  # type: ignore[attr-defined]
+    page.get_by_text(re.compile(r"trajectory square: \d+ of \d+ s")).wait_for(timeout=10_000)
     wait_until(
         lambda: float(np.linalg.norm(estimated_ned_m(system)[:2] - goal[:2])) > 0.5,
         10.0,
@@ -251,22 +256,22 @@ def test_go_to_position_then_a_square_trajectory_stopped_by_a_click(system: Syst
 
 
 def test_manual_takeover_climbs_on_the_thrust_key_and_back_to_autonomous_hovers(
-    system: System, page: object
+    system: System, page: Page
 ) -> None:
     hovering(system, page)
     open_folder(page, "Manual")
     click(page, "Manual takeover")
     mode_heading(page, "MANUAL").wait_for(timeout=10_000)
     height = truth_height_m(system) or 0.0
-    thrust = page.get_by_text("thrust (0.5: hover)", exact=True).locator(  # type: ignore[attr-defined]
+    thrust = page.get_by_text("thrust (0.5: hover)", exact=True).locator(
         "xpath=following::*[@role='slider'][1]"
     )
     thrust.focus()
     # 0.5 -> 0.52: +4 % thrust, a gentle climb (MANUAL holds no height).
-    page.keyboard.press("ArrowRight")  # type: ignore[attr-defined]
+    page.keyboard.press("ArrowRight")
     wait_until(lambda: (truth_height_m(system) or 0.0) > height + 0.15, 10.0, "a manual climb")
     sticks = system.ctl.ground_status().manual_sticks
-    page.keyboard.press("ArrowLeft")  # type: ignore[attr-defined]  # the hover thrust again at once
+    page.keyboard.press("ArrowLeft")  # the hover thrust again at once
     assert sticks is not None and sticks[3] > 0.5, sticks
     click(page, "Back to autonomous (hover)")
     mode_heading(page, "HOVER").wait_for(timeout=10_000)
@@ -276,17 +281,17 @@ def test_manual_takeover_climbs_on_the_thrust_key_and_back_to_autonomous_hovers(
 
     # Kill asks first; Cancel leaves the vehicle flying.
     click(page, "Kill motors")
-    page.get_by_text("Kill the motors?").wait_for()  # type: ignore[attr-defined]
+    page.get_by_text("Kill the motors?").wait_for()
     click(page, "Cancel")
-    page.get_by_text("Kill the motors?").wait_for(state="hidden")  # type: ignore[attr-defined]
+    page.get_by_text("Kill the motors?").wait_for(state="hidden")
     assert system.ctl.ground_status().vehicle.mode == "HOVER"
 
 
-def test_two_tabs_keep_the_flow_at_its_10_hz(system: System, page: object, browser: object) -> None:
+def test_two_tabs_keep_the_flow_at_its_10_hz(system: System, page: Page, browser: BrowserContext) -> None:
     hovering(system, page)
     one_tab, before = system.ctl.ground_status(), system.last_status("ground")
-    second = browser.new_page()  # type: ignore[attr-defined]
-    second.goto(system.launcher.children["ground"].last("ready")["gcs_panel"])
+    second = browser.new_page()
+    second.goto(system.last_logged("ground", "ready")["gcs_panel"])
     mode_heading(second, "HOVER").wait_for()
     time.sleep(2.0)
     start = system.ctl.ground_status()
@@ -314,49 +319,49 @@ def test_two_tabs_keep_the_flow_at_its_10_hz(system: System, page: object, brows
     assert flow.rate_hz >= 8.0, flow
 
 
-def test_land_from_the_browser_lands_and_disarms(system: System, page: object) -> None:
+def test_land_from_the_browser_lands_and_disarms(system: System, page: Page) -> None:
     hovering(system, page)
     click(page, "Land")
     wait_landed_and_disarmed(page)
-    assert system.ctl.ground_status().truth.on_ground
+    assert truth_of(system.ctl.ground_status()).on_ground
 
 
-def test_link_loss_and_latency_set_from_the_panel_are_shown(system: System, page: object) -> None:
-    page.get_by_role("tab", name="Link").click()  # type: ignore[attr-defined]
+def test_link_loss_and_latency_set_from_the_panel_are_shown(system: System, page: Page) -> None:
+    page.get_by_role("tab", name="Link").click()
     loss = input_after(page, "loss [%]")  # the slider's number box
-    loss.fill("20")  # type: ignore[attr-defined]
-    loss.press("Enter")  # type: ignore[attr-defined]
+    loss.fill("20")
+    loss.press("Enter")
     latency = input_after(page, "added latency [ms]")
-    latency.fill("100")  # type: ignore[attr-defined]
-    latency.press("Enter")  # type: ignore[attr-defined]
+    latency.fill("100")
+    latency.press("Enter")
     time.sleep(0.3)
     click(page, "Set loss")
     click(page, "Set latency")
-    page.get_by_text(re.compile(r"uplink.* open, loss 20 %, delay 100 ms")).wait_for(timeout=10_000)  # type: ignore[attr-defined]
+    page.get_by_text(re.compile(r"uplink.* open, loss 20 %, delay 100 ms")).wait_for(timeout=10_000)
     uplink = system.ctl.link(LinkRequest.status()).directions["uplink"].settings
     assert uplink.loss_pct == 20 and uplink.latency_ms == 100, uplink
     # Back to a clean link for the next step (through the control link: the panel shows it).
     system.ctl.link(LinkRequest.loss(0.0, LinkDirection.UPLINK))
     system.ctl.link(LinkRequest.delay(0.0, direction=LinkDirection.UPLINK))
-    page.get_by_text(re.compile(r"uplink.* open, loss 0 %, delay 0 ms")).wait_for(timeout=10_000)  # type: ignore[attr-defined]
-    page.get_by_role("tab", name="Fly").click()  # type: ignore[attr-defined]
+    page.get_by_text(re.compile(r"uplink.* open, loss 0 %, delay 0 ms")).wait_for(timeout=10_000)
+    page.get_by_role("tab", name="Fly").click()
 
 
 def test_cut_link_in_flight_counts_down_lands_and_restore_brings_telemetry_back(
-    system: System, page: object
+    system: System, page: Page
 ) -> None:
     take_off(system, page)
-    page.get_by_role("tab", name="Link").click()  # type: ignore[attr-defined]
+    page.get_by_role("tab", name="Link").click()
     click(page, "Cut link")  # the uplink (the default direction): the telemetry keeps coming
-    page.get_by_text(re.compile(r"failsafe in \d")).wait_for(timeout=10_000)  # type: ignore[attr-defined]
+    page.get_by_text(re.compile(r"failsafe in \d")).wait_for(timeout=10_000)
     mode_heading(page, "EMERGENCY_LAND").wait_for(timeout=15_000)
     # The radio's session ends 10 s after the cut (its lease: no keep-alive from the ground), the
     # downlink with it, so the telemetry may be gone by now; the landing goes on after the restore.
     click(page, "Restore link")
-    page.get_by_text(re.compile(r"uplink open")).first.wait_for()  # type: ignore[attr-defined]
-    page.get_by_role("heading", name=re.compile(r"^DISARMED$")).wait_for(timeout=40_000)  # type: ignore[attr-defined]
-    page.get_by_text(re.compile("landed state on the ground")).wait_for()  # type: ignore[attr-defined]
+    page.get_by_text(re.compile(r"uplink open")).first.wait_for()
+    page.get_by_role("heading", name=re.compile(r"^DISARMED$")).wait_for(timeout=40_000)
+    page.get_by_text(re.compile("landed state on the ground")).wait_for()
     status = system.ctl.ground_status()
-    assert status.vehicle.heartbeat_age_s < 3.0 and status.truth.on_ground
+    assert heartbeat_age_s(status) < 3.0 and truth_of(status).on_ground
     modes = [e["mode"] for e in system.events("onboard", "mode")]
     assert modes[-2:] == ["EMERGENCY_LAND", "DISARMED"], modes

@@ -141,7 +141,7 @@ def test_commands_become_standard_messages() -> None:
         ({"do": "trajectory", "shape": "circle"}, "trajectory.centre_ne_m: missing (required)"),
     ],
 )
-def test_malformed_requests_are_refused_with_the_reason(request_body: dict, message: str) -> None:
+def test_malformed_requests_are_refused_with_the_reason(request_body: dict[str, Any], message: str) -> None:
     with pytest.raises(RequestError) as refused:
         parse_operator_command(request_body)
     assert message in str(refused.value)

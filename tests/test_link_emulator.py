@@ -3,6 +3,8 @@ requests, as the link emulator's control link and a scenario's faults give them.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -85,7 +87,7 @@ def test_requests_change_the_direction_they_name_or_both() -> None:
         ({"op": "cut", "pct": 3}, "cut.pct: unknown argument"),
     ],
 )
-def test_bad_requests_name_the_argument(body: dict, message: str) -> None:
+def test_bad_requests_name_the_argument(body: dict[str, Any], message: str) -> None:
     with pytest.raises(RequestError) as refused:
         parse_link_request(body)
     assert message in str(refused.value)

@@ -7,6 +7,7 @@ import json
 import socket
 import time
 from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 import pytest
@@ -126,7 +127,7 @@ def test_an_unreachable_onboard_is_counted_not_fatal(rig: Rig) -> None:
 
 def test_control_requests(rig: Rig) -> None:
     relay, _, _ = rig
-    logged: list[tuple[str, dict]] = []
+    logged: list[tuple[str, dict[str, Any]]] = []
     control = LinkEmulatorControl(relay, lambda event, **fields: logged.append((event, fields)))
     status = control.handle(parse_link_request({"op": "loss", "pct": 30, "direction": "up"}))
     assert status.directions[UPLINK].settings.loss_pct == 30.0
@@ -146,7 +147,7 @@ def test_control_requests(rig: Rig) -> None:
 
 def test_drops_are_logged_as_counts_per_period(rig: Rig) -> None:
     relay, ground, _ = rig
-    logged: list[dict] = []
+    logged: list[dict[str, Any]] = []
     drops = DropLog(relay, lambda event, **fields: logged.append(fields))
     relay.emulator.cut(UPLINK)
     for _ in range(4):

@@ -374,7 +374,9 @@ BAD = [
 
 
 @pytest.mark.parametrize(("name", "spoil", "on_the_wire", "error"), BAD, ids=[b[3] for b in BAD])
-def test_each_check_refuses_its_bad_value(name: str, spoil: Callable, on_the_wire: bool, error: str) -> None:
+def test_each_check_refuses_its_bad_value(
+    name: str, spoil: Callable[[Any], None], on_the_wire: bool, error: str
+) -> None:
     message = good(name)
     assert VIEWS[name].from_message(message) is not None  # good as made
     spoil(message)

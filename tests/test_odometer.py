@@ -43,7 +43,9 @@ def translational_centre_flow(
     return (flow - rotational_flow_matrices(xy_mid, CAMERA.beta) @ omega_C)[0], xy_mid
 
 
-def fly_loop(centre_missing_s: tuple[float, float] | None = None) -> tuple[VisualOdometer, list, list]:
+def fly_loop(
+    centre_missing_s: tuple[float, float] | None = None,
+) -> tuple[VisualOdometer, list[np.ndarray], list[np.ndarray]]:
     """The loop with the EKF source fed the true velocity at 50 Hz and the flow source the centre
     flow of frames at 25 Hz paired every 0.1 s (intervals of 80 and 120 ms), with the true depth and
     attitude at the middle of each interval. Returns the odometer and the errors of both sources."""
@@ -56,7 +58,8 @@ def fly_loop(centre_missing_s: tuple[float, float] | None = None) -> tuple[Visua
         newer = max((f for f in frames if f[0] <= t_us), key=lambda f: f[0])
         fields.append((older, newer))
         older = newer
-    errors_flow, errors_ekf = [], []
+    errors_flow: list[np.ndarray] = []
+    errors_ekf: list[np.ndarray] = []
     t_ekf = 0
     for older, newer in fields:
         mid_us = (older[0] + newer[0]) // 2
