@@ -32,6 +32,7 @@ from protocol.runtime.operator_requests import (
     Hover,
     ManualSticks,
     NamedTrajectory,
+    OperatorCommand,
     PathTrajectory,
     Position,
     Takeoff,
@@ -60,7 +61,7 @@ class Rig:
             topics=topics,
             inbox=SimpleNamespace(current_origin=None),
         )
-        self.station = GroundStation(self.node, process)  # type: ignore[arg-type]  # a stand-in process
+        self.station = GroundStation(self.node, process)  # type: ignore[arg-type]  # a stand-in for RealtimeProcess
         self.decoder = MavlinkCodec(1, 1, signing_key=KEY)
         self.sent: list[mavlink.MAVLink_message] = []
         self.radio.subscribe(topics.uplink, self._hear)
@@ -174,8 +175,8 @@ def test_malformed_requests_are_refused_with_the_reason(request_body: dict[str, 
         ),
     )
 )
-def test_a_command_travels_as_json_and_comes_back_the_same(command: object) -> None:
-    wire = json.loads(json.dumps(command.to_json()))  # type: ignore[attr-defined]
+def test_a_command_travels_as_json_and_comes_back_the_same(command: OperatorCommand) -> None:
+    wire = json.loads(json.dumps(command.to_json()))
     assert parse_operator_command(wire) == command
 
 
