@@ -49,22 +49,21 @@ def standing_rig(offset_us: int, seconds: float) -> tuple[OnboardNode, dict[Link
         g = rng.normal(0.0, 0.002, 3)
         m = MAG_B_GAUSS
         imu = mavlink.MAVLink_highres_imu_message(
-            stamp,
-            a[0],
-            a[1],
-            a[2],
-            g[0],
-            g[1],
-            g[2],
-            m[0],
-            m[1],
-            m[2],
-            0.0,
-            0.0,
-            float("nan"),
-            float("nan"),
-            0x1FF,
-            0,
+            time_usec=stamp,
+            xacc=a[0],
+            yacc=a[1],
+            zacc=a[2],
+            xgyro=g[0],
+            ygyro=g[1],
+            zgyro=g[2],
+            xmag=m[0],
+            ymag=m[1],
+            zmag=m[2],
+            abs_pressure=0.0,
+            diff_pressure=0.0,
+            pressure_alt=float("nan"),
+            temperature=float("nan"),
+            fields_updated=0x1FF,
         )
         pressure = mavlink.MAVLink_scaled_pressure_message(stamp // 1000, PRESSURE_HPA, 0.0, 2000, 0)
         for message in (imu, pressure):
