@@ -7,6 +7,7 @@ import json
 import socket
 import time
 from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 import pytest
@@ -25,8 +26,12 @@ def udp(host: str = "127.0.0.1") -> socket.socket:
     return s
 
 
+#: The relay, the ground's socket connected to it, and the onboard's socket it relays to.
+Rig = tuple[RadioRelay, socket.socket, socket.socket]
+
+
 @pytest.fixture
-def rig() -> Iterator[tuple[RadioRelay, socket.socket, socket.socket]]:
+def rig() -> Iterator[Rig]:
     onboard = udp()
     (port,) = free_udp_ports(1)
     relay = RadioRelay(
@@ -52,11 +57,12 @@ def pump(relay: RadioRelay, now_us: int, rounds: int = 20) -> None:
         if not ready:
             break
         for key, _ in ready:
+            assert isinstance(key.fileobj, socket.socket), "the relay registers its sockets"
             relay.handle_readable(key.fileobj, now_us, time.monotonic())
     relay.send_due(now_us)
 
 
-def test_datagrams_go_both_ways_each_ground_peer_on_its_own_socket(rig) -> None:
+def test_datagrams_go_both_ways_each_ground_peer_on_its_own_socket(rig: Rig) -> None:
     relay, ground, onboard = rig
     ground.send(b"up1")
     pump(relay, 0)
@@ -74,7 +80,7 @@ def test_datagrams_go_both_ways_each_ground_peer_on_its_own_socket(rig) -> None:
     assert len(relay.clients) == 2 and relay.counters.clients_seen == 2
 
 
-def test_a_cut_drops_one_direction_and_a_delay_holds_datagrams(rig) -> None:
+def test_a_cut_drops_one_direction_and_a_delay_holds_datagrams(rig: Rig) -> None:
     relay, ground, onboard = rig
     ground.send(b"hello")
     pump(relay, 0)
@@ -97,7 +103,7 @@ def test_a_cut_drops_one_direction_and_a_delay_holds_datagrams(rig) -> None:
     assert onboard.recvfrom(100)[0] == b"late"
 
 
-def test_peers_beyond_the_limit_are_refused_and_counted(rig) -> None:
+def test_peers_beyond_the_limit_are_refused_and_counted(rig: Rig) -> None:
     relay, _ground, _ = rig
     extra = [udp() for _ in range(3)]
     for s in extra:
@@ -110,7 +116,7 @@ def test_peers_beyond_the_limit_are_refused_and_counted(rig) -> None:
         s.close()
 
 
-def test_an_unreachable_onboard_is_counted_not_fatal(rig) -> None:
+def test_an_unreachable_onboard_is_counted_not_fatal(rig: Rig) -> None:
     relay, ground, onboard = rig
     onboard.close()  # nobody listens there any more: ICMP port unreachable
     for _ in range(3):
@@ -119,9 +125,9 @@ def test_an_unreachable_onboard_is_counted_not_fatal(rig) -> None:
     assert relay.counters.unreachable_uplink >= 1
 
 
-def test_control_requests(rig) -> None:
+def test_control_requests(rig: Rig) -> None:
     relay, _, _ = rig
-    logged: list[tuple[str, dict]] = []
+    logged: list[tuple[str, dict[str, Any]]] = []
     control = LinkEmulatorControl(relay, lambda event, **fields: logged.append((event, fields)))
     status = control.handle(parse_link_request({"op": "loss", "pct": 30, "direction": "up"}))
     assert status.directions[UPLINK].settings.loss_pct == 30.0
@@ -139,9 +145,9 @@ def test_control_requests(rig) -> None:
     assert from_json(LinkStatus, json.loads(json.dumps(to_json(status)))) == status
 
 
-def test_drops_are_logged_as_counts_per_period(rig) -> None:
+def test_drops_are_logged_as_counts_per_period(rig: Rig) -> None:
     relay, ground, _ = rig
-    logged: list[dict] = []
+    logged: list[dict[str, Any]] = []
     drops = DropLog(relay, lambda event, **fields: logged.append(fields))
     relay.emulator.cut(UPLINK)
     for _ in range(4):

@@ -9,6 +9,7 @@ from onboard.estimation.odometer import OdometerParams, VisualOdometer
 from protocol.camera import CENTRE_REGION, CameraModel, rotational_flow_matrices
 from sim import truth_flow
 from sim.analytic_trajectory import EAST, NORTH, YAW, AnalyticTrajectory, Sinusoid, SmoothStep
+from sim.state import VehicleState
 
 CAMERA = CameraModel()
 CENTRE_XY = CAMERA.region_centres_xy()[CENTRE_REGION : CENTRE_REGION + 1]
@@ -26,10 +27,12 @@ LOOP = AnalyticTrajectory(
 END_S = 22.0
 
 
-def translational_centre_flow(older, newer) -> tuple[np.ndarray, np.ndarray]:
-    """The flow (2,) [px/s] of the ground seen at the image centre of the older frame, with the
-    rotational flow of eq. 14 at the point's position in the middle of the interval taken out (as the
-    fusion KF does), and that position (2,) [px]."""
+def translational_centre_flow(
+    older: tuple[int, VehicleState], newer: tuple[int, VehicleState]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The flow (2,) [px/s] of the ground seen at the image centre of the older frame (each frame: its
+    time [us] and the true state), with the rotational flow of eq. 14 at the point's position in the
+    middle of the interval taken out (as the fusion KF does), and that position (2,) [px]."""
     (t0, s0), (t1, s1) = older, newer
     interval_s = (t1 - t0) / 1e6
     xy1, flow = truth_flow.frame_flow(
@@ -40,7 +43,9 @@ def translational_centre_flow(older, newer) -> tuple[np.ndarray, np.ndarray]:
     return (flow - rotational_flow_matrices(xy_mid, CAMERA.beta) @ omega_C)[0], xy_mid
 
 
-def fly_loop(centre_missing_s: tuple[float, float] | None = None) -> tuple[VisualOdometer, list, list]:
+def fly_loop(
+    centre_missing_s: tuple[float, float] | None = None,
+) -> tuple[VisualOdometer, list[np.ndarray], list[np.ndarray]]:
     """The loop with the EKF source fed the true velocity at 50 Hz and the flow source the centre
     flow of frames at 25 Hz paired every 0.1 s (intervals of 80 and 120 ms), with the true depth and
     attitude at the middle of each interval. Returns the odometer and the errors of both sources."""
@@ -53,7 +58,8 @@ def fly_loop(centre_missing_s: tuple[float, float] | None = None) -> tuple[Visua
         newer = max((f for f in frames if f[0] <= t_us), key=lambda f: f[0])
         fields.append((older, newer))
         older = newer
-    errors_flow, errors_ekf = [], []
+    errors_flow: list[np.ndarray] = []
+    errors_ekf: list[np.ndarray] = []
     t_ekf = 0
     for older, newer in fields:
         mid_us = (older[0] + newer[0]) // 2
