@@ -1,6 +1,6 @@
 # The two commands a newcomer needs (each creates .venv on first use):
 #   make up     start the real-time system (simulator, link emulator, flight software, ground station)
-#   make test   lint and run the whole test suite (installing Chromium for the browser tests)
+#   make test   lint, type-check and run the whole test suite (installing Chromium for the browser tests)
 .PHONY: up test lint typecheck test-deps bench venv clean
 
 venv:
@@ -12,6 +12,7 @@ up: venv
 test: venv test-deps
 	.venv/bin/ruff check .
 	.venv/bin/ruff format --check .
+	.venv/bin/mypy
 	.venv/bin/python -m pytest
 
 test-deps:

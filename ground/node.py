@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, TypeVar
 
 from ground.flow_rate import FlowRate
@@ -28,11 +28,11 @@ from protocol.conventions import period_us
 from protocol.flight_modes import FlightMode
 from protocol.ground_map import GroundMap, GroundMapError, decode_ground_map
 from protocol.mavlink import ofnav as mavlink
-from protocol.mavlink.codec import LinkStats, MavlinkCodec, wall_signing_timestamp
+from protocol.mavlink.codec import MavlinkCodec, wall_signing_timestamp
 from protocol.mavlink.messages import FlowPredictionMessage, SimTruthMessage, VisionStateMessage
 from protocol.runtime.bus import Bus
 from protocol.runtime.clock import Clock
-from protocol.runtime.ground_status import CodecStatus, GroundStatus, TruthStatus, VehicleStatus, VideoStatus
+from protocol.runtime.ground_status import GroundStatus, TruthStatus, VehicleStatus, VideoStatus
 from protocol.runtime.node import PeriodicTask
 from protocol.topics import Link, Topics
 from protocol.video import FrameError, VideoFrame, decode_frame
@@ -314,8 +314,8 @@ class GroundNode:
                 ),
                 on_ground=bool(truth.on_ground),
             ),
-            radio=codec_status(self.radio.stats),
-            truth_link=codec_status(self.truth_codec.stats),
+            radio=replace(self.radio.stats),
+            truth_link=replace(self.truth_codec.stats),
             video=VideoStatus(
                 frames_received=self.frames_received,
                 frames_malformed=self.frames_malformed,
@@ -331,8 +331,3 @@ class GroundNode:
             ),
             trajectory=self.operator.trajectory_status(now_us),
         )
-
-
-def codec_status(stats: LinkStats) -> CodecStatus:
-    """A codec's counts as the status carries them."""
-    return CodecStatus(**asdict(stats), dropped=stats.dropped)

@@ -82,6 +82,7 @@ def test_requests_change_the_direction_they_name_or_both() -> None:
         ({"op": "loss", "pct": 300}, "loss.pct: must be <= 100"),
         ({"op": "delay", "ms": -1}, "delay.ms: must be >= 0"),
         ({"op": "cut", "direction": "sideways"}, "direction: must be uplink, downlink or absent"),
+        ({"op": "cut", "direction": ["up"]}, "direction: must be uplink, downlink or absent"),
         ({"op": "set", "settings": {"colour": 1}}, "set.colour: unknown argument"),
         ({"op": "set", "settings": {"jitter_ms": -2.0}}, "set.jitter_ms: must be a number >= 0"),
         ({"op": "cut", "pct": 3}, "cut.pct: unknown argument"),

@@ -272,9 +272,10 @@ def test_field_rules_say_how_none_empty_inline_and_last_are_written() -> None:
 
 
 def test_a_stats_dataclass_is_written_with_its_own_as_dict() -> None:
-    stats = LinkStats(received=4, unsigned=1, bad_signature=2)
+    stats = LinkStats(received=4, unsigned=1, bad_signature=2, dropped=3)
     written = to_json(stats)
-    assert isinstance(written, dict) and written["dropped"] == 3 and written["received"] == 4
+    assert isinstance(written, dict) and written == stats.as_dict()
+    assert list(written)[-2:] == ["last_error", "dropped"]  # metrics.json's order
 
 
 def test_what_json_cannot_hold_is_refused_by_name() -> None:

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocol.mavlink import ofnav as mavlink
-from protocol.mavlink.codec import MavlinkCodec
+from protocol.mavlink.codec import LinkStats, MavlinkCodec
 
 KEY = bytes(range(32))
 
@@ -109,6 +109,11 @@ def test_random_bytes_never_raise(payload: bytes) -> None:
     rx = MavlinkCodec(1, 1, signing_key=KEY)
     rx.decode(payload)
     assert rx.stats.received + rx.stats.dropped == 1
+    assert rx.stats.dropped == dropped_by_reason(rx.stats)
+
+
+def dropped_by_reason(stats: LinkStats) -> int:
+    return stats.malformed + stats.unknown + stats.unsigned + stats.bad_signature + stats.replayed
 
 
 @settings(max_examples=300, deadline=None)

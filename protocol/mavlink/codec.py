@@ -35,7 +35,13 @@ def wall_signing_timestamp() -> int:
 
 @dataclass
 class LinkStats:
-    """What one codec sent and received, and what it dropped and why."""
+    """What one codec sent and received, and what it dropped and why.
+
+    Attributes:
+        malformed, unknown, unsigned, bad_signature, replayed: packets dropped, by reason.
+        last_error: the reason and words of the latest drop.
+        dropped: all the packets dropped (the sum of the reasons).
+    """
 
     sent: int = 0
     received: int = 0
@@ -45,13 +51,10 @@ class LinkStats:
     bad_signature: int = 0
     replayed: int = 0
     last_error: str = ""
-
-    @property
-    def dropped(self) -> int:
-        return self.malformed + self.unknown + self.unsigned + self.bad_signature + self.replayed
+    dropped: int = 0
 
     def as_dict(self) -> dict[str, int | str]:
-        return asdict(self) | {"dropped": self.dropped}
+        return asdict(self)
 
 
 class MavlinkCodec:
@@ -141,6 +144,7 @@ class MavlinkCodec:
 
     def _drop(self, reason: str, text: str) -> None:
         setattr(self.stats, reason, getattr(self.stats, reason) + 1)
+        self.stats.dropped += 1
         self.stats.last_error = f"{reason}: {text}"
 
     def _stream_state(self, buf: bytearray) -> tuple[tuple[int, int, int] | None, int | None]:

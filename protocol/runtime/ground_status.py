@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from protocol.mavlink.codec import LinkStats
+
 
 @dataclass(frozen=True)
 class VehicleStatus:
@@ -38,21 +40,6 @@ class TruthStatus:
     height_m: float
     position_ned_m: tuple[float, float, float]
     on_ground: bool
-
-
-@dataclass(frozen=True)
-class CodecStatus:
-    """One MAVLink codec's counts (:class:`protocol.mavlink.codec.LinkStats`)."""
-
-    sent: int = 0
-    received: int = 0
-    malformed: int = 0
-    unknown: int = 0
-    unsigned: int = 0
-    bad_signature: int = 0
-    replayed: int = 0
-    last_error: str = ""
-    dropped: int = 0
 
 
 @dataclass(frozen=True)
@@ -118,8 +105,8 @@ class GroundStatus:
 
     vehicle: VehicleStatus
     truth: TruthStatus | None
-    radio: CodecStatus
-    truth_link: CodecStatus
+    radio: LinkStats
+    truth_link: LinkStats
     video: VideoStatus
     commands: CommandsStatus
     manual_sticks: tuple[float, float, float, float] | None
