@@ -25,13 +25,13 @@ import numpy as np
 
 from ground.node import GroundConfig, GroundNode
 from ofnav.recorder import FlightRecord, FlightRecorder, Series
+from ofnav.report.measure import compute_metrics
 from ofnav.report.metrics import (
     FlightMetrics,
     LinkMetrics,
     RefusedCommand,
     RunInfo,
     VisionCounters,
-    compute_metrics,
 )
 from ofnav.report.plots import write_plots
 from ofnav.scenarios.spec import Scenario

@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 
 from ofnav.recorder import FlightRecord, Series
 from ofnav.report.flow_errors import FLOW_FAILURE_PX, FlowErrors, flow_errors
-from ofnav.report.metrics import mode_transitions
+from ofnav.report.measure import mode_transitions
 from ofnav.scenarios.spec import Scenario, sent_commands
 from protocol.camera import CENTRE_REGION, CameraModel
 from protocol.flight_modes import FlightMode
