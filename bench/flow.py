@@ -25,7 +25,7 @@ Columns: median, mean and 95th-percentile end-point error of the vectors returne
 (error above 5 px, or no vector returned) over the vectors whose truth stays inside the image; time per
 frame pair [ms] (median). Prints a table and writes JSON (``--json``, default out/bench/flow.json).
 
-Targets (issue 3): median error no worse than pyramidal LK's on every case; < 1 % failures at 30-45
+Targets: median error no worse than pyramidal LK's on every case; < 1 % failures at 30-45
 px/frame with a 2 px prediction error; 95th percentile at most half of the best OpenCV method's on every
 case with a prediction; all 9 vectors in <= 1 ms per frame pair.
 

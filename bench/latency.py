@@ -14,7 +14,7 @@ nominal rates measures, from each process's own probes (publication time carried
 - CPU per process over the hover (its user + system time, all threads, in % of one core);
 - video delivery: frames received whole, missing from the sequence, superseded before being handled.
 
-The radio goes through the link emulator with no impairment. Targets (the issue): frame-to-flow at
+The radio goes through the link emulator with no impairment. Targets: frame-to-flow at
 the onboard p99 within 10 ms beyond the flow's computation time; sim + onboard + ground under 50 % of
 one core. Prints a table and writes JSON (``--json``, default out/bench/latency.json).
 

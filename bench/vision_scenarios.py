@@ -1,4 +1,4 @@
-"""The issue's five scenarios flown on the vision estimator, over several seeds, against the targets.
+"""The five vision scenarios flown on the vision estimator, over several seeds, against the targets.
 
 Flies each scenario (lockstep, vision estimator) for ``--seeds`` seeds, writing each flight's
 metrics.json, flight.tlog and plots into ``--out``/<scenario>-seed<N>/, then two comparisons:
@@ -10,7 +10,7 @@ metrics.json, flight.tlog and plots into ``--out``/<scenario>-seed<N>/, then two
   flown and the one alongside); the position hover and the trajectories are also flown on the other.
 
 Prints the figures per scenario and seed, their seed means against the targets, and writes everything
-as JSON (``--json``, default out/bench/vision_scenarios.json). The targets (issue 4), seed-averaged:
+as JSON (``--json``, default out/bench/vision_scenarios.json). The targets, seed-averaged:
 the 200 s velocity-based hover drifts <= 0.5 m at most, the position-based hover <= 0.2 m, velocity
 RMSE <= 0.05 m/s, height RMSE <= 0.10 m, touchdown <= 0.5 m/s.
 
@@ -139,7 +139,7 @@ def _mean(values: list) -> float | None:
 
 
 def verdicts(means: dict[str, dict]) -> list[tuple[str, float | None, float, bool]]:
-    """(target, seed mean, limit, met) for each of the issue's targets."""
+    """(target, seed mean, limit, met) for each of the targets."""
     hover, position = means.get("velocity_hover", {}), means.get("position_hover", {})
     checks = [
         (

@@ -31,7 +31,7 @@ from tests.e2e_system import heartbeat_age_s, truth_of
 pytestmark = [pytest.mark.e2e, pytest.mark.compose]
 
 LINK_LOSS_TIMEOUT_S = 5.0
-#: The issue's tolerance on the failsafe's timing, from the onboard's own log times.
+#: The tolerance on the failsafe's timing, from the onboard's own log times.
 TOLERANCE_S = 0.1
 #: The longest the ground leaves the radio silent while it is up: its heartbeat period (2 Hz,
 #: config/ofnav.toml rates.gcs_heartbeat) and a margin for a loaded machine.

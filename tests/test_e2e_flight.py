@@ -18,7 +18,7 @@ from tests.e2e_system import System, heartbeat_age_s, truth_of
 pytestmark = pytest.mark.e2e
 
 LINK_LOSS_TIMEOUT_S = 5.0
-#: The issue's tolerance on the failsafe's timing, from the onboard's own log times.
+#: The tolerance on the failsafe's timing, from the onboard's own log times.
 TOLERANCE_S = 0.1
 
 

@@ -1,4 +1,4 @@
-"""The flight software cannot read the simulator's truth or its GPS (issue 4, "done when").
+"""The flight software cannot read the simulator's truth or its GPS.
 
 Four walls, each tested:
 

@@ -1,10 +1,10 @@
-"""Closed-loop flights on the vision estimator, in lockstep: short versions of the issue's five
+"""Closed-loop flights on the vision estimator, in lockstep: short versions of the five vision
 scenarios (ofnav/scenarios/velocity_hover, position_hover, indoor_low_texture, trajectories_gusts,
 camera_covered), each flown once per module with its seed and read by several tests. No truth and no
 GPS reach the flight software (tests/test_no_truth_onboard.py); they are read here only to judge.
 
-The tolerances are the issue's targets where a short flight can show them (velocity RMSE <= 0.05 m/s,
-height RMSE <= 0.10 m, touchdown <= 0.5 m/s, position hold <= 0.2 m) and otherwise about twice what
+The tolerances are the vision estimator's targets where a short flight can show them (velocity RMSE <= 0.05
+m/s, height RMSE <= 0.10 m, touchdown <= 0.5 m/s, position hold <= 0.2 m) and otherwise about twice what
 these seeds fly (bench/vision_scenarios.py measures the long versions over several seeds).
 """
 
