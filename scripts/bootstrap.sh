@@ -29,6 +29,8 @@ fi
 
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e '.[test]'
+# MAVProxy, a stock ground station the tests drive, without the GUI and map dependencies it declares.
+.venv/bin/python -m pip install -q --no-deps "MAVProxy==1.8.75"
 # So that pymavlink's own tools (mavlogdump.py --dialect ofnav) decode ofnav's messages.
 .venv/bin/python -m protocol.mavlink.install
 touch "$stamp"
