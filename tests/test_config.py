@@ -134,3 +134,42 @@ def test_endpoint_host_port() -> None:
     assert endpoint_host_port("udp/onboard:7447") == ("onboard", 7447)
     with pytest.raises(ValueError):
         endpoint_host_port("tcp/127.0.0.1:7447")
+
+
+def test_the_mavlink_endpoint_is_loopback_unless_another_address_is_meant() -> None:
+    config = load_config(environ={}, use_file=False)
+    assert config.mavlink.addresses() == {
+        "listen": "udp/127.0.0.1:14580",
+        "gcs_peer": "udp/127.0.0.1:14550",
+        "api_peer": "udp/127.0.0.1:14540",
+    }
+    with pytest.raises(ConfigError, match=r"mavlink.listen = 'udp/0.0.0.0:14580': not a loopback address"):
+        load_config(environ={"OFNAV_MAVLINK_LISTEN": "udp/0.0.0.0:14580"}, use_file=False)
+    with pytest.raises(
+        ConfigError, match=r"mavlink.gcs_peer = 'udp/qgc-laptop:14550': not a loopback.*allow_remote"
+    ):
+        load_config(environ={"OFNAV_MAVLINK_GCS_PEER": "udp/qgc-laptop:14550"}, use_file=False)
+    meant = load_config(
+        environ={"OFNAV_MAVLINK_LISTEN": "udp/0.0.0.0:14580", "OFNAV_MAVLINK_ALLOW_REMOTE": "true"},
+        use_file=False,
+    )
+    assert meant.mavlink.listen == "udp/0.0.0.0:14580"
+    # Off, the endpoint's addresses are not checked; localhost and ::1 are loopback.
+    load_config(
+        environ={"OFNAV_MAVLINK_LISTEN": "udp/0.0.0.0:1", "OFNAV_MAVLINK_ENABLED": "false"}, use_file=False
+    )
+    load_config(
+        environ={"OFNAV_MAVLINK_LISTEN": "udp/[::1]:14580", "OFNAV_MAVLINK_API_PEER": "udp/localhost:1"},
+        use_file=False,
+    )
+
+
+def test_a_mavlink_peer_can_be_turned_off_and_a_bad_one_is_named() -> None:
+    config = load_config(
+        environ={"OFNAV_MAVLINK_GCS_PEER": "", "OFNAV_MAVLINK_API_PEER": '""'}, use_file=False
+    )
+    assert config.mavlink.addresses() == {"listen": "udp/127.0.0.1:14580"}
+    with pytest.raises(ConfigError, match=r"mavlink.api_peer\) = '127.0.0.1:14540': must be a UDP endpoint"):
+        load_config(environ={"OFNAV_MAVLINK_API_PEER": "127.0.0.1:14540"}, use_file=False)
+    with pytest.raises(ConfigError, match=r"mavlink.client_max_rate_hz\) = 1: must be >= 10"):
+        load_config(environ={"OFNAV_MAVLINK_CLIENT_MAX_RATE_HZ": "1"}, use_file=False)

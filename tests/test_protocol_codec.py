@@ -85,6 +85,35 @@ def test_forged_future_timestamp_does_not_lock_out_the_genuine_sender() -> None:
     assert rx.decode(tx.encode(heartbeat())) is not None
 
 
+def test_a_relayed_message_keeps_its_sender_and_sequence_and_is_signed_on_its_own_stream() -> None:
+    clock = FakeTime()
+    ground = MavlinkCodec(255, 190, signing_key=KEY, link_id=1, signing_timestamp=clock)
+    vehicle = MavlinkCodec(1, 1, signing_key=KEY, signing_timestamp=clock)
+    # A client's message, unsigned as a stock station sends it, as the ground received it.
+    from_client = MavlinkCodec(245, 190).decode(MavlinkCodec(245, 190).encode(heartbeat()))
+    assert from_client is not None
+    own = vehicle.decode(ground.encode(heartbeat()))
+    relayed = vehicle.decode(ground.encode_as(from_client, 245, 190, 42))
+    again = vehicle.decode(ground.encode(heartbeat()))
+    assert own is not None and relayed is not None and again is not None
+    assert (relayed.get_srcSystem(), relayed.get_srcComponent(), relayed.get_seq()) == (245, 190, 42)
+    assert isinstance(relayed, mavlink.MAVLink_heartbeat_message)
+    assert relayed.get_signed() and relayed.type == mavlink.MAV_TYPE_GCS
+    # The ground's own sequence goes on as if the relayed message had not been there.
+    assert (own.get_seq(), again.get_seq()) == (0, 1)
+    assert vehicle.stats.received == 3 and vehicle.stats.dropped == 0
+    # The message given is not changed: it still reads as the client sent it.
+    assert not from_client.get_signed() and from_client.get_seq() == 0
+    assert len(from_client.get_msgbuf()) < len(ground.encode_as(from_client, 245, 190, 43))
+
+
+def test_a_relayed_identity_outside_a_byte_is_refused() -> None:
+    with pytest.raises(ValueError, match="seq must be in"):
+        MavlinkCodec(1, 1).encode_as(heartbeat(), 1, 1, 256)
+    with pytest.raises(ValueError, match="system_id must be in"):
+        MavlinkCodec(1, 1).encode_as(heartbeat(), -1, 1, 0)
+
+
 def test_truncated_corrupted_and_unknown_packets_are_counted() -> None:
     tx, rx = MavlinkCodec(255, 190), MavlinkCodec(1, 1)
     packet = bytearray(tx.encode(flow_field()))

@@ -13,6 +13,7 @@ out; the codec restores the stream's timestamp when the signature turns out bad.
 
 from __future__ import annotations
 
+import copy
 import struct
 import time
 from collections.abc import Callable
@@ -100,10 +101,38 @@ class MavlinkCodec:
 
     def encode(self, message: mavlink.MAVLink_message) -> bytes:
         """The MAVLink 2 packet of ``message`` from this node (signed when the codec signs)."""
+        packet = self._pack(message)
+        self._mav.seq = (self._mav.seq + 1) % 256
+        return packet
+
+    def encode_as(
+        self, message: mavlink.MAVLink_message, system_id: int, component_id: int, seq: int
+    ) -> bytes:
+        """The MAVLink 2 packet of ``message`` as sent by ``system_id``/``component_id`` with sequence
+        number ``seq``: how a router passes on another system's message, keeping who sent it.
+
+        Signed when the codec signs (the signing stream is then this codec's link id with the given
+        system and component; its timestamps are this codec's, so they rise across every identity it
+        speaks for). ``message`` is left as it was: a copy is packed (packing rewrites a message's
+        header and buffer). This node's own sequence number does not advance.
+
+        Raises:
+            ValueError: an identity or sequence number outside [0, 255].
+        """
+        for name, value in (("system_id", system_id), ("component_id", component_id), ("seq", seq)):
+            if not 0 <= value <= 255:
+                raise ValueError(f"{name} must be in [0, 255], got {value}")
+        own = self._mav.srcSystem, self._mav.srcComponent, self._mav.seq
+        self._mav.srcSystem, self._mav.srcComponent, self._mav.seq = system_id, component_id, seq
+        try:
+            return self._pack(copy.copy(message))
+        finally:
+            self._mav.srcSystem, self._mav.srcComponent, self._mav.seq = own
+
+    def _pack(self, message: mavlink.MAVLink_message) -> bytes:
         if self.signed:
             self._mav.signing.timestamp = max(self._mav.signing.timestamp, self._signing_timestamp())
         packet = message.pack(self._mav)
-        self._mav.seq = (self._mav.seq + 1) % 256
         self.stats.sent += 1
         return bytes(packet)
 

@@ -15,6 +15,7 @@ ignored without a word).
 
 from __future__ import annotations
 
+import ipaddress
 import math
 import os
 import re
@@ -73,6 +74,10 @@ def _endpoint(value: str) -> str | None:
     if match is None:
         return "must be a UDP endpoint 'udp/<host>:<port>' (e.g. 'udp/127.0.0.1:7447')"
     return _port(int(match["port"]))
+
+
+def _endpoint_or_off(value: str) -> str | None:
+    return None if value == "" else _endpoint(value)
 
 
 def _vehicle_id(value: str) -> str | None:
@@ -237,6 +242,51 @@ class GroundSection:
 
 
 @dataclass(frozen=True)
+class MavlinkSection:
+    """The ground's plain MAVLink 2 endpoint for stock ground stations and MAVLink tools
+    (QGroundControl, MAVProxy, MAVSDK, pymavlink), next to the signed radio, as PX4 SITL serves one.
+
+    One UDP socket, bound to ``listen``: the vehicle's messages go from it to the two peers and to
+    every client that wrote to it; what a client sends to the vehicle is re-signed by the ground and
+    sent over the radio (:mod:`ground.mavlink_endpoint`). The endpoint itself is unsigned and
+    unauthenticated, as a stock station expects: whoever reaches it flies the vehicle. Hence
+    loopback only, unless ``allow_remote`` says otherwise.
+
+    Attributes:
+        enabled: serve the endpoint.
+        listen: where the ground listens for clients that write first (MAVProxy's
+            ``--master=udpout:127.0.0.1:14580``, a QGroundControl UDP link to a server), and the
+            address the vehicle's messages are sent from.
+        gcs_peer: sent to without being asked, where QGroundControl listens (14550); "" for none.
+        api_peer: likewise where MAVSDK-style API clients listen (14540); "" for none.
+        allow_remote: accept addresses other than loopback for ``listen`` and the peers. The risk:
+            anyone who can send a datagram to the endpoint can arm and fly the vehicle, and the
+            ground signs what they send with the radio's key; turn it on only on a network of your
+            own (a container's, behind a port published on the host's loopback, as compose does).
+        client_max_rate_hz: datagrams per second one client may send, with a burst of one second's
+            worth; the rest are counted as flooded and dropped unread [Hz].
+        client_timeout_s: a client silent this long is forgotten, with the MAVLink identities it
+            was seen with (a peer stays, its identities go) [s].
+        max_clients: clients at once besides the peers; a new address beyond them is refused and
+            counted until one is forgotten.
+    """
+
+    enabled: bool = True
+    listen: str = _check(_endpoint, "udp/127.0.0.1:14580")
+    gcs_peer: str = _check(_endpoint_or_off, "udp/127.0.0.1:14550")
+    api_peer: str = _check(_endpoint_or_off, "udp/127.0.0.1:14540")
+    allow_remote: bool = False
+    client_max_rate_hz: float = _check(_at_least(10.0), 200.0)
+    client_timeout_s: float = _check(_positive, 10.0)
+    max_clients: int = _check(_at_least(1), 16)
+
+    def addresses(self) -> dict[str, str]:
+        """The endpoint's addresses in use by name (``listen``, ``gcs_peer``, ``api_peer``)."""
+        named = {"listen": self.listen, "gcs_peer": self.gcs_peer, "api_peer": self.api_peer}
+        return {name: endpoint for name, endpoint in named.items() if endpoint}
+
+
+@dataclass(frozen=True)
 class DirectionSection:
     """The link emulator's initial impairment of one direction
     (``protocol.runtime.link_requests.LinkSettings``); ``bandwidth_bps`` 0 means unlimited."""
@@ -291,6 +341,7 @@ class OfnavConfig:
     sim: SimSection = field(default_factory=SimSection)
     onboard: OnboardSection = field(default_factory=OnboardSection)
     ground: GroundSection = field(default_factory=GroundSection)
+    mavlink: MavlinkSection = field(default_factory=MavlinkSection)
     linkemu: LinkemuSection = field(default_factory=LinkemuSection)
     realtime: RealtimeSection = field(default_factory=RealtimeSection)
     path: Path | None = field(default=None, compare=False)
@@ -499,6 +550,25 @@ def _check_consistency(config: OfnavConfig) -> None:
             f"zenoh.keep_alive_per_lease = {z.keep_alive_per_lease}: more than one keep-alive per 100 ms "
             f"of the {z.lease_ms} ms lease"
         )
+    m = config.mavlink
+    if m.enabled and not m.allow_remote:
+        for name, endpoint in m.addresses().items():
+            if not is_loopback(endpoint_host_port(endpoint)[0]):
+                raise ConfigError(
+                    f"mavlink.{name} = {endpoint!r}: not a loopback address; whoever reaches the MAVLink "
+                    f"endpoint can fly the vehicle: set mavlink.allow_remote = true to mean it"
+                )
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is this machine's loopback (127.0.0.0/8, ::1 or ``localhost``); another name is
+    not, whatever it resolves to today."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def _suggest(key: str, schema: Mapping[str, Any]) -> str:
