@@ -68,6 +68,11 @@ class GroundConfig:
     operator: OperatorConfig = field(default_factory=OperatorConfig)
 
 
+def _for_the_ground(ack: mavlink.MAVLink_command_ack_message) -> bool:
+    """Whether an ack answers the ground's own command, not another station's (0: untargeted)."""
+    return ack.target_system in (0, GCS_SYSTEM_ID) and ack.target_component in (0, GCS_COMPONENT_ID)
+
+
 #: STATUSTEXTs kept in the vehicle view (the process's event log has them all).
 STATUS_TEXTS_KEPT = 200
 
@@ -157,6 +162,8 @@ class GroundNode:
         self.frames_missing = 0
         self.frame_listeners: list[Callable[[VideoFrame], None]] = []
         self.ack_listeners: list[Callable[[Acknowledgement], None]] = []
+        #: Called with each message the vehicle sent that the radio accepted (the MAVLink endpoint).
+        self.downlink_listeners: list[Callable[[mavlink.MAVLink_message], None]] = []
         self.operator = Operator(config.operator, self.commander, self.vehicle, self.send)
         self.ack_listeners.append(self.operator.on_ack)
         self.flow: FlowStage | None = (
@@ -186,6 +193,12 @@ class GroundNode:
         """Send one message to the vehicle over the radio uplink."""
         self._radio.publish(self.topics.uplink, self.radio.encode(message))
 
+    def relay(self, message: mavlink.MAVLink_message) -> None:
+        """Send another station's message to the vehicle over the radio uplink, signed by the ground
+        and as its sender sent it (system, component, sequence number)."""
+        identity = (message.get_srcSystem(), message.get_srcComponent(), message.get_seq())
+        self._radio.publish(self.topics.uplink, self.radio.encode_as(message, *identity))
+
     def _heartbeat(self, now_us: int) -> None:
         self.send(
             mavlink.MAVLink_heartbeat_message(
@@ -202,6 +215,8 @@ class GroundNode:
         message = self.radio.decode(payload)
         if message is None or message.get_srcSystem() != self.config.vehicle_system_id:
             return
+        for passing_on in self.downlink_listeners:
+            passing_on(message)
         now = self.clock.now_us()
         view = self.vehicle
         view.downlink_us = now
@@ -237,7 +252,7 @@ class GroundNode:
                 prediction = self._read(FlowPredictionMessage.from_message, message)
             if prediction is not None:
                 view.flow_prediction, view.flow_prediction_us = prediction, now
-        elif isinstance(message, mavlink.MAVLink_command_ack_message):
+        elif isinstance(message, mavlink.MAVLink_command_ack_message) and _for_the_ground(message):
             record = self.commander.on_ack(message, now)
             if record is not None:
                 for listener in self.ack_listeners:

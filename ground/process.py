@@ -10,11 +10,16 @@ used by the tests, the benchmarks and scripts; and the GCS web panel (:mod:`grou
 copies of the node's state and posts its commands to the runner's inbox, the same path as the control
 link's requests. Both reach the node's operator core (:mod:`ground.operator.operator`), which sends,
 retries (``ground.command_retries`` times, ``ground.command_retry_s`` apart) and plays trajectories.
+Stock ground stations and MAVLink tools connect to the MAVLink endpoint (:mod:`ground.mavlink_endpoint`,
+``[mavlink]``, default 127.0.0.1:14580, sending to 14550 and 14540), on its own thread too: the
+vehicle's messages go to them, theirs for the vehicle reach the node through the inbox and go over the
+radio re-signed (:meth:`ground.node.GroundNode.relay`).
 
 Logged: the operator core's events (``command`` sent, ``command_retry``, ``command_unacknowledged``,
 ``ack`` with the round trip, ``trajectory``), ``vehicle_mode`` (a mode change seen in the vehicle's
 heartbeat), ``vehicle_says`` (its STATUSTEXTs), ``downlink_gap`` (the first downlink message after a
-silence of more than 1 s).
+silence of more than 1 s), ``mavlink_client`` (a client of the MAVLink endpoint ``new`` or
+``forgotten``); the endpoint's counts per client are in every ``status`` (``mavlink``).
 """
 
 from __future__ import annotations
@@ -27,10 +32,11 @@ from dataclasses import asdict, replace
 from ground.gcs.feed import PanelFeed
 from ground.gcs.link_faults import LinkFaults
 from ground.gcs.panel import GcsPanel, PanelConfig
+from ground.mavlink_endpoint import EndpointSettings, MavlinkEndpoint
 from ground.node import GroundConfig, GroundNode
 from ground.operator.operator import OperatorConfig, OperatorEvent
 from protocol.flight_modes import FlightMode
-from protocol.runtime.config import ConfigError
+from protocol.runtime.config import ConfigError, MavlinkSection
 from protocol.runtime.control import gcs_command_key, gcs_status_key
 from protocol.runtime.ground_status import GroundStatus
 from protocol.runtime.json_dataclass import to_json
@@ -156,6 +162,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         node.frame_listeners.append(SyntheticFlow(node).on_frame)
     process.add_status(station.status_fields)
     tasks: list[PeriodicTask] = []
+    endpoint = start_mavlink_endpoint(process, node) if config.mavlink.enabled else None
     panel: GcsPanel | None = None
     address = None
     if config.ground.gcs_enabled:
@@ -172,12 +179,43 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "gcs_panel": address,
                 "gcs_panel_configured": f"http://{config.ground.gcs_host}:{config.ground.gcs_port}",
                 "gcs_control": links.gcs_control.listen,
+                "mavlink": None if endpoint is None else endpoint_addresses(config.mavlink, endpoint),
                 "synthetic_flow": config.ground.synthetic_flow,
             },
         )
     finally:
         if panel is not None:
             panel.stop()
+        if endpoint is not None:
+            endpoint.stop()
+
+
+def start_mavlink_endpoint(process: RealtimeProcess, node: GroundNode) -> MavlinkEndpoint:
+    """Serve the MAVLink endpoint (:mod:`ground.mavlink_endpoint`) on its own thread: the vehicle's
+    messages go to its clients as the radio brings them; theirs reach the node through the inbox."""
+    section = process.config.mavlink
+    try:
+        endpoint = MavlinkEndpoint(
+            EndpointSettings.from_config(section, process.config.vehicle.system_id),
+            process.inbox,
+            node.relay,
+            on_event=process.log.event,
+        )
+    except OSError as error:
+        process.close()
+        reason = f"mavlink.listen: cannot serve the MAVLink endpoint on {section.listen}: {error}"
+        fail("ground", reason, process.log)
+    node.downlink_listeners.append(endpoint.from_vehicle)
+    process.add_status(lambda: {"mavlink": to_json(endpoint.status())})
+    endpoint.start()
+    addresses = endpoint_addresses(section, endpoint)
+    print(f"ground: MAVLink endpoint {addresses}", file=sys.stderr, flush=True)
+    return endpoint
+
+
+def endpoint_addresses(section: MavlinkSection, endpoint: MavlinkEndpoint) -> dict[str, str]:
+    """The endpoint's addresses by their configuration names, ``listen`` as bound."""
+    return {**section.addresses(), "listen": endpoint.endpoint}
 
 
 def start_panel(process: RealtimeProcess, station: GroundStation, node: GroundNode) -> tuple[GcsPanel, str]:

@@ -105,7 +105,6 @@ class OnboardConfig:
 
     Attributes:
         system_id, component_id: the vehicle's MAVLink identity.
-        gcs_system_id: the ground station whose messages count as uplink.
         imu_rate_hz: the IMU's sample rate (the paper: 50 Hz); the vision estimator's EKF is set to it.
         control_rate_hz: AHRS-fed control loop rate (the paper: 50 Hz).
         telemetry_rate_hz: ATTITUDE, LOCAL_POSITION_NED and POSITION_TARGET_LOCAL_NED rate.
@@ -122,7 +121,6 @@ class OnboardConfig:
 
     system_id: int = 1
     component_id: int = mavlink.MAV_COMP_ID_AUTOPILOT1
-    gcs_system_id: int = 255
     imu_rate_hz: float = 50.0
     control_rate_hz: float = 50.0
     telemetry_rate_hz: float = 10.0
@@ -409,8 +407,9 @@ class OnboardNode:
     # --- uplink --------------------------------------------------------------------------------
 
     def _on_uplink(self, payload: bytes) -> None:
+        # From any system: the signature proves the ground sent it (its own, or a station's it relays).
         message = self.radio.decode(payload)
-        if message is None or message.get_srcSystem() != self.config.gcs_system_id:
+        if message is None:
             return
         now = self.clock.now_us()
         self.link.on_valid_uplink(now)
