@@ -23,6 +23,8 @@
 #
 # Variables read here: OFNAV_COMPOSE_CONFIG_DIR (the folder mounted as the configuration, default
 # ./config), OFNAV_COMPOSE_GCS_PORT (the host port of the GCS, default 8080, always on 127.0.0.1),
+# OFNAV_COMPOSE_MAVLINK_PORT (the host UDP port of the ground's MAVLink endpoint, default 14580, always
+# on 127.0.0.1: QGroundControl's UDP link to it, mavproxy.py --master=udpout:127.0.0.1:14580),
 # OFNAV_IMAGE (default ofnav:latest), OFNAV_BASE_IMAGE (the Dockerfile's BASE_IMAGE, default
 # python:3.11-slim; scripts/docker/build.sh uses the local ofnav-base:bookworm when there is one), and
 # OFNAV_ONBOARD_TEST_TRUTH_ESTIMATOR, passed to the containers when set (as `ofnav up
@@ -94,6 +96,13 @@ services:
       <<: *environment
       # The panel must be reachable through the published port, so it binds the container's addresses.
       OFNAV_GROUND_GCS_HOST: 0.0.0.0
+      # So must the MAVLink endpoint: another address than loopback, meant (allow_remote), inside the
+      # container only; the host publishes it on its 127.0.0.1 alone. A station writes first (from the
+      # container, the peers 127.0.0.1:14550 and :14540 would be its own loopback): no peers.
+      OFNAV_MAVLINK_LISTEN: udp/0.0.0.0:14580
+      OFNAV_MAVLINK_ALLOW_REMOTE: "true"
+      OFNAV_MAVLINK_GCS_PEER: ""
+      OFNAV_MAVLINK_API_PEER: ""
     networks:
       radio_ground: {}
       video: {}
@@ -101,6 +110,7 @@ services:
       operator: {aliases: [ground-control]}
     ports:
       - 127.0.0.1:${OFNAV_COMPOSE_GCS_PORT:-8080}:8080
+      - 127.0.0.1:${OFNAV_COMPOSE_MAVLINK_PORT:-14580}:14580/udp
     depends_on: [sim, linkemu, onboard]
 
 networks:

@@ -32,6 +32,7 @@ from protocol.runtime.config import (
     write_signing_key,
 )
 from tests.e2e_system import Event, FlyingSystem
+from tests.udp_ports import free_udp_ports
 
 ROOT = Path(__file__).resolve().parent.parent
 SETUP = ROOT / "scripts" / "docker" / "setup.sh"
@@ -271,11 +272,14 @@ class ComposeSystem(FlyingSystem):
         write_signing_key(self.config_dir / "radio.key", os.urandom(SIGNING_KEY_BYTES))
         # The host's 8080 unless something else holds it (another run, a panel on this machine).
         self.gcs_port = free_tcp_port(GCS_PORT)
+        # The host's port of the MAVLink endpoint: a free one, not 14580 (an `ofnav up` may hold it).
+        self.mavlink_port = free_udp_ports(1)[0]
         self.env = {
             **os.environ,
             "OFNAV_IMAGE": image,
             "OFNAV_COMPOSE_CONFIG_DIR": str(self.config_dir),
             "OFNAV_COMPOSE_GCS_PORT": str(self.gcs_port),
+            "OFNAV_COMPOSE_MAVLINK_PORT": str(self.mavlink_port),
             **(env or {}),
         }
         self.logs: dict[str, ServiceLog] = {}

@@ -16,7 +16,13 @@ from pathlib import Path
 from typing import Any
 
 from ofnav.launch import Controls, Launcher
-from protocol.runtime.config import SIGNING_KEY_BYTES, OfnavConfig, load_config, write_signing_key
+from protocol.runtime.config import (
+    SIGNING_KEY_BYTES,
+    OfnavConfig,
+    endpoint_host_port,
+    load_config,
+    write_signing_key,
+)
 from protocol.runtime.ground_status import GroundStatus, TruthStatus
 from protocol.runtime.operator_requests import Arm, Land, Takeoff
 from tests.udp_ports import free_udp_ports
@@ -37,6 +43,18 @@ _LINK_KEYS = (
     "LINKEMU_CONTROL_LISTEN",
     "GCS_CONTROL_LISTEN",
 )
+
+
+_MAVLINK_KEYS = ("LISTEN", "GCS_PEER", "API_PEER")
+
+
+def mavlink_endpoints(ports: Sequence[int]) -> dict[str, str]:
+    """Environment overrides putting the ground's MAVLink endpoint and its two peers on ``ports``
+    (loopback), so that a test's system neither takes 14580 nor sends to a station's 14550 and 14540."""
+    return {
+        f"OFNAV_MAVLINK_{key}": f"udp/127.0.0.1:{port}"
+        for key, port in zip(_MAVLINK_KEYS, ports, strict=True)
+    }
 
 
 def heartbeat_age_s(status: GroundStatus) -> float:
@@ -165,8 +183,10 @@ class System(FlyingSystem):
         key_path = self.out_dir / "radio.key"
         write_signing_key(key_path, os.urandom(SIGNING_KEY_BYTES))
         self.key = key_path.read_text().strip()
+        ports = free_udp_ports(len(_LINK_KEYS) + len(_MAVLINK_KEYS))
         self.env = {
-            **local_endpoints(free_udp_ports(len(_LINK_KEYS)), hosts),
+            **local_endpoints(ports[: len(_LINK_KEYS)], hosts),
+            **mavlink_endpoints(ports[len(_LINK_KEYS) :]),
             "OFNAV_RADIO_KEY_FILE": str(key_path),
             "OFNAV_ONBOARD_TEST_TRUTH_ESTIMATOR": "true" if truth_estimator else "false",
             **(env or {}),
@@ -174,6 +194,10 @@ class System(FlyingSystem):
         self.config: OfnavConfig = load_config(environ={**os.environ, **self.env})
         self.launcher = Launcher(self.out_dir, env=self.env, prefixes=prefixes)
         self.controls: Controls | None = None
+
+    def mavlink_address(self, name: str) -> tuple[str, int]:
+        """(host, port) of the MAVLink endpoint's ``listen``, ``gcs_peer`` or ``api_peer``."""
+        return endpoint_host_port(self.config.mavlink.addresses()[name])
 
     # --- life ----------------------------------------------------------------------------------------
 

@@ -1,5 +1,6 @@
 """The system in Docker containers, as docker-compose.yml runs it: `docker-compose up` brings the four
-processes up in their containers, the GCS port is published on 127.0.0.1 only, a take-off, hover and
+processes up in their containers, the GCS and MAVLink ports are published on 127.0.0.1 only (a MAVLink
+client on the host hears the vehicle through its port), a take-off, hover and
 landing commanded over the radio work, disconnecting the onboard's container from the radio network
 (`docker network disconnect`) starts the emergency landing 5.0 s after its last valid uplink, and
 `docker-compose down` leaves nothing of the project behind.
@@ -22,7 +23,9 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from pymavlink import mavutil
 
+from protocol.mavlink import ofnav as mavlink
 from protocol.runtime.link_requests import LinkRequest
 from tests.compose_system import NETWORKS, SERVICES, ComposeSystem, Docker, DockerUnavailableError
 from tests.e2e_figures import record
@@ -97,9 +100,27 @@ def test_up_runs_each_process_in_its_container_on_its_links_networks(
     record("compose_up", up_to_ready_s=round(system.up_s, 1), gcs_host_port=system.gcs_port)
 
 
-def test_gcs_port_is_published_on_localhost_only(system: ComposeSystem) -> None:
+def test_gcs_and_mavlink_ports_are_published_on_localhost_only(system: ComposeSystem) -> None:
     ports = system.inspect("ground")["NetworkSettings"]["Ports"]
-    assert ports == {"8080/tcp": [{"HostIp": "127.0.0.1", "HostPort": str(system.gcs_port)}]}
+    assert ports == {
+        "8080/tcp": [{"HostIp": "127.0.0.1", "HostPort": str(system.gcs_port)}],
+        "14580/udp": [{"HostIp": "127.0.0.1", "HostPort": str(system.mavlink_port)}],
+    }
+
+
+def test_a_mavlink_client_on_the_host_sees_the_vehicle(system: ComposeSystem) -> None:
+    # As MAVProxy connects (--master=udpout:127.0.0.1:<port>): it writes first, the ground answers.
+    client = mavutil.mavlink_connection(f"udpout:127.0.0.1:{system.mavlink_port}", source_system=250)
+    try:
+        deadline = time.monotonic() + 30.0
+        heartbeat = None
+        while heartbeat is None:
+            assert time.monotonic() < deadline, "no vehicle heartbeat through the published MAVLink port"
+            client.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            heartbeat = client.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+        assert heartbeat.get_srcSystem() == 1 and heartbeat.type == mavlink.MAV_TYPE_QUADROTOR
+    finally:
+        client.close()
 
 
 def test_gcs_answers_on_localhost(system: ComposeSystem) -> None:

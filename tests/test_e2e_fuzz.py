@@ -12,8 +12,9 @@ Two layers are fuzzed:
   wrongly signed, replayed) on the onboard's uplink and the simulator's actuator topic, bad probes, and
   malformed control requests: each is counted under its reason, exactly.
 
-The ground listens on nothing but its control link (it connects out to the relay, the video and the
-truth), so its radio and video decoders cannot be reached from outside."""
+The ground listens on its control link and its MAVLink endpoint alone (it connects out to the relay,
+the video and the truth), so its radio and video decoders cannot be reached from outside; junk at the
+MAVLink endpoint is tests/test_e2e_mavlink.py's."""
 
 from __future__ import annotations
 

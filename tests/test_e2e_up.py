@@ -19,7 +19,7 @@ import pytest
 from ofnav.cli.up import ports_in_use
 from ofnav.launch import ROOT
 from protocol.runtime.config import SIGNING_KEY_BYTES, load_config, write_signing_key
-from tests.e2e_system import local_endpoints
+from tests.e2e_system import local_endpoints, mavlink_endpoints
 from tests.udp_ports import free_udp_ports
 
 pytestmark = pytest.mark.e2e
@@ -36,6 +36,7 @@ class Up:
         self.env = {
             **os.environ,
             **local_endpoints(free_udp_ports(8)),
+            **mavlink_endpoints(free_udp_ports(3)),
             "OFNAV_RADIO_KEY_FILE": str(key),
             "PYTHONPATH": str(ROOT),
         }
@@ -122,6 +123,8 @@ def test_up_brings_the_system_up_and_ctrl_c_stops_it(tmp_path: Path) -> None:
         for link in ("wiring", "video", "truth"):
             assert re.search(rf"^  {link} .*: up$", text, re.MULTILINE), text
         assert re.search(r"^GCS web panel: http://127\.0\.0\.1:\d+ ", text, re.MULTILINE), text
+        listen = up.config.mavlink.listen.removeprefix("udp/")
+        assert re.search(rf"^MAVLink endpoint: {re.escape(listen)} ", text, re.MULTILINE), text
         assert "vehicle flies on: vision" in text and "TEST ONLY" not in text
         pids = up.pids()
         assert set(pids) == {"sim", "linkemu", "onboard", "ground"}

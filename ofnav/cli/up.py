@@ -44,6 +44,8 @@ def _listening_endpoints(config: OfnavConfig) -> list[tuple[str, str]]:
     ]
     if config.onboard.test_truth_estimator:
         endpoints.append(("truth feed (test only)", links.truth_feed.listen))
+    if config.mavlink.enabled:
+        endpoints.append(("MAVLink endpoint", config.mavlink.listen))
     return endpoints
 
 
@@ -135,8 +137,29 @@ def _summary(config: OfnavConfig, launcher: Launcher, links: dict) -> list[str]:
     lines += [
         f"     operator commands also as JSON requests on ofnav/{config.vehicle.id}/gcs/command at "
         f"{links_cfg.gcs_control.connect}; the radio: `ofnav link cut|restore|loss PCT|delay MS|status`",
+        *_mavlink_lines(ground.get("mavlink")),
         f"logs: {launcher.out_dir}/<process>.jsonl      Ctrl-C stops everything",
     ]
+    return lines
+
+
+def _mavlink_lines(addresses: dict[str, str] | None) -> list[str]:
+    """Where stock ground stations and MAVLink tools connect (the ground's ``ready`` event says)."""
+    if not addresses:
+        return ["MAVLink endpoint: off (mavlink.enabled = false)"]
+    host, port = endpoint_host_port(addresses["listen"])
+    lines = [
+        f"MAVLink endpoint: {host}:{port}   (mavproxy.py --master=udpout:{host}:{port}, or a UDP link to it)"
+    ]
+    for name, label, hint in (
+        ("gcs_peer", "QGroundControl", "it listens there: it just connects"),
+        ("api_peer", "API clients", "MAVSDK: udpin://0.0.0.0:{port}"),
+    ):
+        if name in addresses:
+            peer_host, peer_port = endpoint_host_port(addresses[name])
+            lines.append(
+                f"     sending to {label} at {peer_host}:{peer_port} ({hint.format(port=peer_port)})"
+            )
     return lines
 
 
