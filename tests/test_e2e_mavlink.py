@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import socket
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -24,6 +24,7 @@ from tests.e2e_system import Event, System
 pytestmark = pytest.mark.e2e
 
 ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 API_CLIENT = (245, 190)  # MAVSDK's identity as a ground station
 PROXY_CLIENT = (250, 1)
 JUNK_DATAGRAMS = 10_000
@@ -35,54 +36,79 @@ def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
         yield running
 
 
-def api_client(system: System) -> Any:
-    """A pymavlink client listening where the ground sends unasked (MAVSDK's ``udpin://:14540``)."""
-    host, port = system.mavlink_address("api_peer")
-    return mavutil.mavlink_connection(
-        f"udpin:{host}:{port}", source_system=API_CLIENT[0], source_component=API_CLIENT[1]
-    )
+class Client:
+    """A pymavlink client and what it heard, with the monotonic time [ns] each message was read.
+
+    The test reads its socket whenever it waits (:meth:`pump`), so that the vehicle's telemetry never
+    fills the socket's buffer and drops the message a test looks for."""
+
+    def __init__(self, url: str, identity: tuple[int, int]) -> None:
+        self.connection = mavutil.mavlink_connection(
+            url, source_system=identity[0], source_component=identity[1]
+        )
+        self.heard: list[tuple[int, Any]] = []
+
+    @classmethod
+    def api(cls, system: System) -> Client:
+        """Listening where the ground sends unasked (MAVSDK's ``udpin://:14540``)."""
+        host, port = system.mavlink_address("api_peer")
+        return cls(f"udpin:{host}:{port}", API_CLIENT)
+
+    @classmethod
+    def proxy(cls, system: System) -> Client:
+        """Writing first, as ``mavproxy.py --master=udpout:...`` does."""
+        host, port = system.mavlink_address("listen")
+        client = cls(f"udpout:{host}:{port}", PROXY_CLIENT)
+        client.connection.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        return client
+
+    def pump(self) -> None:
+        while (message := self.connection.recv_match(blocking=False)) is not None:
+            self.heard.append((time.monotonic_ns(), message))
+
+    def vehicle_heartbeats(self, after_ns: int = 0) -> list[Any]:
+        return [
+            m
+            for t, m in self.heard
+            if t > after_ns and m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
+        ]
+
+    def acks(self) -> list[tuple[int, int, int, int]]:
+        return [
+            (m.command, m.result, m.target_system, m.target_component)
+            for _, m in self.heard
+            if m.get_type() == "COMMAND_ACK"
+        ]
+
+    def arm(self, arm: bool) -> None:
+        self.connection.mav.command_long_send(1, 1, ARM, 0, 1.0 if arm else 0.0, 0, 0, 0, 0, 0, 0)
+
+    def close(self) -> None:
+        self.connection.close()
 
 
-def proxy_client(system: System) -> Any:
-    """A pymavlink client that writes first, as ``mavproxy.py --master=udpout:...`` does."""
-    host, port = system.mavlink_address("listen")
-    client = mavutil.mavlink_connection(
-        f"udpout:{host}:{port}", source_system=PROXY_CLIENT[0], source_component=PROXY_CLIENT[1]
-    )
-    client.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-    return client
-
-
-def vehicle_heartbeat(client: Any, timeout_s: float = 10.0) -> Any:
+def pumping(clients: Sequence[Client], done: Callable[[], bool], timeout_s: float, what: str) -> None:
+    """Read the clients until ``done()``; AssertionError naming ``what`` after ``timeout_s``."""
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        message = client.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-        if message is not None and message.get_srcSystem() == 1:
-            return message
-    raise AssertionError(f"no vehicle heartbeat within {timeout_s} s")
+    while True:
+        for client in clients:
+            client.pump()
+        if done():
+            return
+        assert time.monotonic() < deadline, f"{what} within {timeout_s} s"
+        time.sleep(0.02)
 
 
-def arm_command(client: Any, arm: bool) -> None:
-    client.mav.command_long_send(1, 1, ARM, 0, 1.0 if arm else 0.0, 0, 0, 0, 0, 0, 0)
+def wait_mode(system: System, mode: str, after_ns: int, clients: Sequence[Client]) -> Event:
+    """The onboard's change into ``mode`` after ``after_ns``, reading the clients meanwhile."""
+    pumping(clients, lambda: bool(system.events("onboard", "mode", after_ns, mode=mode)), 15.0, f"no {mode}")
+    return system.events("onboard", "mode", after_ns, mode=mode)[0]
 
 
-def collect(client: Any, seconds: float) -> list[Any]:
-    """Everything ``client`` receives for ``seconds``."""
-    received = []
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        message = client.recv_match(blocking=True, timeout=0.1)
-        if message is not None:
-            received.append(message)
-    return received
-
-
-def acks(messages: list[Any]) -> list[tuple[int, int, int, int]]:
-    return [
-        (m.command, m.result, m.target_system, m.target_component)
-        for m in messages
-        if m.get_type() == "COMMAND_ACK"
-    ]
+def hears_the_vehicle(clients: Sequence[Client], after_ns: int = 0) -> None:
+    pumping(
+        clients, lambda: all(c.vehicle_heartbeats(after_ns) for c in clients), 10.0, "no vehicle heartbeat"
+    )
 
 
 def mavlink_client(status: Event, address: tuple[str, int]) -> dict[str, Any]:
@@ -97,42 +123,42 @@ def mavlink_client(status: Event, address: tuple[str, int]) -> dict[str, Any]:
 def test_a_client_where_api_clients_listen_hears_the_vehicle_and_arms_it(system: System) -> None:
     ready = system.last_logged("ground", "ready")
     assert ready["mavlink"]["api_peer"] == system.config.mavlink.api_peer
-    client = api_client(system)
+    client = Client.api(system)
     try:
-        heartbeat = vehicle_heartbeat(client)
+        hears_the_vehicle([client])
+        heartbeat = client.vehicle_heartbeats()[0]
         assert heartbeat.type == mavlink.MAV_TYPE_QUADROTOR and heartbeat.get_srcComponent() == 1
         start = time.monotonic_ns()
-        arm_command(client, True)
-        system.wait_mode("IDLE", 10.0, start)
-        assert (ARM, mavlink.MAV_RESULT_ACCEPTED, *API_CLIENT) in acks(collect(client, 1.0))
-        arm_command(client, False)
-        system.wait_mode("DISARMED", 10.0, start)
+        client.arm(True)
+        wait_mode(system, "IDLE", start, [client])
+        pumping([client], lambda: bool(client.acks()), 5.0, "no COMMAND_ACK")
+        assert client.acks() == [(ARM, ACCEPTED, *API_CLIENT)]
+        client.arm(False)
+        wait_mode(system, "DISARMED", start, [client])
     finally:
         client.close()
 
 
 def test_two_clients_at_once_each_hear_the_vehicle_and_their_own_acks_alone(system: System) -> None:
-    a, b = api_client(system), proxy_client(system)
+    a, b = Client.api(system), Client.proxy(system)
+    both = [a, b]
     try:
-        vehicle_heartbeat(a)
-        vehicle_heartbeat(b)
+        hears_the_vehicle(both)
         start = time.monotonic_ns()
-        arm_command(a, True)
-        system.wait_mode("IDLE", 10.0, start)
+        a.arm(True)
+        wait_mode(system, "IDLE", start, both)
         # The ground's own operator disarms: its ack is the ground's, for neither client.
         system.ctl.command(Disarm())
-        after_ground = system.wait_mode("DISARMED", 10.0, start)["mono_ns"]
-        arm_command(b, True)
-        system.wait_mode("IDLE", 10.0, after_ground)
-        arm_command(a, False)
-        system.wait_mode("DISARMED", 10.0, after_ground)
-        heard_a, heard_b = collect(a, 1.5), collect(b, 1.5)
-        accepted = mavlink.MAV_RESULT_ACCEPTED
-        assert acks(heard_a) == [(ARM, accepted, *API_CLIENT), (ARM, accepted, *API_CLIENT)]
-        assert acks(heard_b) == [(ARM, accepted, *PROXY_CLIENT)]
-        # Both kept hearing the vehicle meanwhile.
-        for heard in (heard_a, heard_b):
-            assert any(m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1 for m in heard)
+        after_ground = wait_mode(system, "DISARMED", start, both)["mono_ns"]
+        b.arm(True)
+        wait_mode(system, "IDLE", after_ground, both)
+        a.arm(False)
+        wait_mode(system, "DISARMED", after_ground, both)
+        pumping(both, lambda: len(a.acks()) >= 2 and len(b.acks()) >= 1, 5.0, "the clients' acks")
+        last = time.monotonic_ns()
+        hears_the_vehicle(both, last)  # a heartbeat after the last ack: nothing more is on its way
+        assert a.acks() == [(ARM, ACCEPTED, *API_CLIENT), (ARM, ACCEPTED, *API_CLIENT)]
+        assert b.acks() == [(ARM, ACCEPTED, *PROXY_CLIENT)]
     finally:
         a.close()
         b.close()
@@ -142,20 +168,21 @@ def test_ten_thousand_junk_datagrams_while_hovering_are_counted_and_the_vehicle_
     system: System,
 ) -> None:
     system.take_off(1.5)
-    listener = api_client(system)
+    listener = Client.api(system)
     junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rng = np.random.default_rng(11)
     try:
-        vehicle_heartbeat(listener)
+        hears_the_vehicle([listener])
         start = time.monotonic_ns()
         target = system.mavlink_address("listen")
         for burst in range(JUNK_DATAGRAMS // 100):
             for _ in range(100):
                 junk.sendto(rng.bytes(int(rng.integers(1, 400))), target)
             if burst % 10 == 9:
+                listener.pump()
                 time.sleep(0.01)  # the test's own pace; the endpoint's rate limit does the rest
         flood_ended = time.monotonic_ns()
-        time.sleep(3.0)
+        pumping([listener], lambda: time.monotonic_ns() - flood_ended > 3e9, 5.0, "the wait")
         status = system.wait_status("ground", lambda e: True, 5.0, time.monotonic_ns())
         counts = mavlink_client(status, ("127.0.0.1", junk.getsockname()[1]))
         # What reached the endpoint (the kernel drops what overflows the socket's buffer before it is
@@ -171,8 +198,7 @@ def test_ten_thousand_junk_datagrams_while_hovering_are_counted_and_the_vehicle_
         assert system.events("onboard", "uplink_lost", after_mono_ns=start) == []
         assert status["flow"]["rate_hz"] >= 9.0
         assert system.ctl.ground_status().vehicle.mode == "HOVER"
-        assert vehicle_heartbeat(listener, 3.0) is not None
-        assert status["mono_ns"] > flood_ended
+        assert listener.vehicle_heartbeats(flood_ended), "the listening client heard nothing after the flood"
     finally:
         junk.close()
         listener.close()
