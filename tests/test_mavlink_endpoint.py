@@ -252,7 +252,7 @@ def test_clients_see_the_vehicle_and_each_gets_the_acks_of_its_own_commands(rig:
     assert ("mavlink_client", {"address": proxy_address, "state": "new"}) in rig.events
 
 
-def test_junk_and_a_flood_are_counted_and_cost_the_runner_nothing(api_port: int) -> None:
+def test_junk_and_a_flood_are_counted_and_cost_the_runner_nothing() -> None:
     rig = Rig(router_config(max_rate_hz=50.0))
     junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     client = mavutil.mavlink_connection(f"udpout:{rig.listen}", source_system=250, source_component=1)
