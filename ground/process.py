@@ -11,6 +11,10 @@ copies of the node's state and posts its commands to the runner's inbox, the sam
 link's requests. Both reach the node's operator core (:mod:`ground.operator.operator`), which sends,
 retries (``ground.command_retries`` times, ``ground.command_retry_s`` apart) and plays trajectories.
 
+Recorded, with ``--out DIR`` (``ofnav up`` passes its own): ``DIR/ground.tlog`` and
+``DIR/ground.frames``, everything the ground sent and handled (:mod:`ground.flight_log`), which
+``ofnav replay`` plays back.
+
 Logged: the operator core's events (``command`` sent, ``command_retry``, ``command_unacknowledged``,
 ``ack`` with the round trip, ``trajectory``), ``vehicle_mode`` (a mode change seen in the vehicle's
 heartbeat), ``vehicle_says`` (its STATUSTEXTs), ``downlink_gap`` (the first downlink message after a
@@ -23,13 +27,16 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, replace
+from pathlib import Path
 
+from ground.flight_log import GroundFlightLog
 from ground.gcs.feed import PanelFeed
 from ground.gcs.link_faults import LinkFaults
 from ground.gcs.panel import GcsPanel, PanelConfig
 from ground.node import GroundConfig, GroundNode
 from ground.operator.operator import OperatorConfig, OperatorEvent
 from protocol.flight_modes import FlightMode
+from protocol.runtime.bus import Bus
 from protocol.runtime.config import ConfigError
 from protocol.runtime.control import gcs_command_key, gcs_status_key
 from protocol.runtime.ground_status import GroundStatus
@@ -134,6 +141,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, ProcessError) as error:
         process.close()
         fail("ground", str(error), process.log)
+    buses: dict[Link, Bus] = {Link.RADIO: radio, Link.VIDEO: video, Link.TRUTH: truth}
+    flight_log = open_flight_log(process, args.out)
+    if flight_log is not None:
+        buses = {link: flight_log.wrap(bus) for link, bus in buses.items()}
     node = GroundNode(
         GroundConfig(
             vehicle_system_id=config.vehicle.system_id,
@@ -143,7 +154,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 retries=config.ground.command_retries, retry_s=config.ground.command_retry_s
             ),
         ),
-        {Link.RADIO: radio, Link.VIDEO: video, Link.TRUTH: truth},
+        buses,
         process.clock,
         process.topics,
     )
@@ -173,11 +184,26 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "gcs_panel_configured": f"http://{config.ground.gcs_host}:{config.ground.gcs_port}",
                 "gcs_control": links.gcs_control.listen,
                 "synthetic_flow": config.ground.synthetic_flow,
+                "flight_log": None if flight_log is None else str(args.out),
             },
         )
     finally:
         if panel is not None:
             panel.stop()
+        if flight_log is not None:
+            flight_log.close()
+
+
+def open_flight_log(process: RealtimeProcess, directory: Path | None) -> GroundFlightLog | None:
+    """The ground's tlog and frames file in ``directory`` (None: not recorded); a directory that
+    cannot be written ends the process with the reason."""
+    if directory is None:
+        return None
+    try:
+        return GroundFlightLog(directory, process.clock, process.topics)
+    except OSError as error:
+        process.close()
+        fail("ground", f"--out {directory}: cannot record the flight there: {error}", process.log)
 
 
 def start_panel(process: RealtimeProcess, station: GroundStation, node: GroundNode) -> tuple[GcsPanel, str]:

@@ -40,6 +40,7 @@ from onboard.modes.events import ModeEvent
 from onboard.modes.machine import ModeParams
 from onboard.node import OnboardConfig, OnboardNode, flight_vision_params
 from onboard.testing.truth_estimator import TruthEstimator
+from protocol.ground_map import encode_ground_map
 from protocol.mavlink.codec import SIGNING_EPOCH_UNIX_S
 from protocol.mavlink.tlog import SIM_EPOCH_UNIX_US
 from protocol.runtime.arguments import RequestError
@@ -51,7 +52,7 @@ from protocol.runtime.node import Node, PeriodicTask
 from protocol.runtime.operator_requests import OperatorCommand
 from protocol.topics import Link, Topics
 from sim.link import LinkEmulator
-from sim.node import SimConfig, SimNode
+from sim.node import SimConfig, SimNode, ground_map_of
 from sim.wind import Gust, WindParams
 
 
@@ -148,7 +149,8 @@ class Flight:
 
     Args:
         scenario: what to fly.
-        out_dir: where to write metrics.json, flight.tlog and the plots (None: nothing written).
+        out_dir: where to write metrics.json, flight.tlog, flight.frames (for ``ofnav replay``) and the
+            plots (None: nothing written).
         camera_enabled: override the scenario's camera switch (benchmarks of the loop alone).
         sim_config: the simulator's configuration, instead of the one the scenario gives.
         vision: the vision estimator's settings, instead of the flight software's
@@ -209,9 +211,17 @@ class Flight:
         ground_config = GroundConfig(signing_key=key, camera=self.sim.config.camera)
         self.ground = GroundNode(ground_config, self.buses, self.clock, self.topics, signing_timestamp=stamp)
         gps_origin = self.sim.config.gps.origin
+        out = self.out_dir
         self.recorder = FlightRecorder(
-            self.topics, self.out_dir / "flight.tlog" if self.out_dir else None, gps_origin
+            self.topics,
+            out / "flight.tlog" if out else None,
+            gps_origin,
+            frames_path=out / "flight.frames" if out else None,
         )
+        if out is not None and self.sim.renderer is not None:
+            # The replay's 3D scene shows the ground the camera saw.
+            ground_map = ground_map_of(self.sim.renderer.ground, self.sim.config.ground_map_max_side_px)
+            self.recorder.record_ground_map(self.clock.now_us(), encode_ground_map(ground_map))
         for bus in self.buses.values():
             bus.tap(self.recorder.tap)
         nodes: list[Node] = [self.sim, self.onboard, self.ground]
@@ -289,7 +299,7 @@ class Flight:
         if self.out_dir is not None:
             (self.out_dir / "metrics.json").write_text(json.dumps(metrics.to_json(), indent=2) + "\n")
             plots = write_plots(record, self.scenario, self.out_dir, self.sim.config.camera)
-            files = ["metrics.json", "flight.tlog", *plots]
+            files = ["metrics.json", "flight.tlog", "flight.frames", *plots]
         return FlightResult(metrics, record, self.out_dir, files, list(self.mode_events))
 
     def _run_info(self, wall_s: float) -> RunInfo:

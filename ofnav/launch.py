@@ -4,7 +4,8 @@ the latency benchmark).
 Each process (``sim``, ``linkemu``, ``onboard``, ``ground``) runs as ``python -m <module>`` from the
 repository root with the given configuration and environment overrides. Its stdout is its JSON-line
 event log: the launcher copies it to ``<out>/<name>.jsonl`` and keeps the events in memory; stderr goes
-to ``<out>/<name>.stderr``. A process is *ready* when it logs ``ready``.
+to ``<out>/<name>.stderr``; what a process records goes there too (``--out``: the ground's
+``ground.tlog`` and ``ground.frames``). A process is *ready* when it logs ``ready``.
 
 No orphans: each child is in its own process group (a Ctrl-C on the terminal reaches the launcher
 only, which stops the children in order) and is sent SIGTERM by the kernel if the launcher dies
@@ -185,7 +186,10 @@ class Launcher:
         suffix = "" if runs == 0 else f".{runs}"
         log_path = self.out_dir / f"{name}{suffix}.jsonl"
         stderr_path = self.out_dir / f"{name}{suffix}.stderr"
-        command = [*self.prefixes.get(name, []), self.python, "-m", MODULES[name]]
+        # --out: where a process writes what it records (the ground's tlog and frames, for `ofnav replay`);
+        # absolute, as the children run from the repository root.
+        out = str(self.out_dir.resolve())
+        command = [*self.prefixes.get(name, []), self.python, "-m", MODULES[name], "--out", out]
         if self.config_path is not None:
             command += ["--config", str(self.config_path)]
         stderr = stderr_path.open("wb")

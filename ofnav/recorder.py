@@ -1,8 +1,14 @@
-"""Records a flight: every MAVLink packet into a ``.tlog``, and the series the metrics and plots need.
+"""Records a flight: every MAVLink packet into a ``.tlog``, the frames a replay shows into a frames
+file beside it, and the series the metrics and plots need.
 
 The recorder taps the in-memory buses (it sees each packet as it is published, before any link loss),
 so the log holds what every node said. It decodes without checking signatures: it is a passive
 logger, not a receiver that acts on what it reads.
+
+The frames file (:mod:`protocol.video_log`, ``flight.frames``) holds the video frame of each flow
+field the ground sent (and one every 0.5 s while there is none) and the ground map, which are not
+MAVLink; ``ofnav replay flight.tlog`` plays both back on the GCS panel (:mod:`ofnav.replay`). Both
+files share the tlog's time base (simulated time from :data:`protocol.mavlink.tlog.SIM_EPOCH_UNIX_US`).
 """
 
 from __future__ import annotations
@@ -26,8 +32,10 @@ from protocol.mavlink.messages import (
     SimTruthMessage,
     VisionStateMessage,
 )
-from protocol.mavlink.tlog import TlogWriter
+from protocol.mavlink.tlog import SIM_EPOCH_UNIX_US, TlogWriter
 from protocol.topics import Link, Topics
+from protocol.video import FrameError, decode_frame
+from protocol.video_log import DEFAULT_JPEG_QUALITY, FrameEncoding, FramesRecorder, VideoLogWriter
 
 _SERIES_MESSAGES = {
     "OFNAV_SIM_TRUTH",
@@ -145,14 +153,30 @@ class FlightRecorder:
     """Taps buses and keeps what a flight report needs.
 
     Args:
-        topics: the vehicle's topics (the video topic is not logged: frames are not MAVLink).
+        topics: the vehicle's topics (the video and the ground map are not MAVLink: they go to the
+            frames file).
         tlog_path: where to write the telemetry log, or None for no log.
         gps_origin: the geodetic origin the simulated GPS reports relative to (to compare GPS in NED).
+        frames_path: where to write the frames file, or None for none.
+        frame_encoding, jpeg_quality: how its frames are compressed.
     """
 
-    def __init__(self, topics: Topics, tlog_path: Path | None, gps_origin: GeodeticOrigin) -> None:
+    def __init__(
+        self,
+        topics: Topics,
+        tlog_path: Path | None,
+        gps_origin: GeodeticOrigin,
+        frames_path: Path | None = None,
+        frame_encoding: FrameEncoding = FrameEncoding.JPEG,
+        jpeg_quality: int = DEFAULT_JPEG_QUALITY,
+    ) -> None:
         self.topics = topics
         self._tlog = TlogWriter(tlog_path) if tlog_path is not None else None
+        self.frames = (
+            FramesRecorder(VideoLogWriter(frames_path, SIM_EPOCH_UNIX_US), frame_encoding, jpeg_quality)
+            if frames_path is not None
+            else None
+        )
         # A codec without a key decodes signed packets without checking them, and counts what is bad.
         self.codec = MavlinkCodec(0, 0)
         self._gps_origin = gps_origin
@@ -167,7 +191,8 @@ class FlightRecorder:
 
     def tap(self, time_us: int, topic: str, payload: bytes) -> None:
         """Bus tap: log one publication."""
-        if topic == self.topics.video:
+        if topic == self.topics.video or topic == self.topics.ground_map:
+            self._tap_frames(time_us, topic, payload)
             return
         if self._tlog is not None:
             self._tlog.write(time_us, payload)
@@ -185,6 +210,26 @@ class FlightRecorder:
         self.packets_by_type[kind] += 1
         if kind in _SERIES_MESSAGES:
             self._record(kind, message, time_us / 1e6, self.topics.link_of(topic))
+
+    def _tap_frames(self, time_us: int, topic: str, payload: bytes) -> None:
+        """A video frame or a ground map: for the frames file (the ground's flow fields pick the frames)."""
+        if self.frames is None:
+            return
+        if topic == self.topics.ground_map:
+            self.frames.on_ground_map(time_us, payload)
+            return
+        try:
+            frame = decode_frame(payload)
+        except FrameError:
+            self.packets_by_type["BAD_FRAME"] += 1
+            return
+        self.frames.on_frame(time_us, frame)
+
+    def record_ground_map(self, time_us: int, payload: bytes) -> None:
+        """The simulated ground's map (:mod:`protocol.ground_map`), for the replay's 3D scene (a lockstep
+        simulator does not send it: nothing but a replay would read it)."""
+        if self.frames is not None:
+            self.frames.on_ground_map(time_us, payload)
 
     def _record(self, kind: str, m: mavlink.MAVLink_message, t: float, link: Link) -> None:
         rows = self._rows
@@ -243,6 +288,8 @@ class FlightRecorder:
             rows["vision_vectors_used"].append((t, view.vectors_used))
         elif isinstance(view, FlowFieldMessage):
             self._flow_rows.append(view)
+            if self.frames is not None:
+                self.frames.on_flow_field(view.time_us)
 
     def _series(self, name: str, width: int) -> Series:
         rows = self._rows.get(name, [])
@@ -253,9 +300,11 @@ class FlightRecorder:
         return Series(t, v)
 
     def finish(self) -> FlightRecord:
-        """Close the log and return the recorded series."""
+        """Close the log and the frames file and return the recorded series."""
         if self._tlog is not None:
             self._tlog.close()
+        if self.frames is not None:
+            self.frames.close()
         s = self._series
         return FlightRecord(
             truth_position=s("truth_position", 3),

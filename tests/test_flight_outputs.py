@@ -26,6 +26,7 @@ def test_run_writes_metrics_log_and_plots(run_dir: Path) -> None:
     assert {
         "metrics.json",
         "flight.tlog",
+        "flight.frames",
         "trajectory.png",
         "height.png",
         "velocity.png",

@@ -17,6 +17,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
 from typing import Any, NoReturn, TypeVar
 
 import zenoh
@@ -49,6 +50,11 @@ def parse_process_args(name: str, argv: Sequence[str] | None, description: str) 
     parser = argparse.ArgumentParser(prog=f"python -m {name}", description=description)
     parser.add_argument("--config", help="configuration file (default $OFNAV_CONFIG or config/ofnav.toml)")
     parser.add_argument("--duration", type=float, help="stop after this many seconds (default: on a signal)")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        help="where the process writes what it records (the ground: its tlog and frames; default: nothing)",
+    )
     return parser.parse_args(argv)
 
 
