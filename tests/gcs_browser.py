@@ -6,6 +6,7 @@ Playwright's own browser download is not used. Each browser gets a fresh profile
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import socket
@@ -18,6 +19,7 @@ from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+import pytest
 
 if TYPE_CHECKING:
     from playwright.sync_api import BrowserContext, Locator, Page
@@ -35,6 +37,17 @@ CHROMIUM_ARGS = [
 ]
 #: Generous: a loaded 2-core machine renders the panel in software.
 UI_TIMEOUT_MS = 30_000
+
+
+def skip_without_chromium() -> None:
+    """Skip the calling test module when Chromium or Playwright is missing (on CI: an error)."""
+    if chromium_available():
+        return
+    if os.environ.get("CI"):
+        raise RuntimeError(
+            "the GCS browser tests need /usr/bin/chromium and playwright (.ci/run installs them)"
+        )
+    pytest.skip("no /usr/bin/chromium or no playwright: apt-get install chromium", allow_module_level=True)
 
 
 def chromium_available() -> bool:
@@ -103,3 +116,28 @@ def colour_mask(image: np.ndarray, rgb: tuple[int, int, int], tolerance: int = 7
     close = np.all(np.abs(image.astype(int) - np.array(rgb)) < tolerance, axis=-1)
     saturated = (image.max(axis=-1).astype(int) - image.min(axis=-1).astype(int)) > 60
     return close & saturated
+
+
+#: The camera view's colours (ground.gcs.overlay), as a JPEG in the browser shows them.
+GREEN, RED = (40, 220, 40), (255, 40, 40)
+
+
+def camera_markers(page: Page) -> tuple[np.ndarray, int, int, int]:
+    """The camera view as the browser shows it, and how many regions have a valid marker (green),
+    an invalid one (red), and green pixels beyond their dot (an arrow)."""
+    label = page.get_by_text("camera (320x240, shown x2)")
+    image = decode_png(label.locator("xpath=following::img[1]").screenshot())
+    h, w = image.shape[:2]
+    green, red = colour_mask(image, GREEN), colour_mask(image, RED)
+    valid = invalid = arrows = 0
+    for fx in (1 / 6, 1 / 2, 5 / 6):  # the 9 region centres, as fractions of the image
+        for fy in (1 / 6, 1 / 2, 5 / 6):
+            u, v = round(fx * w), round(fy * h)
+            r = max(4, round(0.03 * w))
+            near_g = green[v - r : v + r, u - r : u + r].sum()
+            near_r = red[v - r : v + r, u - r : u + r].sum()
+            valid += near_g > 3
+            invalid += near_r > 3
+            ring = green[v - 4 * r : v + 4 * r, u - 4 * r : u + 4 * r].sum() - near_g
+            arrows += ring > 3
+    return image, valid, invalid, arrows

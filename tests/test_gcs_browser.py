@@ -18,7 +18,6 @@ vehicle). The screenshot of the panel in flight is saved as ``out/gcs/panel_in_f
 
 from __future__ import annotations
 
-import os
 import re
 import time
 from collections.abc import Iterator
@@ -34,12 +33,11 @@ from protocol.runtime.operator_requests import Land
 from tests.e2e_figures import record
 from tests.e2e_system import System, heartbeat_age_s, truth_of
 from tests.gcs_browser import (
+    camera_markers,
     chromium,
-    chromium_available,
-    colour_mask,
-    decode_png,
     free_tcp_port,
     mode_heading,
+    skip_without_chromium,
     wait_until,
 )
 
@@ -48,19 +46,12 @@ if TYPE_CHECKING:
 
 pytestmark = [pytest.mark.e2e, pytest.mark.browser]
 
-if not chromium_available():
-    if os.environ.get("CI"):
-        raise RuntimeError(
-            "the GCS browser tests need /usr/bin/chromium and playwright (.ci/run installs them)"
-        )
-    pytest.skip("no /usr/bin/chromium or no playwright: apt-get install chromium", allow_module_level=True)
+skip_without_chromium()
 
 ARTEFACTS = Path(__file__).resolve().parent.parent / "out" / "gcs"
 TAKEOFF_HEIGHT_M = 1.5
 VIEWPORT: ViewportSize = {"width": 1600, "height": 1000}
 SCREENSHOT_VIEWPORT: ViewportSize = {"width": 1600, "height": 2200}
-#: The camera view's colours (ground.gcs.overlay), as a JPEG in the browser shows them.
-GREEN, RED = (40, 220, 40), (255, 40, 40)
 
 
 @pytest.fixture(scope="module")
@@ -151,27 +142,6 @@ def dismiss_notifications(page: Page) -> None:
 def wait_landed_and_disarmed(page: Page, timeout_ms: int = 40_000) -> None:
     mode_heading(page, "DISARMED").wait_for(timeout=timeout_ms)
     page.get_by_text(re.compile("landed state on the ground")).wait_for(timeout=timeout_ms)
-
-
-def camera_markers(page: Page) -> tuple[np.ndarray, int, int, int]:
-    """The camera view as the browser shows it, and how many regions have a valid marker (green),
-    an invalid one (red), and green pixels beyond their dot (an arrow)."""
-    label = page.get_by_text("camera (320x240, shown x2)")
-    image = decode_png(label.locator("xpath=following::img[1]").screenshot())
-    h, w = image.shape[:2]
-    green, red = colour_mask(image, GREEN), colour_mask(image, RED)
-    valid = invalid = arrows = 0
-    for fx in (1 / 6, 1 / 2, 5 / 6):  # the 9 region centres, as fractions of the image
-        for fy in (1 / 6, 1 / 2, 5 / 6):
-            u, v = round(fx * w), round(fy * h)
-            r = max(4, round(0.03 * w))
-            near_g = green[v - r : v + r, u - r : u + r].sum()
-            near_r = red[v - r : v + r, u - r : u + r].sum()
-            valid += near_g > 3
-            invalid += near_r > 3
-            ring = green[v - 4 * r : v + 4 * r, u - 4 * r : u + 4 * r].sum() - near_g
-            arrows += ring > 3
-    return image, valid, invalid, arrows
 
 
 def test_a_refused_take_off_shows_the_vehicle_s_reason(system: System, page: Page) -> None:

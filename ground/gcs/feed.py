@@ -5,9 +5,10 @@ its own thread at its own rate, and never touches node code. Two ways cross betw
 
 - **out, copies**: on the runner's thread, :meth:`PanelFeed.capture` (a periodic task, 10 Hz) copies
   what the panel shows into an immutable :class:`Snapshot`, and a listener of the flow stage copies
-  each flow field with its frame into a :class:`CameraView`. They go into bounded deques, which the
-  panel drains (a deque's append and popleft are atomic: no lock, and a stalled panel costs the node
-  nothing, the oldest copies fall off).
+  each flow field with its frame into a :class:`CameraView` (a replay, whose ground node computes no
+  flow, hands it the recorded ones: :meth:`PanelFeed.show_recorded_field`). They go into bounded
+  deques, which the panel drains (a deque's append and popleft are atomic: no lock, and a stalled
+  panel costs the node nothing, the oldest copies fall off).
 - **in, requests**: :meth:`PanelFeed.post` puts an operator command on the runner's inbox,
   to be carried out on the runner's thread between its tasks, and returns a Future with the reply.
 
@@ -31,9 +32,10 @@ from ground.node import GroundNode
 from protocol.geometry.geodesy import GeodeticOrigin, ned_from_geodetic
 from protocol.ground_map import GroundMap
 from protocol.mavlink import ofnav as mavlink
-from protocol.mavlink.messages import FlowPredictionMessage, VisionStateMessage
+from protocol.mavlink.messages import FlowFieldMessage, FlowPredictionMessage, VisionStateMessage
 from protocol.runtime.ground_status import TrajectoryStatus
 from protocol.runtime.operator_requests import CommandReply, OperatorCommand
+from protocol.video import VideoFrame
 
 #: Snapshots kept for a panel that fell behind (6 s at 10 Hz).
 SNAPSHOTS_KEPT = 64
@@ -198,12 +200,23 @@ class PanelFeed:
         node: the ground node (read on the runner's thread only): the vehicle as it reports itself,
             its operator core, the flow's rate.
         enqueue: runs a function on the runner's thread (the process's inbox).
+        snapshots_kept: snapshots kept for a panel that fell behind (a replay that seeks keeps the
+            plots' window of them).
+        radio_signed: whether the radio is signed, where the node's codec cannot say (a replay, which
+            decodes the recorded radio without its key); None: the codec's own.
     """
 
-    def __init__(self, node: GroundNode, enqueue: Enqueue) -> None:
+    def __init__(
+        self,
+        node: GroundNode,
+        enqueue: Enqueue,
+        snapshots_kept: int = SNAPSHOTS_KEPT,
+        radio_signed: bool | None = None,
+    ) -> None:
         self.node = node
         self._enqueue = enqueue
-        self.snapshots: deque[Snapshot] = deque(maxlen=SNAPSHOTS_KEPT)
+        self._radio_signed = radio_signed
+        self.snapshots: deque[Snapshot] = deque(maxlen=snapshots_kept)
         self.camera_views: deque[CameraView] = deque(maxlen=2)
         self.gps_home = GpsHome()
         self._gps_seen_us: int | None = None
@@ -241,10 +254,18 @@ class PanelFeed:
             return
         self._push_view(frame.pixels, frame.time_us, flow_field)
 
-    def _push_view(self, pixels: np.ndarray, time_us: int, flow_field: FlowField | None) -> None:
+    def show_recorded_field(self, frame: VideoFrame, message: FlowFieldMessage) -> None:
+        """A recorded flow field, with the frame it was measured on, as the flow stage's would be shown
+        (a replay: its ground node computes no flow)."""
+        self._push_view(frame.pixels, frame.time_us, message)
+
+    def _push_view(
+        self, pixels: np.ndarray, time_us: int, flow_field: FlowField | FlowFieldMessage | None
+    ) -> None:
         prediction = self.node.vehicle.flow_prediction
         self._views += 1
         f = flow_field
+        dt_s = 0.0 if f is None else f.dt_s if isinstance(f, FlowField) else f.interval_s
         self.camera_views.append(
             CameraView(
                 time_us=time_us,
@@ -255,7 +276,7 @@ class PanelFeed:
                 valid=None if f is None else np.array(f.valid, dtype=bool),
                 quality=None if f is None else np.array(f.quality, dtype=np.uint8),
                 flags=None if f is None else np.array(f.flags, dtype=np.uint8),
-                dt_s=0.0 if f is None else f.dt_s,
+                dt_s=dt_s,
                 prediction=prediction,
                 prediction_mode="none" if f is None else f.prediction_mode.name,
             )
@@ -342,7 +363,7 @@ class PanelFeed:
             gps_velocity_ne_mps=gps_velocity,
             gps_satellites=0 if gps is None else int(gps.satellites_visible),
             radio=node.radio.stats.as_dict(),
-            signed=node.radio.signed,
+            signed=node.radio.signed if self._radio_signed is None else self._radio_signed,
             downlink_loss_pct=view.downlink_loss.recent_loss_pct(),
             texts=tuple(view.status_texts)[-8:],
             commands=commands,

@@ -4,7 +4,8 @@ Layout (every element is the server's, so every browser tab sees and drives the 
 
 - right, the control panel: the status, then tab *Fly* (commands; jog; go to; trajectories; manual), tab
   *Link* (link faults through the link emulator, and their state), tab *View* (what the 3D scene
-  shows, the region of the flow plot);
+  shows, the region of the flow plot); on a replay (``ofnav replay``), tab *Replay* (play, pause,
+  speed, seek: :mod:`ground.gcs.replay_controls`) instead of *Fly* and *Link*;
 - left, a panel with the camera view (the frame with the flow vectors, :mod:`ground.gcs.overlay`) and
   the live plots (:mod:`ground.gcs.plots`);
 - the 3D scene behind them (:mod:`ground.gcs.scene`).
@@ -39,6 +40,7 @@ from ground.gcs.feed import CameraView, PanelFeed, Snapshot
 from ground.gcs.link_faults import DIRECTIONS, LinkFaults
 from ground.gcs.overlay import OverlayStyle, draw_camera_view, predicted_flow_pxps
 from ground.gcs.plots import PlotView
+from ground.gcs.replay_controls import ReplayControls, ReplayTab
 from ground.gcs.scene import SceneView
 from ground.gcs.status import (
     LinkEmulatorView,
@@ -137,6 +139,8 @@ class GcsPanel:
         camera: the vehicle's camera.
         link_faults: the link emulator's client (None: no link fault controls).
         on_event: logs an event (name, fields) in the process's log (thread-safe).
+        replay: the replay the panel shows, with its controls (None: a live ground station); the
+            feed is then the replay's (``feed`` is its first).
     """
 
     def __init__(
@@ -146,11 +150,14 @@ class GcsPanel:
         camera: CameraModel,
         link_faults: LinkFaults | None = None,
         on_event: Callable[..., None] | None = None,
+        replay: ReplayControls | None = None,
     ) -> None:
         self.config = config
         self.feed = feed
         self.camera = camera
         self.link_faults = link_faults
+        self.replay = replay
+        self._generation = replay.state().generation if replay is not None else 0
         self._log = on_event or (lambda event, **fields: None)
         self.server: viser.ViserServer | None = None
         self._thread: threading.Thread | None = None
@@ -180,7 +187,8 @@ class GcsPanel:
         """Serve the panel and start its loop; returns its address."""
         # viser prints its banner with rich: to stderr, the process's stdout is its event log.
         rich.reconfigure(stderr=True)
-        self.server = viser.ViserServer(self.config.host, self.config.port, label="ofnav GCS", verbose=False)
+        label = "ofnav GCS replay" if self.replay is not None else "ofnav GCS"
+        self.server = viser.ViserServer(self.config.host, self.config.port, label=label, verbose=False)
         self._build()
         if self.link_faults is not None:
             self.link_faults.start()
@@ -226,13 +234,17 @@ class GcsPanel:
         self.status = gui.add_html(status_html("waiting for the ground station..."))
         self._status_text = ""
         tabs = gui.add_tab_group()
-        with tabs.add_tab("Fly"):
-            self._build_commands(gui)
-            self.commands_md = gui.add_markdown("")
-        with tabs.add_tab("Link"):
-            # The controls first: the state under them changes length as its counts grow.
-            self._build_link(gui)
-            self.link_md = gui.add_markdown("link emulator: not asked yet")
+        if self.replay is not None:
+            with tabs.add_tab("Replay"):
+                self.replay_tab = ReplayTab(gui, self.replay, self._log)
+        else:
+            with tabs.add_tab("Fly"):
+                self._build_commands(gui)
+                self.commands_md = gui.add_markdown("")
+            with tabs.add_tab("Link"):
+                # The controls first: the state under them changes length as its counts grow.
+                self._build_link(gui)
+                self.link_md = gui.add_markdown("link emulator: not asked yet")
         with tabs.add_tab("View"):
             self._build_view(gui)
 
@@ -324,6 +336,19 @@ class GcsPanel:
         gui.add_button("Set latency").on_click(
             lambda e: self._link(LinkOp.DELAY, latency_ms=float(self.latency.value))
         )
+
+    def _follow_replay(self) -> None:
+        """A new feed after a seek: forget what the old one drew, and follow the new one."""
+        assert self.replay is not None
+        state = self.replay.state()
+        if state.generation == self._generation:
+            return
+        self._generation = state.generation
+        self.feed = self.replay.feed
+        self.snapshot = None
+        self._undrawn_view = None
+        self.plots.clear()
+        self.scene.clear_trails()
 
     def _build_view(self, gui: Any) -> None:
         for what, label in (
@@ -455,6 +480,8 @@ class GcsPanel:
             self._stop.wait(max(0.0, period_s - (time.monotonic() - started)))
 
     def _step(self, now_s: float, poses: _Every, status: _Every, plots: _Every, trails: _Every) -> None:
+        if self.replay is not None:
+            self._follow_replay()
         while self.feed.snapshots:
             taken = self.feed.snapshots.popleft()
             self.scene.take(taken)
@@ -473,6 +500,11 @@ class GcsPanel:
             self._draw_camera(self._undrawn_view)
             self._undrawn_view = None
         s = self.snapshot
+        if self.replay is not None and status.due(now_s):
+            self.replay_tab.update(now_s)
+            if s is not None:
+                self._update_status(s)
+                self._counts["status"] += 1
         if s is None:
             return
         if self._jog_active is not None and now_s - self._jog_last_hold_s > JOG_RELEASE_TIMEOUT_S:
@@ -480,7 +512,7 @@ class GcsPanel:
         if poses.due(now_s):
             self.scene.update_poses(s)
             self._counts["poses"] += 1
-        if status.due(now_s):
+        if self.replay is None and status.due(now_s):
             self._update_status(s)
             self._counts["status"] += 1
         if plots.due(now_s) and watched:
@@ -525,6 +557,8 @@ class GcsPanel:
         if text != self._status_text:
             self._status_text = text
             self.status.content = status_html(text)
+        if self.replay is not None:
+            return  # no commands, no link emulator: a recording
         recent = [c.text for c in s.commands[-5:]][::-1]
         if self._panel_message:
             recent.insert(0, f"not sent: {self._panel_message}")

@@ -154,6 +154,12 @@ class PlotView:
         self.region = region
         self.flow_plot.title = self._flow_title()
 
+    def clear(self) -> None:
+        """Forget the windows' samples (a replay that seeks starts them again from its new feed)."""
+        for window in (self.velocity, self.height, self.position, self.flow):
+            window.clear()
+        self.origin_us = 0
+
     def take(self, s: Snapshot) -> None:
         """Sample one snapshot."""
         if s.armed_since_us is not None:

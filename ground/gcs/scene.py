@@ -193,6 +193,15 @@ class SceneView:
         )
         self.grid.visible = False
 
+    def clear_trails(self) -> None:
+        """Forget the trails and take them off the scene (a replay that seeks starts them again)."""
+        for window in self.trails.values():
+            window.clear()
+        for node in self.trail_nodes.values():
+            node.remove()
+        self.trail_nodes.clear()
+        self._gps_shown = None
+
     def update_trails(self) -> None:
         """The trails, and the GPS marker: its fix jumps by its noise (a metre) at 4 Hz, and every
         move of a node makes each tab render its 3D view for a while, so it moves at the trails'

@@ -58,6 +58,10 @@ class SlidingWindow:
     def latest(self) -> tuple[int, tuple[float, ...]] | None:
         return self._samples[-1] if self._samples else None
 
+    def clear(self) -> None:
+        """Forget every sample (a replay went back in time: later samples would hide the new ones)."""
+        self._samples.clear()
+
 
 def trail_segments(points: np.ndarray, min_step_m: float = 0.02) -> np.ndarray:
     """Line segments (M, 2, 3) joining successive finite points (N, 3) at least ``min_step_m`` apart

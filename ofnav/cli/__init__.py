@@ -2,6 +2,7 @@
 
 ofnav up                                    start the real-time system (ofnav/cli/up.py)
 ofnav run SCENARIO [--seed N] [--out DIR]   fly a scenario in lockstep (ofnav/cli/run.py)
+ofnav replay FLIGHT.tlog [--speed X] [--start S]   a recorded flight on the GCS panel (ofnav/cli/replay.py)
 ofnav flow VIDEO_OR_DEVICE                  the ground's optic flow alone on a video (ofnav/cli/flow.py)
 ofnav link cut|restore|loss PCT|delay MS|status   the running system's radio (ofnav/cli/link.py)
 ofnav keygen                                create the radio signing key (ofnav/cli/keygen.py)
@@ -12,10 +13,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ofnav.cli import flow, keygen, link, run, up
+from ofnav.cli import flow, keygen, link, replay, run, up
 
 #: The modules that add subcommands, in the order ``ofnav --help`` lists them.
-COMMAND_MODULES = (up, run, flow, link, keygen)
+COMMAND_MODULES = (up, run, replay, flow, link, keygen)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,7 +6,8 @@ Starts the four processes (:mod:`ofnav.launch`), waits until each reports ready 
 prints the address of the GCS web panel and the state of each link, then watches them: Ctrl-C (or
 SIGTERM) stops them all; if one dies, it says which and why and stops the others. Creates the radio
 signing key first if there is none (as ``ofnav keygen`` does). The processes' event logs are in
-``--out`` (default ``out/up``).
+``--out`` (default ``out/up``), and so is the flight as the ground station recorded it
+(``ground.tlog``, ``ground.frames``: ``ofnav replay`` plays it back).
 """
 
 from __future__ import annotations
@@ -136,6 +137,7 @@ def _summary(config: OfnavConfig, launcher: Launcher, links: dict) -> list[str]:
         f"     operator commands also as JSON requests on ofnav/{config.vehicle.id}/gcs/command at "
         f"{links_cfg.gcs_control.connect}; the radio: `ofnav link cut|restore|loss PCT|delay MS|status`",
         f"logs: {launcher.out_dir}/<process>.jsonl      Ctrl-C stops everything",
+        f"the flight is recorded: `ofnav replay {launcher.out_dir}/ground.tlog` plays it back on the panel",
     ]
     return lines
 
