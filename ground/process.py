@@ -15,6 +15,10 @@ Stock ground stations and MAVLink tools connect to the MAVLink endpoint (:mod:`g
 vehicle's messages go to them, theirs for the vehicle reach the node through the inbox and go over the
 radio re-signed (:meth:`ground.node.GroundNode.relay`).
 
+Recorded, with ``--out DIR`` (``ofnav up`` passes its own): ``DIR/ground.tlog`` and
+``DIR/ground.frames``, everything the ground sent and handled (:mod:`ground.flight_log`), which
+``ofnav replay`` plays back.
+
 Logged: the operator core's events (``command`` sent, ``command_retry``, ``command_unacknowledged``,
 ``ack`` with the round trip, ``trajectory``), ``vehicle_mode`` (a mode change seen in the vehicle's
 heartbeat), ``vehicle_says`` (its STATUSTEXTs), ``downlink_gap`` (the first downlink message after a
@@ -28,7 +32,9 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, replace
+from pathlib import Path
 
+from ground.flight_log import GroundFlightLog
 from ground.gcs.feed import PanelFeed
 from ground.gcs.link_faults import LinkFaults
 from ground.gcs.panel import GcsPanel, PanelConfig
@@ -36,6 +42,7 @@ from ground.mavlink_endpoint import EndpointSettings, MavlinkEndpoint
 from ground.node import GroundConfig, GroundNode
 from ground.operator.operator import OperatorConfig, OperatorEvent
 from protocol.flight_modes import FlightMode
+from protocol.runtime.bus import Bus
 from protocol.runtime.config import ConfigError, MavlinkSection
 from protocol.runtime.control import gcs_command_key, gcs_status_key
 from protocol.runtime.ground_status import GroundStatus
@@ -140,6 +147,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, ProcessError) as error:
         process.close()
         fail("ground", str(error), process.log)
+    buses: dict[Link, Bus] = {Link.RADIO: radio, Link.VIDEO: video, Link.TRUTH: truth}
+    flight_log = open_flight_log(process, args.out)
+    if flight_log is not None:
+        buses = {link: flight_log.wrap(bus) for link, bus in buses.items()}
     node = GroundNode(
         GroundConfig(
             vehicle_system_id=config.vehicle.system_id,
@@ -149,7 +160,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 retries=config.ground.command_retries, retry_s=config.ground.command_retry_s
             ),
         ),
-        {Link.RADIO: radio, Link.VIDEO: video, Link.TRUTH: truth},
+        buses,
         process.clock,
         process.topics,
     )
@@ -181,6 +192,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "gcs_control": links.gcs_control.listen,
                 "mavlink": None if endpoint is None else endpoint_addresses(config.mavlink, endpoint),
                 "synthetic_flow": config.ground.synthetic_flow,
+                "flight_log": None if flight_log is None else str(args.out),
             },
         )
     finally:
@@ -188,6 +200,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             panel.stop()
         if endpoint is not None:
             endpoint.stop()
+        if flight_log is not None:
+            flight_log.close()
 
 
 def start_mavlink_endpoint(process: RealtimeProcess, node: GroundNode) -> MavlinkEndpoint:
@@ -216,6 +230,18 @@ def start_mavlink_endpoint(process: RealtimeProcess, node: GroundNode) -> Mavlin
 def endpoint_addresses(section: MavlinkSection, endpoint: MavlinkEndpoint) -> dict[str, str]:
     """The endpoint's addresses by their configuration names, ``listen`` as bound."""
     return {**section.addresses(), "listen": endpoint.endpoint}
+
+
+def open_flight_log(process: RealtimeProcess, directory: Path | None) -> GroundFlightLog | None:
+    """The ground's tlog and frames file in ``directory`` (None: not recorded); a directory that
+    cannot be written ends the process with the reason."""
+    if directory is None:
+        return None
+    try:
+        return GroundFlightLog(directory, process.clock, process.topics)
+    except OSError as error:
+        process.close()
+        fail("ground", f"--out {directory}: cannot record the flight there: {error}", process.log)
 
 
 def start_panel(process: RealtimeProcess, station: GroundStation, node: GroundNode) -> tuple[GcsPanel, str]:
