@@ -29,6 +29,7 @@ from protocol.flight_modes import FlightMode
 from protocol.ground_map import GroundMap, GroundMapError, decode_ground_map
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec, wall_signing_timestamp
+from protocol.mavlink.custom_mode import flight_mode_of
 from protocol.mavlink.messages import FlowPredictionMessage, SimTruthMessage, VisionStateMessage
 from protocol.runtime.bus import Bus
 from protocol.runtime.clock import Clock
@@ -210,10 +211,7 @@ class GroundNode:
             view.heartbeat_us = now
             view.armed = bool(message.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             view.system_status = message.system_status
-            try:
-                view.mode = FlightMode(message.custom_mode)
-            except ValueError:
-                view.mode = None
+            view.mode = flight_mode_of(message.custom_mode)
         elif isinstance(message, mavlink.MAVLink_extended_sys_state_message):
             view.landed_state = message.landed_state
         elif isinstance(message, mavlink.MAVLink_attitude_message):

@@ -2,11 +2,12 @@
 
 Sensor samples from the vehicle wiring feed the AHRS and the barometer-inertial height filter as
 they arrive; the 50 Hz control task asks the mode machine what to fly and the controller how, and
-sends thrust and torques to the motor controllers. Over the signed radio link it takes the operator's
-commands (each answered with a COMMAND_ACK, refusals explained in a STATUSTEXT) and reports itself the
-way standard MAVLink clients expect: HEARTBEAT, EXTENDED_SYS_STATE, ATTITUDE, LOCAL_POSITION_NED,
-POSITION_TARGET_LOCAL_NED, STATUSTEXT. Any valid uplink message resets the link monitor; 5 s without
-one and the mode machine lands the vehicle.
+sends thrust and torques to the motor controllers. Over the signed radio link it speaks standard
+MAVLink to whoever operates it, ofnav's ground or a stock ground station behind it: the
+microservices of :mod:`onboard.mavlink` (commands with their COMMAND_ACK, refusals explained in a
+STATUSTEXT, setpoints, mode requests, the PARAM protocol over :mod:`onboard.parameters`, the
+telemetry streams and their intervals). Any valid uplink message, from any sender the radio's
+signature admits, resets the link monitor; 5 s without one and the mode machine lands the vehicle.
 
 The translation estimator is the vision estimator (:mod:`onboard.estimation.vision_estimator`) unless the
 caller hands the node another (the lockstep runner's or the real-time process's TEST ONLY truth estimator).
@@ -24,6 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
+from importlib import metadata
 
 import numpy as np
 
@@ -39,43 +41,47 @@ from onboard.estimation.baro_height import BaroHeightFilter, BaroHeightParams
 from onboard.estimation.estimate import StateEstimate, TranslationEstimator
 from onboard.estimation.sfm_ekf import SfmEkfParams
 from onboard.estimation.vision_estimator import ImuInput, VisionEstimator, VisionParams
-from onboard.modes.commands import (
-    Arm,
-    Command,
-    CommandResult,
-    Disarm,
-    EmergencyLand,
-    Hover,
-    Land,
-    ManualInput,
-    SetMode,
-    SetPosition,
-    SetVelocity,
-    Takeoff,
-)
+from onboard.mavlink.identity import AutopilotIdentity
+from onboard.mavlink.parameters import ParameterService
+from onboard.mavlink.services import MavlinkServices, ServiceSettings
+from onboard.mavlink.setpoints import Pose, SetpointLimits
+from onboard.mavlink.status import SensorHealth
+from onboard.mavlink.telemetry import VehicleSnapshot
+from onboard.modes.commands import Command, CommandResult, ManualInput
 from onboard.modes.events import ModeEvent
 from onboard.modes.land_detector import LandDetector, LandDetectorParams
 from onboard.modes.link_monitor import LinkMonitor
 from onboard.modes.machine import ModeMachine, ModeOutput, ModeParams, VehicleInputs
+from onboard.parameters.spec import Effect, ParameterSpec
+from onboard.parameters.store import MemoryStore, ParameterStore, StoreError
+from onboard.parameters.table import ParameterTable
+from onboard.parameters.tunables import TUNABLES
 from protocol.camera import CameraModel
-from protocol.conventions import period_us
+from protocol.conventions import period_us, seconds_to_us
 from protocol.flight_modes import FlightMode
+from protocol.geometry.geodesy import SIMULATED_SITE, GeodeticOrigin
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec, wall_signing_timestamp
-from protocol.mavlink.commanding import (
-    FORCE_DISARM_MAGIC,
-    IGNORE_POSITION,
-    IGNORE_VELOCITY,
-    IGNORE_YAW,
-    IGNORE_YAW_RATE,
-)
+from protocol.mavlink.custom_mode import custom_mode
 from protocol.mavlink.messages import ActuatorWrenchMessage, FlowFieldMessage
 from protocol.runtime.bus import Bus
 from protocol.runtime.clock import Clock
 from protocol.runtime.node import PeriodicTask
 from protocol.topics import Link, Topics
 
-_STATUSTEXT_CHUNK = 50
+#: A sensor whose last sample is older than this is reported unhealthy in SYS_STATUS [s] (five IMU
+#: or barometer samples at 50 Hz).
+SENSOR_STALE_S = 0.1
+#: The same for the ground's flow fields [s] (five fields at 10 Hz).
+FLOW_STALE_S = 0.5
+
+
+def software_version() -> str:
+    """ofnav's version, as installed (AUTOPILOT_VERSION's flight_sw_version)."""
+    try:
+        return metadata.version("ofnav")
+    except metadata.PackageNotFoundError:
+        return "0.0.0"
 
 
 def flight_vision_params() -> VisionParams:
@@ -103,13 +109,19 @@ def flight_vision_params() -> VisionParams:
 class OnboardConfig:
     """Flight software settings.
 
+    The fields the PARAM protocol may change are listed in :mod:`onboard.parameters.tunables`.
+
     Attributes:
         system_id, component_id: the vehicle's MAVLink identity.
-        gcs_system_id: the ground station whose messages count as uplink.
+        gcs_system_id: the system id of ofnav's own ground station (255). Uplink is not filtered by
+            it: the radio's signature is what proves a message came through the ground, whoever
+            (the panel or a stock client behind the ground) sent it.
         imu_rate_hz: the IMU's sample rate (the paper: 50 Hz); the vision estimator's EKF is set to it.
-        control_rate_hz: AHRS-fed control loop rate (the paper: 50 Hz).
-        telemetry_rate_hz: ATTITUDE, LOCAL_POSITION_NED and POSITION_TARGET_LOCAL_NED rate.
-        heartbeat_rate_hz: HEARTBEAT and EXTENDED_SYS_STATE rate (>= 1 Hz).
+        control_rate_hz: AHRS-fed control loop rate (the paper: 50 Hz); also the tick of the MAVLink
+            streams (the fastest a stream can be asked to go).
+        telemetry_rate_hz: default rate of ATTITUDE, LOCAL_POSITION_NED, POSITION_TARGET_LOCAL_NED and
+            the other kinematic streams (:mod:`onboard.mavlink.services`).
+        heartbeat_rate_hz: HEARTBEAT's rate (>= 1 Hz), and the status streams' default.
         resting_height_m: height of the body origin above the ground when landed (the landing gear);
             the height estimates start from it (the vision estimator's ``resting_height_m`` is set
             from it).
@@ -118,6 +130,10 @@ class OnboardConfig:
         vision: the vision estimator's settings (:func:`flight_vision_params`).
         flow_prediction: send OFNAV_FLOW_PREDICTION after each flow field (the 3NKF loop, section
             3.1); False opens the loop, for measuring what the prediction brings.
+        origin: where the take-off point is on the Earth: the vision estimate is reported through
+            it as a global position, and global targets are flown through it (never a GPS).
+        takeoff_height_m: the take-off height when a command gives none [m] (TKO_HEIGHT).
+        setpoints: the fastest velocity setpoint flown (SP_MAX_SPEED, SP_MAX_CLIMB).
     """
 
     system_id: int = 1
@@ -137,6 +153,13 @@ class OnboardConfig:
     camera: CameraModel = field(default_factory=CameraModel)
     vision: VisionParams = field(default_factory=flight_vision_params)
     flow_prediction: bool = True
+    origin: GeodeticOrigin = SIMULATED_SITE
+    takeoff_height_m: float = 1.5
+    setpoints: SetpointLimits = field(default_factory=SetpointLimits)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.takeoff_height_m) and self.takeoff_height_m > 0):
+            raise ValueError(f"takeoff_height_m must be positive and finite, got {self.takeoff_height_m}")
 
 
 def _descent_commanded(output: ModeOutput, hover_thrust_n: float) -> bool:
@@ -165,46 +188,23 @@ def _flow_field_to(vision: VisionEstimator, message: mavlink.MAVLink_message) ->
     vision.on_flow(flow)
 
 
-def _landed_state(mode: FlightMode) -> int:
-    if mode in (FlightMode.DISARMED, FlightMode.IDLE):
-        return mavlink.MAV_LANDED_STATE_ON_GROUND
-    if mode is FlightMode.TAKEOFF:
-        return mavlink.MAV_LANDED_STATE_TAKEOFF
-    if mode in (FlightMode.LAND, FlightMode.EMERGENCY_LAND):
-        return mavlink.MAV_LANDED_STATE_LANDING
-    return mavlink.MAV_LANDED_STATE_IN_AIR
-
-
-def _system_status(mode: FlightMode) -> int:
-    if mode is FlightMode.EMERGENCY_LAND:
-        return mavlink.MAV_STATE_EMERGENCY
-    if mode in (FlightMode.DISARMED, FlightMode.IDLE):
-        return mavlink.MAV_STATE_STANDBY
-    return mavlink.MAV_STATE_ACTIVE
-
-
-def _base_mode(mode: FlightMode) -> int:
-    flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-    if mode is not FlightMode.DISARMED:
-        flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-    if mode is FlightMode.MANUAL:
-        flags |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-    elif mode is not FlightMode.DISARMED:
-        flags |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-    return flags
-
-
 class OnboardNode:
     """The flight software.
 
     Args:
-        config: settings.
+        config: settings; the parameters kept in ``parameters`` are applied over them.
         buses: RADIO (uplink in, downlink out) and WIRING (sensors in, actuators out).
         clock: the flight computer's clock.
         topics: the vehicle's topic names.
         estimator: where velocity, height and position come from; None: the vision estimator, made
             from ``config``.
         signing_timestamp: signing time source (the lockstep runner derives it from simulated time).
+        parameters: where the parameters set over MAVLink are kept (None: in memory, as lockstep runs
+            do; the real-time process passes the parameter file).
+
+    Attributes:
+        parameter_problems: what could not be taken from ``parameters`` at the start (a value out of
+            range, an unknown name, an unreadable file), one sentence each.
     """
 
     name = "onboard"
@@ -217,7 +217,16 @@ class OnboardNode:
         topics: Topics,
         estimator: TranslationEstimator | None = None,
         signing_timestamp: Callable[[], int] = wall_signing_timestamp,
+        parameters: ParameterStore | None = None,
     ) -> None:
+        store: ParameterStore = parameters if parameters is not None else MemoryStore()
+        self.parameter_table = ParameterTable(TUNABLES, config)
+        self.parameter_problems: list[str] = []
+        try:
+            self.parameter_problems += self.parameter_table.load(store.load())
+        except StoreError as error:
+            self.parameter_problems.append(f"parameters not read, defaults flown: {error}")
+        config = self.parameter_table.settings
         self.config = config
         self.clock = clock
         self.topics = topics
@@ -242,6 +251,10 @@ class OnboardNode:
         # tasks on its own clock. In lockstep the two are one; in real time the simulator's clock
         # started elsewhere, as a separate sensor board's would on a vehicle.
         self._sensor_offset_us = 0
+        # When the latest IMU sample, barometer sample and flow field arrived, on the node's clock [us].
+        self._last_imu_us: int | None = None
+        self._last_baro_us: int | None = None
+        self._last_flow_us: int | None = None
         self._radio_bus = buses[Link.RADIO]
         self._wiring_bus = buses[Link.WIRING]
         self.radio = MavlinkCodec(
@@ -263,7 +276,6 @@ class OnboardNode:
         self._last_wrench: Wrench | None = None
         self._landed = True
         self._reported_mode: FlightMode | None = None
-        self._status_id = 0
         self.commands_handled = 0
         #: Called with each mode event the node reports, after its STATUSTEXT (the real-time process
         #: logs them, the lockstep flight keeps them).
@@ -271,6 +283,24 @@ class OnboardNode:
         #: Called with each status text (text, MAV_SEVERITY) before it is sent (the real-time process
         #: logs them).
         self.status_text_listeners: list[Callable[[str, int], None]] = []
+        self.mavlink = MavlinkServices(
+            self,
+            ServiceSettings(
+                telemetry_rate_hz=config.telemetry_rate_hz,
+                heartbeat_rate_hz=config.heartbeat_rate_hz,
+                tick_rate_hz=config.control_rate_hz,
+                system_id=config.system_id,
+                component_id=config.component_id,
+            ),
+            ParameterService(self.parameter_table, store),
+            AutopilotIdentity(software_version(), topics.vehicle),
+            config.origin,
+            self._send_radio,
+            config.setpoints,
+            config.takeoff_height_m,
+            on_parameter=self._on_parameter,
+            status_text_listeners=[self._notify_status_text],
+        )
         self._radio_bus.subscribe(topics.uplink, self._on_uplink)
         self._wiring_bus.subscribe(topics.sensors, self._on_sensor)
 
@@ -278,9 +308,13 @@ class OnboardNode:
         c = self.config
         return [
             PeriodicTask("control", period_us(c.control_rate_hz), self._control),
-            PeriodicTask("telemetry", period_us(c.telemetry_rate_hz), self._telemetry),
-            PeriodicTask("heartbeat", period_us(c.heartbeat_rate_hz), self._heartbeat),
+            PeriodicTask("telemetry", period_us(c.control_rate_hz), self.mavlink.tick),
+            PeriodicTask("heartbeat", period_us(c.heartbeat_rate_hz), self.mavlink.heartbeat),
         ]
+
+    @property
+    def mode(self) -> FlightMode:
+        return self.modes.mode
 
     # --- sensors -------------------------------------------------------------------------------
 
@@ -288,8 +322,10 @@ class OnboardNode:
         message = self.wiring.decode(payload)
         if message is None:
             return
+        now_us = self.clock.now_us()
         if isinstance(message, mavlink.MAVLink_highres_imu_message):
-            self._sensor_offset_us = int(message.time_usec) - self.clock.now_us()
+            self._last_imu_us = now_us
+            self._sensor_offset_us = int(message.time_usec) - now_us
             gyro = np.array([message.xgyro, message.ygyro, message.zgyro])
             accel = np.array([message.xacc, message.yacc, message.zacc])
             mag = np.array([message.xmag, message.ymag, message.zmag])
@@ -306,6 +342,7 @@ class OnboardNode:
                     keep = self.modes.mode not in (FlightMode.IDLE, FlightMode.TAKEOFF)
                     self.vision.on_ground(message.time_usec, keep_position=keep)
         elif isinstance(message, mavlink.MAVLink_scaled_pressure_message):
+            self._last_baro_us = now_us
             if self.vision is not None:
                 self.vision.on_pressure(message.time_boot_ms * 1000, message.press_abs)
             if self.modes.mode is FlightMode.DISARMED:
@@ -410,36 +447,38 @@ class OnboardNode:
 
     def _on_uplink(self, payload: bytes) -> None:
         message = self.radio.decode(payload)
-        if message is None or message.get_srcSystem() != self.config.gcs_system_id:
+        if message is None:
             return
         now = self.clock.now_us()
         self.link.on_valid_uplink(now)
-        ours = (0, self.config.system_id)
-        if isinstance(message, mavlink.MAVLink_command_long_message) and message.target_system in ours:
-            self._on_command_long(message, now)
-        elif (
-            isinstance(message, mavlink.MAVLink_set_position_target_local_ned_message)
-            and message.target_system in ours
-        ):
-            self._on_position_target(message, now)
-        elif isinstance(message, mavlink.MAVLink_manual_control_message) and message.target in ours:
-            try:
-                sticks = ManualInput(
-                    roll=message.y / 1000.0,
-                    pitch=message.x / 1000.0,
-                    yaw=message.r / 1000.0,
-                    thrust=message.z / 1000.0,
-                )
-            except ValueError as error:
-                self.status_text(f"manual input ignored: {error}", mavlink.MAV_SEVERITY_WARNING)
-                return
-            self._handle(sticks, now)
-        elif isinstance(message, mavlink.MAVLink_ofnav_flow_field_message) and self.vision is not None:
-            _flow_field_to(self.vision, message)
-            self._send_flow_prediction()
+        if isinstance(message, mavlink.MAVLink_ofnav_flow_field_message):
+            if self.vision is not None:
+                self._last_flow_us = now
+                _flow_field_to(self.vision, message)
+                self._send_flow_prediction()
+        elif isinstance(message, mavlink.MAVLink_manual_control_message):
+            if message.target in (0, self.config.system_id):
+                self._on_sticks(message, now)
+        else:
+            self.mavlink.on_uplink(message, now)
+
+    def _on_sticks(self, message: mavlink.MAVLink_manual_control_message, now_us: int) -> None:
+        """MANUAL_CONTROL: the pilot's sticks (flown in MANUAL), scaled by 1/1000."""
+        try:
+            sticks = ManualInput(
+                roll=message.y / 1000.0,
+                pitch=message.x / 1000.0,
+                yaw=message.r / 1000.0,
+                thrust=message.z / 1000.0,
+            )
+        except ValueError as error:
+            self.status_text(f"manual input ignored: {error}", mavlink.MAV_SEVERITY_WARNING)
+            return
+        self.fly(sticks, now_us)
 
     def _report_event(self, event: ModeEvent) -> None:
         """A mode event to the ground, in its words, and to the listeners, as it is."""
+        self.mavlink.on_mode_event(event)
         self.status_text(event.text, mavlink.MAV_SEVERITY_NOTICE)
         for listener in self.mode_event_listeners:
             listener(event)
@@ -461,91 +500,92 @@ class OnboardNode:
         self.vision_messages_invalid += 1
         self.last_invalid = str(error)
 
-    def _handle(self, command: Command, now_us: int) -> CommandResult:
+    def fly(self, command: Command, now_us: int) -> CommandResult:
+        """Hand an operator's command to the mode machine (whoever sent it: every check is its own)."""
         self.commands_handled += 1
         result = self.modes.handle(command, self._inputs(now_us, self.estimate(now_us)))
         self._report_mode_change(now_us)
         return result
 
     def _report_mode_change(self, now_us: int) -> None:
-        """A HEARTBEAT at once when the mode changed, so the ground does not wait for the next one."""
+        """HEARTBEAT, EXTENDED_SYS_STATE and CURRENT_MODE at once when the mode changed."""
         if self.modes.mode is not self._reported_mode:
-            self._heartbeat(now_us)
+            self._reported_mode = self.modes.mode
+            self.mavlink.on_mode_change(now_us)
 
-    def _command_from_long(self, m: mavlink.MAVLink_command_long_message) -> Command | None:
-        cmd = m.command
-        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            if m.param1 == 1.0:
-                return Arm()
-            return Disarm(force=int(m.param2) == FORCE_DISARM_MAGIC)
-        if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
-            return Takeoff(height_m=m.param7)
-        if cmd == mavlink.MAV_CMD_NAV_LAND:
-            return Land()
-        if cmd == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
-            return Hover()
-        if cmd == mavlink.MAV_CMD_DO_SET_MODE:
-            if not int(m.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                raise ValueError(
-                    "set mode: only custom modes (param1 with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)"
-                )
-            mode = FlightMode(int(m.param2))
-            if mode is FlightMode.LAND:
-                return Land()
-            if mode is FlightMode.EMERGENCY_LAND:
-                return EmergencyLand()
-            return SetMode(mode)
-        return None
+    # --- parameters ----------------------------------------------------------------------------
 
-    def _on_command_long(self, m: mavlink.MAVLink_command_long_message, now_us: int) -> None:
-        try:
-            command = self._command_from_long(m)
-        except ValueError as error:
-            self._ack(m, mavlink.MAV_RESULT_DENIED, f"command {m.command} refused: {error}")
+    def _on_parameter(self, spec: ParameterSpec) -> None:
+        """A parameter changed: the cores take the new settings (those read at the start only are
+        kept for the next start)."""
+        if spec.effect is not Effect.IMMEDIATE:
             return
-        if command is None:
-            self._ack(m, mavlink.MAV_RESULT_UNSUPPORTED, f"command {m.command} is not supported")
-            return
-        result = self._handle(command, now_us)
-        self._ack(
-            m,
-            mavlink.MAV_RESULT_ACCEPTED if result.accepted else mavlink.MAV_RESULT_DENIED,
-            "" if result.accepted else result.reason,
+        config = self.parameter_table.settings
+        self.config = replace(self.config, **{name: getattr(config, name) for name in _LIVE_SETTINGS})
+        self.modes.params = config.modes
+        self.controller.retune(config.controller)
+        self.link.set_timeout(config.modes.link_loss_timeout_s)
+        self.mavlink.retune(config.setpoints, config.takeoff_height_m)
+
+    # --- what the MAVLink services read --------------------------------------------------------
+
+    def snapshot(self, now_us: int) -> VehicleSnapshot:
+        initialised = self.ahrs.initialised
+        mode = self.modes.mode
+        return VehicleSnapshot(
+            time_us=now_us,
+            mode=mode,
+            custom_mode=custom_mode(mode),
+            estimate=self.estimate(now_us) if initialised else None,
+            euler_rad=self.ahrs.euler_321 if initialised else None,
+            baro_height_m=self.baro.height_m,
+            control=self._last_output.control if self._last_output is not None else None,
         )
 
-    def _ack(self, m: mavlink.MAVLink_command_long_message, result: int, reason: str) -> None:
-        self._send_radio(
-            mavlink.MAVLink_command_ack_message(
-                m.command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()
-            )
-        )
-        if reason:
-            self.status_text(reason, mavlink.MAV_SEVERITY_WARNING)
+    def _fresh(self, last_us: int | None, now_us: int, stale_s: float) -> bool:
+        return last_us is not None and now_us - last_us <= seconds_to_us(stale_s)
 
-    def _on_position_target(
-        self, m: mavlink.MAVLink_set_position_target_local_ned_message, now_us: int
-    ) -> None:
-        if m.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
-            self.status_text(
-                f"setpoint refused: frame {m.coordinate_frame} is not MAV_FRAME_LOCAL_NED",
-                mavlink.MAV_SEVERITY_WARNING,
-            )
-            return
+    def sensor_health(self, now_us: int) -> SensorHealth:
+        initialised = self.ahrs.initialised
+        estimate = self.estimate(now_us) if initialised else None
+        flyable = estimate is not None and estimate.healthy and estimate.has_velocity and estimate.has_height
+        control = self._last_output.control if self._last_output is not None else None
+        stats = self.radio.stats
+        seen = stats.received + stats.dropped
+        return SensorHealth(
+            imu_ok=initialised and self._fresh(self._last_imu_us, now_us, SENSOR_STALE_S),
+            baro_ok=math.isfinite(self.baro.height_m)
+            and self._fresh(self._last_baro_us, now_us, SENSOR_STALE_S),
+            ahrs_ok=initialised,
+            vision=self.vision is not None,
+            flow_ok=self.vision is not None
+            and self.vision.initialised
+            and self._fresh(self._last_flow_us, now_us, FLOW_STALE_S),
+            estimate_ok=flyable,
+            armed=self.modes.armed,
+            translation_control=isinstance(control, TranslationSetpoint)
+            or (isinstance(control, AttitudeSetpoint) and control.climb_rate_mps is not None),
+            position_control=isinstance(control, TranslationSetpoint) and control.position_ne_m is not None,
+            armable=self.modes.mode is FlightMode.DISARMED and self._landed and flyable,
+            uplink_drop_rate=stats.dropped / seen if seen else 0.0,
+            uplink_errors=stats.dropped,
+        )
+
+    def pose(self, now_us: int) -> Pose:
+        if not self.ahrs.initialised:
+            return Pose(np.full(2, np.nan), math.nan, math.nan)
+        estimate = self.estimate(now_us)
+        return Pose(np.array(estimate.position_ne_m), estimate.height_m, float(self.ahrs.euler_321[2]))
+
+    def vision_state(self, now_us: int) -> mavlink.MAVLink_message | None:
+        if self.vision is None or not self.ahrs.initialised:
+            return None
         try:
-            if not m.type_mask & IGNORE_POSITION:
-                yaw = None if m.type_mask & IGNORE_YAW else m.yaw
-                command: Command = SetPosition(np.array([m.x, m.y]), height_m=-m.z, yaw_rad=yaw)
-            elif not m.type_mask & IGNORE_VELOCITY:
-                yaw_rate = 0.0 if m.type_mask & IGNORE_YAW_RATE else m.yaw_rate
-                command = SetVelocity(np.array([m.vx, m.vy]), climb_rate_mps=-m.vz, yaw_rate_radps=yaw_rate)
-            else:
-                raise ValueError("neither position nor velocity given (type_mask ignores both)")
+            state = self.vision.vision_state(self.sensor_time_us(now_us))
         except ValueError as error:
-            self.status_text(f"setpoint refused: {error}", mavlink.MAV_SEVERITY_WARNING)
-            return
-        result = self._handle(command, now_us)
-        if not result.accepted:
-            self.status_text(result.reason, mavlink.MAV_SEVERITY_WARNING)
+            self._vision_message_invalid(error)
+            return None
+        return state.to_message() if state is not None else None
 
     # --- downlink ------------------------------------------------------------------------------
 
@@ -555,85 +595,14 @@ class OnboardNode:
     def _send_wiring(self, message: mavlink.MAVLink_message) -> None:
         self._wiring_bus.publish(self.topics.actuators, self.wiring.encode(message))
 
-    def status_text(self, text: str, severity: int) -> None:
-        """Send ``text`` as STATUSTEXT, in 50-byte chunks sharing an id when it is longer."""
+    def _notify_status_text(self, text: str, severity: int) -> None:
         for listener in self.status_text_listeners:
             listener(text, severity)
-        data = text.encode("utf-8", errors="replace")
-        chunks = [data[i : i + _STATUSTEXT_CHUNK] for i in range(0, len(data), _STATUSTEXT_CHUNK)] or [b""]
-        if len(chunks) > 1:
-            self._status_id = self._status_id % 65535 + 1
-        status_id = self._status_id if len(chunks) > 1 else 0
-        for seq, chunk in enumerate(chunks):
-            self._send_radio(mavlink.MAVLink_statustext_message(severity, chunk, status_id, seq))
 
-    def _heartbeat(self, now_us: int) -> None:
-        mode = self.modes.mode
-        self._reported_mode = mode
-        self._send_radio(
-            mavlink.MAVLink_heartbeat_message(
-                mavlink.MAV_TYPE_QUADROTOR,
-                mavlink.MAV_AUTOPILOT_GENERIC,
-                _base_mode(mode),
-                int(mode),
-                _system_status(mode),
-                3,
-            )
-        )
-        self._send_radio(
-            mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, _landed_state(mode))
-        )
+    def status_text(self, text: str, severity: int) -> None:
+        """Send ``text`` as STATUSTEXT, in 50-byte chunks sharing an id when it is longer."""
+        self.mavlink.status_text(text, severity)
 
-    def _telemetry(self, now_us: int) -> None:
-        if not self.ahrs.initialised:
-            return
-        estimate = self.estimate(now_us)
-        boot_ms = (now_us // 1000) & 0xFFFFFFFF
-        roll, pitch, yaw = self.ahrs.euler_321
-        rates = estimate.rates_frd_radps
-        self._send_radio(
-            mavlink.MAVLink_attitude_message(boot_ms, roll, pitch, yaw, rates[0], rates[1], rates[2])
-        )
-        p, v = estimate.position_ne_m, estimate.velocity_ned_mps
-        self._send_radio(
-            mavlink.MAVLink_local_position_ned_message(
-                boot_ms, p[0], p[1], -estimate.height_m, v[0], v[1], v[2]
-            )
-        )
-        # The barometer's own height beside the estimate's, for the ground to compare.
-        nan = math.nan
-        self._send_radio(
-            mavlink.MAVLink_altitude_message(
-                now_us, nan, nan, estimate.height_m, self.baro.height_m, nan, nan
-            )
-        )
-        control = self._last_output.control if self._last_output is not None else None
-        if isinstance(control, TranslationSetpoint):
-            position = control.position_ne_m if control.position_ne_m is not None else np.full(2, np.nan)
-            height = control.height_m if control.height_m is not None else math.nan
-            self._send_radio(
-                mavlink.MAVLink_position_target_local_ned_message(
-                    boot_ms,
-                    mavlink.MAV_FRAME_LOCAL_NED,
-                    0,
-                    position[0],
-                    position[1],
-                    -height,
-                    control.velocity_ne_mps[0],
-                    control.velocity_ne_mps[1],
-                    -control.climb_rate_mps,
-                    0,
-                    0,
-                    0,
-                    control.yaw_rad if control.yaw_rad is not None else math.nan,
-                    control.yaw_rate_radps,
-                )
-            )
-        if self.vision is not None:
-            try:
-                state = self.vision.vision_state(self.sensor_time_us(now_us))
-            except ValueError as error:
-                self._vision_message_invalid(error)
-                return
-            if state is not None:
-                self._send_radio(state.to_message())
+
+#: The settings the node itself reads while it flies (the cores have their own copies).
+_LIVE_SETTINGS = ("modes", "controller", "flow_prediction", "setpoints", "takeoff_height_m")

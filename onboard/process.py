@@ -18,7 +18,12 @@ after a loss), ``uplink_gap`` (the first valid uplink after a silence of more th
 length), ``statustext`` (everything the vehicle tells the ground), ``mode_event`` (each event of the mode
 machine with its ``kind``, the ``mode`` it entered or flies, the ``previous`` mode, its figures
 ``height_m`` and ``timeout_s`` (null where the kind has none) and its ``text``, the STATUSTEXT's words:
-tests wait on the kind, not the words).
+tests wait on the kind, not the words), ``parameters`` (at the start: the parameter file, the values
+it changed from the defaults and what could not be taken from it).
+
+The parameters set over MAVLink are kept in ``onboard.parameters_file`` beside the configuration and
+applied at the next start. When that file cannot be written (a read-only configuration folder, as
+under compose), a set value is still flown and the vehicle says in a STATUSTEXT that it was not kept.
 """
 
 from __future__ import annotations
@@ -26,11 +31,14 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Sequence
+from dataclasses import asdict
 
 from onboard.estimation.estimate import TranslationEstimator
 from onboard.modes.events import ModeEvent
 from onboard.node import OnboardConfig, OnboardNode
+from onboard.parameters.store import ParameterFile
 from protocol.flight_modes import FlightMode
+from protocol.geometry.geodesy import GeodeticOrigin
 from protocol.mavlink import ofnav as mavlink
 from protocol.runtime.config import ConfigError, OfnavConfig
 from protocol.runtime.node import PeriodicTask
@@ -45,14 +53,17 @@ UPLINK_GAP_US = 1_000_000
 
 
 def onboard_config_from(config: OfnavConfig, signing_key: bytes) -> OnboardConfig:
-    r = config.rates
+    """The flight software's settings from the configuration file (before the parameter file's values,
+    which the node applies over them)."""
+    r, v = config.rates, config.vehicle
     return OnboardConfig(
-        system_id=config.vehicle.system_id,
+        system_id=v.system_id,
         imu_rate_hz=r.imu,
         control_rate_hz=r.control,
         telemetry_rate_hz=r.telemetry,
         heartbeat_rate_hz=r.heartbeat,
         signing_key=signing_key,
+        origin=GeodeticOrigin(v.origin_lat_deg, v.origin_lon_deg, v.origin_alt_m),
     )
 
 
@@ -183,6 +194,12 @@ class OnboardLog:
             "estimate_healthy": estimate.healthy if estimate is not None else False,
             "baro_height_m": round(node.baro.height_m, 3) if math.isfinite(node.baro.height_m) else None,
             "vision": self._vision_status(node.sensor_time_us(now)),
+            "mavlink": asdict(node.mavlink.counts),
+            "parameters": {
+                "lists": node.mavlink.parameters.lists_requested,
+                "sets_accepted": node.mavlink.parameters.sets_accepted,
+                "sets_refused": node.mavlink.parameters.sets_refused,
+            },
         }
 
     def _vision_status(self, sensor_now_us: int) -> dict[str, object] | None:
@@ -220,6 +237,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         process.clock,
         process.topics,
         estimator,
+        parameters=ParameterFile(config.parameters_path),
+    )
+    process.log.event(
+        "parameters",
+        file=str(config.parameters_path),
+        changed=node.parameter_table.changed(),
+        problems=node.parameter_problems,
     )
     observer = OnboardLog(node, process, note)
     process.add_status(observer.status)

@@ -28,7 +28,7 @@ import numpy as np
 
 from protocol.conventions import GRAVITY_MPS2, US_PER_S
 from protocol.geometry import atmosphere
-from protocol.geometry.geodesy import GeodeticOrigin, geodetic_from_ned
+from protocol.geometry.geodesy import SIMULATED_SITE, GeodeticOrigin, geodetic_from_ned
 from sim.state import VehicleState
 
 #: sqrt(-2 ln 0.05): the radius, in per-axis standard deviations, holding 95 % of a circular 2-D Gaussian.
@@ -381,11 +381,6 @@ class Barometer:
 # --------------------------------------------------------------------------------------------- GPS
 
 
-def _default_origin() -> GeodeticOrigin:
-    # A playing field near Chiba University, Japan (the paper's outdoor tests), ground 40 m above sea level.
-    return GeodeticOrigin(lat_deg=35.6275, lon_deg=140.1040, alt_msl_m=40.0)
-
-
 @dataclass(frozen=True)
 class GpsParams:
     """GPS receiver: a u-blox consumer receiver (u-blox 6 data sheet GPS.G6-HW-09005: 2.5 m CEP
@@ -413,7 +408,7 @@ class GpsParams:
     """
 
     rate_hz: float = 4.0
-    origin: GeodeticOrigin = field(default_factory=_default_origin)
+    origin: GeodeticOrigin = SIMULATED_SITE
     horizontal_accuracy_95_m: float = 2.0
     vertical_accuracy_95_m: float = 5.0
     horizontal_white_noise_m: float = 0.15

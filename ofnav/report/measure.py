@@ -42,8 +42,8 @@ from ofnav.report.metrics import (
 )
 from ofnav.scenarios.spec import Phase, Scenario, sent_commands
 from protocol.camera import CameraModel
-from protocol.flight_modes import FlightMode
 from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.custom_mode import flight_mode_of
 from protocol.runtime.operator_requests import (
     Disarm,
     EmergencyLand,
@@ -468,10 +468,12 @@ def _prediction_mode_name(value: int) -> str:
 
 
 def mode_transitions(record: FlightRecord) -> list[ModeChange]:
-    """Each change of the vehicle's reported mode (a FlightMode name, or the number if unknown)."""
+    """Each change of the vehicle's reported mode (a FlightMode name, or the HEARTBEAT's custom mode
+    if it holds none)."""
     out: list[ModeChange] = []
     for t, m in zip(record.mode.t_s, record.mode.values, strict=True):
-        name = FlightMode(int(m)).name if int(m) in FlightMode._value2member_map_ else str(int(m))
+        mode = flight_mode_of(int(m))
+        name = mode.name if mode is not None else str(int(m))
         if not out or out[-1].mode != name:
             out.append(ModeChange(float(t), name))
     return out

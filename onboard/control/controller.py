@@ -319,11 +319,7 @@ class FlightController:
     """
 
     def __init__(self, params: ControllerParams | None = None) -> None:
-        self.params = params or ControllerParams()
-        self._J = np.array(self.params.inertia_kgm2, dtype=float)
-        self._k_R = self.params.attitude_gain
-        self._k_W = self.params.rate_gain
-        self._max_torque = np.array(self.params.max_torque_frd_nm, dtype=float)
+        self.retune(params or ControllerParams())
         self.telemetry: ControllerTelemetry | None = None
         # Working values of the update in progress, gathered into the telemetry at its end.
         self._accel_d = np.full(3, np.nan)
@@ -333,6 +329,15 @@ class FlightController:
         self._horizontal_saturated = False
         self._vertical_saturated = False
         self.reset()
+
+    def retune(self, params: ControllerParams) -> None:
+        """Fly with new gains and limits from the next update on. The integrators and the held heading
+        are kept, so that a gain changed in flight (a parameter) does not jolt the vehicle."""
+        self.params = params
+        self._J = np.array(params.inertia_kgm2, dtype=float)
+        self._k_R = params.attitude_gain
+        self._k_W = params.rate_gain
+        self._max_torque = np.array(params.max_torque_frd_nm, dtype=float)
 
     def reset(self) -> None:
         """Forget the integrators and the held heading (on arming and on mode changes)."""

@@ -26,16 +26,21 @@ class LinkMonitor:
     """
 
     def __init__(self, timeout_s: float = 5.0) -> None:
-        if not (math.isfinite(timeout_s) and timeout_s > 0):
-            raise ValueError(f"timeout_s must be positive and finite, got {timeout_s}")
-        self.timeout_s = timeout_s
-        self._timeout_us = seconds_to_us(timeout_s)
+        self.set_timeout(timeout_s)
         self.message_count = 0
         self.loss_count = 0
         self.last_uplink_us: int | None = None
         self.last_loss_us: int | None = None
         self._latest_us: int | None = None
         self._in_loss = False
+
+    def set_timeout(self, timeout_s: float) -> None:
+        """Count a silence of ``timeout_s`` [s] as a loss from now on (a finite, positive time: the
+        failsafe cannot be turned off)."""
+        if not (math.isfinite(timeout_s) and timeout_s > 0):
+            raise ValueError(f"timeout_s must be positive and finite, got {timeout_s}")
+        self.timeout_s = timeout_s
+        self._timeout_us = seconds_to_us(timeout_s)
 
     def on_valid_uplink(self, now_us: int) -> None:
         """Record a valid uplink message received at ``now_us``."""

@@ -84,6 +84,12 @@ class GeodeticOrigin:
         return north_m, float(east_m)
 
 
+#: The simulator's site: a playing field near Chiba University, Japan (the paper's outdoor tests), its
+#: ground 40 m above sea level. The vehicle's configured origin (``vehicle.origin_*``) defaults to it,
+#: so that the simulated GPS and the vehicle's global position agree.
+SIMULATED_SITE = GeodeticOrigin(lat_deg=35.6275, lon_deg=140.1040, alt_msl_m=40.0)
+
+
 def geodetic_from_ned(origin: GeodeticOrigin, ned_m: npt.ArrayLike) -> tuple[Any, Any, Any]:
     """Latitude [deg], longitude [deg] and altitude above mean sea level [m] of world NED points.
 

@@ -22,7 +22,7 @@ HERE = Path(__file__).resolve().parent
 DIALECT_XML = HERE / "ofnav.xml"
 GENERATED_MODULE = HERE / "ofnav.py"
 #: The definitions ofnav.xml includes, directly or through one another.
-INCLUDED_XML = ("common.xml", "standard.xml", "minimal.xml")
+INCLUDED_XML = ("development.xml", "common.xml", "standard.xml", "minimal.xml")
 
 
 def pymavlink_definitions_dir() -> Path:

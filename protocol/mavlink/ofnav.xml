@@ -1,9 +1,11 @@
 <?xml version="1.0"?>
 <!-- The ofnav MAVLink 2 dialect: common.xml plus what it lacks for an optic-flow autopilot.
+     It includes development.xml (which includes common.xml) for the standard flight-modes messages,
+     AVAILABLE_MODES and CURRENT_MODE, which have not yet moved to common.xml.
      Message ids 53000-53099 and command ids 53100-53199 are ofnav's own (unused by every dialect
      pymavlink ships). Units are in the field names as well as in the units attribute. -->
 <mavlink>
-  <include>common.xml</include>
+  <include>development.xml</include>
   <version>3</version>
   <dialect>53</dialect>
   <enums>

@@ -24,6 +24,8 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar, get_type_hints
 
+from protocol.geometry.geodesy import SIMULATED_SITE
+
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
 
@@ -95,15 +97,41 @@ def _check(check: Callable[[Any], str | None], default: Any = None, **kwargs: An
 # --- the sections -----------------------------------------------------------------------------------
 
 
+def _origin_latitude(value: float) -> str | None:
+    ok = math.isfinite(value) and abs(value) <= 89.0
+    return None if ok else "must be a latitude in degrees within [-89, 89] (the local map needs a pole away)"
+
+
+def _longitude(value: float) -> str | None:
+    return (
+        None
+        if math.isfinite(value) and abs(value) <= 180.0
+        else "must be a longitude in degrees in [-180, 180]"
+    )
+
+
+def _finite(value: float) -> str | None:
+    return None if math.isfinite(value) else "must be a finite number"
+
+
 @dataclass(frozen=True)
 class VehicleSection:
     """Attributes:
     id: the topic prefix, ``ofnav/<id>/...``.
     system_id: the vehicle's MAVLink system id (the ground station is 255).
+    origin_lat_deg, origin_lon_deg, origin_alt_m: where the local frame's origin (the take-off point
+        on the ground) is on the Earth: latitude and longitude [deg, WGS-84] and altitude above mean
+        sea level [m]. The vehicle reports its vision estimate converted through it
+        (GLOBAL_POSITION_INT, HOME_POSITION, GPS_GLOBAL_ORIGIN) and converts global targets back; it
+        never reads a GPS. The default is the simulator's site (``sim.sensors``), so that its GPS and
+        the vehicle agree.
     """
 
     id: str = _check(_vehicle_id, "1")
     system_id: int = _check(_mavlink_id, 1)
+    origin_lat_deg: float = _check(_origin_latitude, SIMULATED_SITE.lat_deg)
+    origin_lon_deg: float = _check(_longitude, SIMULATED_SITE.lon_deg)
+    origin_alt_m: float = _check(_finite, SIMULATED_SITE.alt_msl_m)
 
 
 @dataclass(frozen=True)
@@ -210,9 +238,13 @@ class OnboardSection:
     """Attributes:
     test_truth_estimator: TEST ONLY. Fly on the simulator's truth (``onboard.testing.truth_estimator``)
         instead of the vision estimator; the simulator then offers its truth feed to the onboard.
+    parameters_file: where the vehicle keeps the parameters set over MAVLink (PARAM_SET) across
+        restarts, one ``NAME VALUE`` line each (the format MAVProxy's ``param load`` reads); a
+        relative path is relative to the configuration file's folder.
     """
 
     test_truth_estimator: bool = False
+    parameters_file: str = _check(_not_empty, "parameters.parm")
 
 
 @dataclass(frozen=True)
@@ -302,7 +334,15 @@ class OfnavConfig:
 
     @property
     def key_path(self) -> Path:
-        path = Path(self.radio.key_file).expanduser()
+        return self._beside(self.radio.key_file)
+
+    @property
+    def parameters_path(self) -> Path:
+        """The onboard's parameter file (``onboard.parameters_file``)."""
+        return self._beside(self.onboard.parameters_file)
+
+    def _beside(self, name: str) -> Path:
+        path = Path(name).expanduser()
         return path if path.is_absolute() else self.folder / path
 
     def signing_key(self) -> bytes:
