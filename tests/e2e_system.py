@@ -168,6 +168,8 @@ class System(FlyingSystem):
         self.env = {
             **local_endpoints(free_udp_ports(len(_LINK_KEYS)), hosts),
             "OFNAV_RADIO_KEY_FILE": str(key_path),
+            # Each run starts from the defaults and keeps what it sets to itself.
+            "OFNAV_ONBOARD_PARAMETERS_FILE": str(self.out_dir / "parameters.parm"),
             "OFNAV_ONBOARD_TEST_TRUTH_ESTIMATOR": "true" if truth_estimator else "false",
             **(env or {}),
         }

@@ -1,6 +1,8 @@
 """Typed operator commands, as the onboard node decodes them from standard MAVLink.
 
-The mapping from the wire (docs/architecture.md section 3):
+The main mapping from the wire (the whole of it, with COMMAND_INT, the mode requests, DO_REPOSITION and
+the setpoint frames, is in :mod:`onboard.mavlink.commands`, :mod:`onboard.mavlink.modes` and
+:mod:`onboard.mavlink.setpoints`):
 
 ==========================================================  ======================================
 MAVLink                                                     command
@@ -10,7 +12,7 @@ COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM param1 = 0         :class:`Disarm` (pa
 COMMAND_LONG MAV_CMD_NAV_TAKEOFF                             :class:`Takeoff`
 COMMAND_LONG MAV_CMD_NAV_LAND                                :class:`Land`
 COMMAND_LONG MAV_CMD_NAV_LOITER_UNLIM                        :class:`Hover`
-COMMAND_LONG MAV_CMD_DO_SET_MODE                             :class:`SetMode`
+COMMAND_LONG MAV_CMD_DO_SET_MODE (MANUAL)                    :class:`SetMode`
 SET_POSITION_TARGET_LOCAL_NED (velocity type mask)           :class:`SetVelocity`
 SET_POSITION_TARGET_LOCAL_NED (position type mask)           :class:`SetPosition`
 MANUAL_CONTROL                                               :class:`ManualInput`
