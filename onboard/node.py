@@ -113,9 +113,6 @@ class OnboardConfig:
 
     Attributes:
         system_id, component_id: the vehicle's MAVLink identity.
-        gcs_system_id: the system id of ofnav's own ground station (255). Uplink is not filtered by
-            it: the radio's signature is what proves a message came through the ground, whoever
-            (the panel or a stock client behind the ground) sent it.
         imu_rate_hz: the IMU's sample rate (the paper: 50 Hz); the vision estimator's EKF is set to it.
         control_rate_hz: AHRS-fed control loop rate (the paper: 50 Hz); also the tick of the MAVLink
             streams (the fastest a stream can be asked to go).
@@ -138,7 +135,6 @@ class OnboardConfig:
 
     system_id: int = 1
     component_id: int = mavlink.MAV_COMP_ID_AUTOPILOT1
-    gcs_system_id: int = 255
     imu_rate_hz: float = 50.0
     control_rate_hz: float = 50.0
     telemetry_rate_hz: float = 10.0
@@ -446,6 +442,7 @@ class OnboardNode:
     # --- uplink --------------------------------------------------------------------------------
 
     def _on_uplink(self, payload: bytes) -> None:
+        # From any system: the signature proves the ground sent it (its own, or a station's it relays).
         message = self.radio.decode(payload)
         if message is None:
             return

@@ -9,6 +9,9 @@ ground sends to API clients (MAVSDK's ``udpin://0.0.0.0:14540``, here on the sys
   armable, arms, takes off (MAVSDK sends the height it was set in param7), hovers, flies four
   offboard velocity steps (its 20 Hz setpoints; the HEARTBEAT must say OFFBOARD or MAVSDK stops
   them after 3 s), stops offboard (hold), lands and sees the disarm.
+- The radio's uplink cut in a MAVSDK-flown hover: the failsafe lands the vehicle 5.0 s after the last
+  uplink, and MAVSDK, still hearing the vehicle, sees the landing and, the uplink back while it lands
+  (the landing goes on), the disarm.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from onboard.parameters.spec import ParamKind
 from onboard.parameters.store import ParameterFile
 from onboard.parameters.tunables import TUNABLES
 from protocol.runtime.config import endpoint_host_port
+from protocol.runtime.link_requests import LinkDirection, LinkRequest
 from tests.e2e_system import System, truth_of
 
 pytestmark = pytest.mark.e2e
@@ -39,6 +43,10 @@ T = TypeVar("T")
 #: The offboard steps: north/east velocity [m/s], each held this long [s].
 STEPS = ((0.5, 0.0), (0.0, 0.5), (-0.5, 0.0), (0.0, -0.5))
 STEP_S = 4.0
+#: The link-loss failsafe's timeout [s] (paper 6.1) and how far from it the onboard may act [s] (its
+#: 50 Hz control step and the timing of a loaded machine).
+LINK_LOSS_TIMEOUT_S = 5.0
+TOLERANCE_S = 0.1
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +99,8 @@ class Script:
 
     def close(self) -> None:
         self._texts_task.cancel()
-        self.run(self.mavsdk.destroy())
+        self.loop.run_until_complete(asyncio.gather(self._texts_task, return_exceptions=True))
+        self.mavsdk.destroy()
         self.loop.close()
 
 
@@ -188,3 +197,41 @@ def test_mavsdk_flies_take_off_hover_offboard_velocity_steps_and_landing(
     assert truth_of(system.ctl.ground_status()).on_ground
     for words in ("TAKEOFF: climbing to 1.50 m", "VELOCITY: velocity reference", "DISARMED: touchdown"):
         assert words in script.texts, words
+
+
+def test_a_radio_cut_in_a_mavsdk_flown_hover_lands_and_mavsdk_sees_it(system: System, script: Script) -> None:
+    script.run(
+        script.first(script.telemetry.subscribe_health(), lambda h: h.is_local_position_ok and h.is_armable),
+        timeout_s=60.0,
+    )
+    start = time.monotonic_ns()
+    script.run(script.action.set_takeoff_altitude(1.5))
+    script.run(script.action.arm())
+    script.run(script.action.takeoff())
+    system.wait_mode("HOVER", 30.0, start)
+    script.pause(3.0)
+
+    cut = time.monotonic_ns()
+    system.ctl.link(LinkRequest.cut(LinkDirection.UPLINK))
+    try:
+        failsafe = system.wait_mode("EMERGENCY_LAND", 15.0, cut)
+        delay_s = (failsafe["t_us"] - failsafe["last_uplink_us"]) / 1e6
+        assert abs(delay_s - LINK_LOSS_TIMEOUT_S) <= TOLERANCE_S, (
+            f"failsafe {delay_s:.3f} s after the last uplink"
+        )
+        # The telemetry still comes down: MAVSDK sees the failsafe's landing and its words.
+        assert script.run(
+            script.first(script.telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.LAND), 10.0
+        )
+    finally:
+        # Back before the radio's sessions time out on the silent uplink (10 s), which would end the
+        # telemetry too; the emergency landing goes on until an operator commands otherwise.
+        system.ctl.link(LinkRequest.restore())
+    system.wait_event("onboard", "mode_event", lambda e: e["kind"] == "LINK_RESTORED", 10.0, cut)
+    system.wait_mode("DISARMED", 40.0, cut)
+    assert (
+        script.run(script.first(script.telemetry.subscribe_armed(), lambda armed: not armed), 10.0) is False
+    )
+    assert "EMERGENCY_LAND: link lost for 5.0 s" in script.texts
+    assert system.last_logged("onboard", "mode")["previous"] == "EMERGENCY_LAND"
+    assert truth_of(system.ctl.ground_status()).on_ground

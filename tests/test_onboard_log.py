@@ -25,7 +25,7 @@ def test_a_mode_event_is_logged_with_its_kind_and_its_words() -> None:
     process = SimpleNamespace(clock=clock, log=EventLog("onboard", clock, out), topics=node.topics)
     OnboardLog(node, process, None)  # type: ignore[arg-type]  # a stand-in for RealtimeProcess: clock, log, topics
     # The ground arms the vehicle; the next control period reports it.
-    ground = MavlinkCodec(node.config.gcs_system_id, 190)
+    ground = MavlinkCodec(255, 190)
     arm = mavlink.MAVLink_command_long_message(
         1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
     )
