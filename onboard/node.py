@@ -62,7 +62,6 @@ from protocol.flight_modes import FlightMode
 from protocol.geometry.geodesy import SIMULATED_SITE, GeodeticOrigin
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec, wall_signing_timestamp
-from protocol.mavlink.custom_mode import custom_mode
 from protocol.mavlink.messages import ActuatorWrenchMessage, FlowFieldMessage
 from protocol.runtime.bus import Bus
 from protocol.runtime.clock import Clock
@@ -532,7 +531,7 @@ class OnboardNode:
         return VehicleSnapshot(
             time_us=now_us,
             mode=mode,
-            custom_mode=custom_mode(mode),
+            custom_mode=self.mavlink.custom_mode(mode),
             estimate=self.estimate(now_us) if initialised else None,
             euler_rad=self.ahrs.euler_321 if initialised else None,
             baro_height_m=self.baro.height_m,

@@ -132,6 +132,14 @@ def test_set_mode_offboard_as_mavsdk_sends_it() -> None:
     assert isinstance(refused, Refuse) and refused.result == mavlink.MAV_RESULT_DENIED
 
 
+def test_a_standard_mode_the_vehicle_lacks_fails_as_the_protocol_asks() -> None:
+    standard = mavlink.MAV_CMD_DO_SET_STANDARD_MODE
+    assert interpret(long(standard, float(mavlink.MAV_STANDARD_MODE_LAND)), CONTEXT) == Fly(Land())
+    refused = interpret(long(standard, float(mavlink.MAV_STANDARD_MODE_SAFE_RECOVERY)), CONTEXT)
+    assert isinstance(refused, Refuse) and refused.result == mavlink.MAV_RESULT_FAILED
+    assert "MAV_STANDARD_MODE_SAFE_RECOVERY" in refused.reason
+
+
 def reposition_target(request: CommandRequest) -> SetPosition:
     action = interpret(request, CONTEXT)
     assert isinstance(action, Fly) and isinstance(action.command, SetPosition), action

@@ -19,7 +19,9 @@ import pytest
 
 from ofnav.flight import Flight, lockstep_signing_key
 from ofnav.scenarios.spec import Scenario, parse_scenario
+from onboard.mavlink.commands import CommandRequest
 from onboard.mavlink.parameters import decode_value, encode_value, param_name
+from onboard.mavlink.services import CommandOutcome
 from onboard.parameters.spec import ParamKind
 from onboard.parameters.tunables import TUNABLES
 from protocol.flight_modes import FlightMode
@@ -27,7 +29,7 @@ from protocol.geometry.geodesy import geodetic_from_ned
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
 from protocol.mavlink.commanding import IGNORE_ACCELERATION, IGNORE_POSITION, IGNORE_YAW_RATE
-from protocol.mavlink.custom_mode import flight_mode_of, px4_mode_of
+from protocol.mavlink.custom_mode import MISSION_PX4_MODE, Px4Mode, flight_mode_of, px4_mode_of
 from protocol.runtime.link_requests import LinkRequest
 from protocol.topics import Link
 
@@ -510,3 +512,70 @@ def test_the_global_position_is_the_vision_estimate_through_the_origin_and_agree
     status = client.of(mavlink.MAVLink_sys_status_message)[-1]
     assert status.onboard_control_sensors_health & flow == flow
     assert not status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK
+
+
+class FakeMissionService:
+    """An added service, as the mission protocol will be: it takes MISSION_* messages and MISSION_START,
+    says how its flight is reported, and adds its protocol to AUTOPILOT_VERSION."""
+
+    capabilities = mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+
+    def __init__(self) -> None:
+        self.messages: list[str] = []
+        self.commands: list[tuple[int, int]] = []
+        self.steps = 0
+        self.flying = False
+
+    def on_message(self, message: Message, now_us: int) -> bool:
+        if message.get_type().startswith("MISSION_"):
+            self.messages.append(message.get_type())
+            return True
+        return False
+
+    def on_command(self, request: CommandRequest, now_us: int) -> CommandOutcome | None:
+        if request.command != mavlink.MAV_CMD_MISSION_START:
+            return None
+        self.commands.append((request.command, request.source_system))
+        self.flying = True
+        return CommandOutcome(mavlink.MAV_RESULT_ACCEPTED)
+
+    def step(self, now_us: int) -> None:
+        self.steps += 1
+
+    def reported_mode(self, mode: FlightMode) -> Px4Mode | None:
+        return MISSION_PX4_MODE if self.flying and mode is FlightMode.DISARMED else None
+
+
+def test_an_added_service_gets_what_the_others_do_not_take() -> None:
+    flight = Flight(quiet_scenario(4.0), camera_enabled=False)
+    client = RadioClient(flight)
+    client.run(1.0)
+    # Without it: a mission cannot be started, and says so.
+    mission = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    sent = client.now_us
+    assert (
+        client.command(mavlink.MAV_CMD_DO_SET_MODE, mission, 4.0, 4.0).result
+        == mavlink.MAV_RESULT_UNSUPPORTED
+    )
+    assert client.texts(sent) == ["there is no mission to fly"]
+    service = FakeMissionService()
+    flight.onboard.mavlink.extra_services.append(service)
+    client.send(mavlink.MAVLink_mission_count_message(1, 1, 3, 0))
+    client.run(0.1)
+    assert service.messages == ["MISSION_COUNT"] and service.steps >= 4
+    # MAVSDK's mission start (AUTO/MISSION) and the standard mode MISSION reach it as MISSION_START.
+    assert accepted(client.command(mavlink.MAV_CMD_DO_SET_MODE, mission, 4.0, 4.0))
+    assert accepted(
+        client.command(mavlink.MAV_CMD_DO_SET_STANDARD_MODE, float(mavlink.MAV_STANDARD_MODE_MISSION))
+    )
+    assert service.commands == [(mavlink.MAV_CMD_MISSION_START, CLIENT[0])] * 2
+    client.run(1.5)
+    assert heartbeat_mode(client) == (FlightMode.DISARMED, "AUTO/MISSION")
+    assert accepted(
+        client.command(mavlink.MAV_CMD_REQUEST_MESSAGE, float(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION))
+    )
+    version = client.of(mavlink.MAVLink_autopilot_version_message)[-1]
+    assert version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    assert version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    # Commands neither takes stay unsupported.
+    assert client.command(mavlink.MAV_CMD_DO_FLIGHTTERMINATION, 1.0).result == mavlink.MAV_RESULT_UNSUPPORTED

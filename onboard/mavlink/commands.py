@@ -15,7 +15,8 @@ NAV_TAKEOFF                                         take off to param7 m above t
 NAV_LAND, DO_LAND_START                             land where the vehicle is (DO_LAND_START is
                                                     MAVProxy's ``land``; there is no landing sequence)
 NAV_LOITER_UNLIM                                    hover
-DO_SET_MODE, DO_SET_STANDARD_MODE                   :mod:`onboard.mavlink.modes`
+DO_SET_MODE, DO_SET_STANDARD_MODE                   :mod:`onboard.mavlink.modes` (a standard mode
+                                                    the vehicle lacks: FAILED, as the protocol asks)
 DO_REPOSITION                                       go to a global position (x, y, z; COMMAND_LONG:
                                                     param5-7 in MAV_FRAME_GLOBAL), NaN keeps that
                                                     coordinate; param4 the heading (NaN: keep)
@@ -202,9 +203,10 @@ def _reposition(request: CommandRequest, context: CommandContext) -> Action:
         return Refuse(mavlink.MAV_RESULT_DENIED, f"reposition refused: {error}")
 
 
-def _mode_action(intent: ModeIntent) -> Action:
+def _mode_action(intent: ModeIntent, unavailable: int = mavlink.MAV_RESULT_DENIED) -> Action:
+    """A mode request's action; a mode the vehicle lacks is answered ``unavailable``."""
     if isinstance(intent, Unavailable):
-        return Refuse(mavlink.MAV_RESULT_DENIED, intent.reason)
+        return Refuse(unavailable, intent.reason)
     return intent
 
 
@@ -228,7 +230,10 @@ def interpret(request: CommandRequest, context: CommandContext) -> Action:
     if cmd == c.MAV_CMD_DO_SET_MODE:
         return _mode_action(intent_of_set_mode_params(p(1), p(2), p(3), context.takeoff_height_m))
     if cmd == c.MAV_CMD_DO_SET_STANDARD_MODE:
-        return _mode_action(intent_of_standard_mode(p(1), context.takeoff_height_m))
+        # FAILED for a standard mode the vehicle lacks, as the standard modes protocol asks.
+        return _mode_action(
+            intent_of_standard_mode(p(1), context.takeoff_height_m), mavlink.MAV_RESULT_FAILED
+        )
     if cmd == c.MAV_CMD_DO_REPOSITION:
         return _reposition(request, context)
     if cmd in (c.MAV_CMD_REQUEST_MESSAGE, c.MAV_CMD_SET_MESSAGE_INTERVAL, c.MAV_CMD_GET_MESSAGE_INTERVAL):

@@ -31,7 +31,7 @@ for the next second to see it.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Protocol
 
@@ -82,6 +82,7 @@ from protocol.conventions import period_us
 from protocol.flight_modes import FlightMode
 from protocol.geometry.geodesy import GeodeticOrigin
 from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.custom_mode import Px4Mode, custom_mode
 
 _M = mavlink
 Message = mavlink.MAVLink_message
@@ -133,7 +134,13 @@ class CommandOutcome:
 
 
 class UplinkService(Protocol):
-    """A service the node adds beside these (the mission protocol and its executor)."""
+    """A service the node adds beside these (the mission protocol and its executor): it is offered
+    every uplink message and every command these do not take (and MAV_CMD_MISSION_START for the mode
+    requests that start a mission), stepped at every stream tick, and asked how the mode it flies is
+    reported and which protocols it adds to AUTOPILOT_VERSION."""
+
+    #: MAV_PROTOCOL_CAPABILITY bits it adds (:data:`onboard.mavlink.identity.MISSION_CAPABILITIES`).
+    capabilities: int
 
     def on_message(self, message: Message, now_us: int) -> bool:
         """Handle ``message`` if it is this service's; True when it was."""
@@ -145,6 +152,11 @@ class UplinkService(Protocol):
 
     def step(self, now_us: int) -> None:
         """Called at every stream tick (the control rate)."""
+        ...
+
+    def reported_mode(self, mode: FlightMode) -> Px4Mode | None:
+        """How ``mode`` is reported to PX4-speaking clients while this service flies it (a mission
+        flown in POSITION: :data:`protocol.mavlink.custom_mode.MISSION_PX4_MODE`), None when it does not."""
         ...
 
 
@@ -264,7 +276,7 @@ class MavlinkServices:
             ),
             _M.MAVLINK_MSG_ID_HOME_POSITION: lambda at: home_position(at.snapshot, self.origin),
             _M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: lambda at: gps_global_origin(at.snapshot, self.origin),
-            _M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda at: self.identity.message(),
+            _M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda at: self._identity().message(),
         }
 
     # --- the node's calls ----------------------------------------------------------------------
@@ -299,6 +311,20 @@ class MavlinkServices:
             message = self._builders[message_id](at)
             if message is not None:
                 self._send(message)
+
+    def custom_mode(self, mode: FlightMode) -> int:
+        """HEARTBEAT.custom_mode of ``mode``, as a service flying it reports it (or the table's)."""
+        for service in self.extra_services:
+            shown = service.reported_mode(mode)
+            if shown is not None:
+                return custom_mode(mode, shown)
+        return custom_mode(mode)
+
+    def _identity(self) -> AutopilotIdentity:
+        added = 0
+        for service in self.extra_services:
+            added |= service.capabilities
+        return replace(self.identity, capabilities=self.identity.capabilities | added)
 
     def on_mode_event(self, event: ModeEvent) -> None:
         self.mode_report.on_event(event)
