@@ -122,6 +122,8 @@ def test_message_requests_and_intervals() -> None:
     assert interpret(long(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, attitude), CONTEXT) == GetInterval(30)
     bad = interpret(long(mavlink.MAV_CMD_REQUEST_MESSAGE, 30.5), CONTEXT)
     assert isinstance(bad, Refuse) and "not a message id" in bad.reason
+    wide = interpret(long(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 70000.0), CONTEXT)
+    assert isinstance(wide, Refuse) and "beyond MESSAGE_INTERVAL's ids" in wide.reason
 
 
 def test_set_mode_offboard_as_mavsdk_sends_it() -> None:

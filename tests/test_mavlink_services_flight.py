@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 import pytest
@@ -579,3 +579,114 @@ def test_an_added_service_gets_what_the_others_do_not_take() -> None:
     assert version.capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     # Commands neither takes stay unsupported.
     assert client.command(mavlink.MAV_CMD_DO_FLIGHTTERMINATION, 1.0).result == mavlink.MAV_RESULT_UNSUPPORTED
+
+
+# --- bad input ---------------------------------------------------------------------------------------
+
+_INT_RANGES = {
+    "uint8_t": (0, 2**8),
+    "int8_t": (-(2**7), 2**7),
+    "uint16_t": (0, 2**16),
+    "int16_t": (-(2**15), 2**15),
+    "uint32_t": (0, 2**32),
+    "int32_t": (-(2**31), 2**31),
+}
+#: Floats a client may send: ordinary values, and the ones that break naive arithmetic.
+_FLOATS = (0.0, -1.0, 1.0, 0.5, 2.0, 21196.0, 1e6, -1e6, 3.4e38, math.nan, math.inf, -math.inf)
+#: Commands to draw from: every one the services read, and some they do not.
+_COMMANDS = (
+    mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+    mavlink.MAV_CMD_NAV_TAKEOFF,
+    mavlink.MAV_CMD_NAV_LAND,
+    mavlink.MAV_CMD_DO_LAND_START,
+    mavlink.MAV_CMD_NAV_LOITER_UNLIM,
+    mavlink.MAV_CMD_DO_SET_MODE,
+    mavlink.MAV_CMD_DO_SET_STANDARD_MODE,
+    mavlink.MAV_CMD_DO_REPOSITION,
+    mavlink.MAV_CMD_REQUEST_MESSAGE,
+    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+    mavlink.MAV_CMD_GET_MESSAGE_INTERVAL,
+    mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+    mavlink.MAV_CMD_MISSION_START,
+    12345,
+)
+
+
+def random_message(kind: type[Message], rng: np.random.Generator) -> Message:
+    """``kind`` with random field values (addressed to the vehicle where it has a target)."""
+    values: dict[str, Any] = {}
+    lengths = dict(zip(kind.ordered_fieldnames, kind.array_lengths, strict=True))
+    for name, ftype in zip(kind.fieldnames, kind.fieldtypes, strict=True):
+        length = lengths[name]
+        if ftype == "char":
+            values[name] = bytes(rng.integers(0, 256, size=int(rng.integers(0, 17)), dtype=np.uint8))
+        elif ftype == "float":
+            draw = [
+                float(rng.choice(_FLOATS)) if rng.random() < 0.5 else float(rng.normal(0, 50))
+                for _ in range(max(length, 1))
+            ]
+            values[name] = draw if length else draw[0]
+        else:
+            low, high = _INT_RANGES[ftype]
+            ints = [int(rng.integers(low, high)) for _ in range(max(length, 1))]
+            values[name] = ints if length else ints[0]
+    for name in ("target_system", "target"):
+        if name in values:
+            values[name] = 1
+    if "target_component" in values:
+        values["target_component"] = int(rng.choice([0, 1]))
+    if "command" in values:
+        values["command"] = int(rng.choice(_COMMANDS))
+    if "param_index" in values and rng.random() < 0.5:
+        values["param_index"] = int(rng.integers(-1, len(TUNABLES) + 2))
+    return kind(**values)
+
+
+def test_random_fields_in_every_message_the_services_read_never_break_the_vehicle() -> None:
+    """Signed, well-formed, with any field values: every command answered once, nothing raised, and the
+    vehicle still flying its modes (the mode machine refusing what it cannot do)."""
+    flight = Flight(quiet_scenario(40.0), camera_enabled=False)
+    client = RadioClient(flight)
+    client.run(1.0)
+    assert accepted(client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+    assert accepted(client.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, 1.5))
+    client.run(6.0)
+    rng = np.random.default_rng(11)
+    kinds = (
+        mavlink.MAVLink_command_long_message,
+        mavlink.MAVLink_command_int_message,
+        mavlink.MAVLink_set_position_target_local_ned_message,
+        mavlink.MAVLink_set_position_target_global_int_message,
+        mavlink.MAVLink_set_mode_message,
+        mavlink.MAVLink_param_set_message,
+        mavlink.MAVLink_param_request_read_message,
+        mavlink.MAVLink_manual_control_message,
+    )
+    sent_commands = 0
+    start = client.now_us
+    for _ in range(150):
+        for kind in kinds:
+            message = random_message(kind, rng)
+            sent_commands += isinstance(
+                message, mavlink.MAVLink_command_long_message | mavlink.MAVLink_command_int_message
+            )
+            client.send(message)
+        client.run(0.02)
+    client.run(1.0)
+    acks = client.of(mavlink.MAVLink_command_ack_message, start)
+    assert len(acks) == sent_commands
+    assert {a.target_system for a in acks} == {CLIENT[0]}
+    counts = flight.onboard.mavlink.counts
+    assert counts.commands == sent_commands + 2 and counts.setpoints == 300
+    for spec, value in flight.onboard.parameter_table.changed().items():
+        index = flight.onboard.parameter_table.index_of(spec)
+        assert index is not None and TUNABLES[index].rejection(value) is None  # nothing out of range got in
+    # The flight software goes on: heartbeats every second to the end, the mode one of its own.
+    client.run(3.0)
+    beats = [
+        t
+        for t, m in client.received
+        if isinstance(m, mavlink.MAVLink_heartbeat_message) and t > client.now_us - 2_500_000
+    ]
+    assert len(beats) >= 2
+    assert heartbeat_mode(client)[0] is mode_of(flight)

@@ -244,6 +244,12 @@ def interpret(request: CommandRequest, context: CommandContext) -> Action:
             return RequestMessage(message_id, p(2))
         if cmd == c.MAV_CMD_SET_MESSAGE_INTERVAL:
             return SetInterval(message_id, p(2))
+        if message_id > 0xFFFF:
+            # MESSAGE_INTERVAL's message_id is 16 bits: no answer could name it.
+            return Refuse(
+                c.MAV_RESULT_DENIED,
+                f"{command_name(cmd)}: message {message_id} is beyond MESSAGE_INTERVAL's ids",
+            )
         return GetInterval(message_id)
     if cmd == c.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
         return RequestMessage(c.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
