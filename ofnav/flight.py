@@ -194,6 +194,8 @@ class Flight:
             camera=self.sim.config.camera,
             vision=replace(vision or flight_vision_params(), position_source=scenario.flight.odometer),
             flow_prediction=scenario.flight.flow_prediction,
+            # The vehicle's geodetic origin is where the simulated world lies (the GPS's origin).
+            origin=self.sim.config.gps.origin,
         )
         self.onboard = OnboardNode(
             onboard_config,

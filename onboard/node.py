@@ -6,7 +6,9 @@ sends thrust and torques to the motor controllers. Over the signed radio link it
 commands (each answered with a COMMAND_ACK, refusals explained in a STATUSTEXT) and reports itself the
 way standard MAVLink clients expect: HEARTBEAT, EXTENDED_SYS_STATE, ATTITUDE, LOCAL_POSITION_NED,
 POSITION_TARGET_LOCAL_NED, STATUSTEXT. Any valid uplink message resets the link monitor; 5 s without
-one and the mode machine lands the vehicle.
+one and the mode machine lands the vehicle. Missions (the MISSION protocol, MISSION_START, the flight of
+a plan through the mode machine's commands) are the mission service's (:mod:`onboard.mission.service`):
+the node hands it every mission message and steps it each control period.
 
 The translation estimator is the vision estimator (:mod:`onboard.estimation.vision_estimator`) unless the
 caller hands the node another (the lockstep runner's or the real-time process's TEST ONLY truth estimator).
@@ -39,6 +41,10 @@ from onboard.estimation.baro_height import BaroHeightFilter, BaroHeightParams
 from onboard.estimation.estimate import StateEstimate, TranslationEstimator
 from onboard.estimation.sfm_ekf import SfmEkfParams
 from onboard.estimation.vision_estimator import ImuInput, VisionEstimator, VisionParams
+from onboard.mission.output import MissionOutput
+from onboard.mission.params import MissionParams
+from onboard.mission.service import MissionService
+from onboard.mission.vehicle import ModeMachineVehicle
 from onboard.modes.commands import (
     Arm,
     Command,
@@ -60,6 +66,7 @@ from onboard.modes.machine import ModeMachine, ModeOutput, ModeParams, VehicleIn
 from protocol.camera import CameraModel
 from protocol.conventions import period_us
 from protocol.flight_modes import FlightMode
+from protocol.geometry.geodesy import GeodeticOrigin
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec, wall_signing_timestamp
 from protocol.mavlink.commanding import (
@@ -118,6 +125,9 @@ class OnboardConfig:
         vision: the vision estimator's settings (:func:`flight_vision_params`).
         flow_prediction: send OFNAV_FLOW_PREDICTION after each flow field (the 3NKF loop, section
             3.1); False opens the loop, for measuring what the prediction brings.
+        mission: the missions' limits, flight and transfer settings (:mod:`onboard.mission`).
+        origin: the geodetic position of the take-off point, through which mission items in a global
+            frame are converted into the local frame; None: only MAV_FRAME_LOCAL_NED items are taken.
     """
 
     system_id: int = 1
@@ -137,6 +147,8 @@ class OnboardConfig:
     camera: CameraModel = field(default_factory=CameraModel)
     vision: VisionParams = field(default_factory=flight_vision_params)
     flow_prediction: bool = True
+    mission: MissionParams = field(default_factory=MissionParams)
+    origin: GeodeticOrigin | None = None
 
 
 def _descent_commanded(output: ModeOutput, hover_thrust_n: float) -> bool:
@@ -258,6 +270,13 @@ class OnboardNode:
         self.controller = FlightController(config.controller)
         self.land_detector = LandDetector(config.land_detector)
         self.link = LinkMonitor(config.modes.link_loss_timeout_s)
+        self.missions = MissionService(
+            config.mission,
+            config.origin,
+            config.modes.approach_speed_mps,
+            config.system_id,
+            config.component_id,
+        )
         self._control_dt_s = period_us(config.control_rate_hz) / 1e6
         self._last_output: ModeOutput | None = None
         self._last_wrench: Wrench | None = None
@@ -381,7 +400,10 @@ class OnboardNode:
             self._send_wiring(ActuatorWrenchMessage(now_us, 0.0, np.zeros(3), armed=False).to_message())
             return
         estimate = self.estimate(now_us)
-        output = self.modes.step(self._inputs(now_us, estimate))
+        inputs = self._inputs(now_us, estimate)
+        # A mission flies through the mode machine's commands, given before the machine steps.
+        self._send_mission(self.missions.step(now_us, ModeMachineVehicle(self.modes, lambda: inputs)))
+        output = self.modes.step(inputs)
         for event in output.events:
             self._report_event(event)
         if output.reset_controller:
@@ -414,6 +436,10 @@ class OnboardNode:
             return
         now = self.clock.now_us()
         self.link.on_valid_uplink(now)
+        if self.missions.takes(message):
+            vehicle = ModeMachineVehicle(self.modes, lambda: self._inputs(now, self.estimate(now)))
+            self._send_mission(self.missions.on_message(message, now, vehicle))
+            return
         ours = (0, self.config.system_id)
         if isinstance(message, mavlink.MAVLink_command_long_message) and message.target_system in ours:
             self._on_command_long(message, now)
@@ -465,6 +491,8 @@ class OnboardNode:
         self.commands_handled += 1
         result = self.modes.handle(command, self._inputs(now_us, self.estimate(now_us)))
         self._report_mode_change(now_us)
+        if result.accepted:
+            self._send_mission(self.missions.operator_command())
         return result
 
     def _report_mode_change(self, now_us: int) -> None:
@@ -546,6 +574,14 @@ class OnboardNode:
         result = self._handle(command, now_us)
         if not result.accepted:
             self.status_text(result.reason, mavlink.MAV_SEVERITY_WARNING)
+
+    # --- missions ------------------------------------------------------------------------------
+
+    def _send_mission(self, out: MissionOutput) -> None:
+        for message in out.messages:
+            self._send_radio(message)
+        for text in out.texts:
+            self.status_text(text.text, text.severity)
 
     # --- downlink ------------------------------------------------------------------------------
 
