@@ -47,6 +47,10 @@ from onboard.mavlink.services import MavlinkServices, ServiceSettings
 from onboard.mavlink.setpoints import Pose, SetpointLimits
 from onboard.mavlink.status import SensorHealth
 from onboard.mavlink.telemetry import VehicleSnapshot
+from onboard.mission.params import MissionParams
+from onboard.mission.service import MissionService
+from onboard.mission.uplink import MissionUplink
+from onboard.mission.vehicle import ModeMachineVehicle
 from onboard.modes.commands import Command, CommandResult, ManualInput
 from onboard.modes.events import ModeEvent
 from onboard.modes.land_detector import LandDetector, LandDetectorParams
@@ -130,6 +134,7 @@ class OnboardConfig:
             it as a global position, and global targets are flown through it (never a GPS).
         takeoff_height_m: the take-off height when a command gives none [m] (TKO_HEIGHT).
         setpoints: the fastest velocity setpoint flown (SP_MAX_SPEED, SP_MAX_CLIMB).
+        mission: the missions' limits, flight and transfer settings (:mod:`onboard.mission`).
     """
 
     system_id: int = 1
@@ -151,6 +156,7 @@ class OnboardConfig:
     origin: GeodeticOrigin = SIMULATED_SITE
     takeoff_height_m: float = 1.5
     setpoints: SetpointLimits = field(default_factory=SetpointLimits)
+    mission: MissionParams = field(default_factory=MissionParams)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.takeoff_height_m) and self.takeoff_height_m > 0):
@@ -266,6 +272,13 @@ class OnboardNode:
         self.controller = FlightController(config.controller)
         self.land_detector = LandDetector(config.land_detector)
         self.link = LinkMonitor(config.modes.link_loss_timeout_s)
+        self.missions = MissionService(
+            config.mission,
+            config.origin,
+            config.modes.approach_speed_mps,
+            config.system_id,
+            config.component_id,
+        )
         self._control_dt_s = period_us(config.control_rate_hz) / 1e6
         self._last_output: ModeOutput | None = None
         self._last_wrench: Wrench | None = None
@@ -296,6 +309,10 @@ class OnboardNode:
             on_parameter=self._on_parameter,
             status_text_listeners=[self._notify_status_text],
         )
+        self.mission_uplink = MissionUplink(
+            self.missions, self._mission_vehicle, self._send_radio, self.status_text
+        )
+        self.mavlink.extra_services.append(self.mission_uplink)
         self._radio_bus.subscribe(topics.uplink, self._on_uplink)
         self._wiring_bus.subscribe(topics.sensors, self._on_sensor)
 
@@ -501,6 +518,8 @@ class OnboardNode:
         self.commands_handled += 1
         result = self.modes.handle(command, self._inputs(now_us, self.estimate(now_us)))
         self._report_mode_change(now_us)
+        if result.accepted:
+            self.mission_uplink.operator_took_over()
         return result
 
     def _report_mode_change(self, now_us: int) -> None:
@@ -582,6 +601,12 @@ class OnboardNode:
             self._vision_message_invalid(error)
             return None
         return state.to_message() if state is not None else None
+
+    # --- missions ------------------------------------------------------------------------------
+
+    def _mission_vehicle(self, now_us: int) -> ModeMachineVehicle:
+        """The vehicle as the mission executor flies it: the mode machine at this instant's inputs."""
+        return ModeMachineVehicle(self.modes, lambda: self._inputs(now_us, self.estimate(now_us)))
 
     # --- downlink ------------------------------------------------------------------------------
 

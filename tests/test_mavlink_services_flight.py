@@ -550,7 +550,9 @@ def test_an_added_service_gets_what_the_others_do_not_take() -> None:
     flight = Flight(quiet_scenario(4.0), camera_enabled=False)
     client = RadioClient(flight)
     client.run(1.0)
-    # Without it: a mission cannot be started, and says so.
+    # The vehicle's own mission service taken out, to see the hook alone.
+    flight.onboard.mavlink.extra_services.clear()
+    # Without a service: a mission cannot be started, and says so.
     mission = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
     sent = client.now_us
     assert (

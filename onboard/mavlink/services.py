@@ -30,6 +30,7 @@ for the next second to see it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
@@ -419,8 +420,13 @@ class MavlinkServices:
                 return CommandOutcome(_M.MAV_RESULT_ACCEPTED)
             return self._fly(Hover(), now_us)
         if isinstance(action, StartMission):
+            # param1 NaN: no first item given, the mission resumes where it is (a start after a pause).
             mission_start = CommandRequest(
-                _M.MAV_CMD_MISSION_START, (0.0,) * 7, None, request.source_system, request.source_component
+                _M.MAV_CMD_MISSION_START,
+                (math.nan,) + (0.0,) * 6,
+                None,
+                request.source_system,
+                request.source_component,
             )
             return self._offer(mission_start, now_us, "there is no mission to fly")
         if isinstance(action, Refuse):
