@@ -300,13 +300,33 @@ def test_the_link_loss_failsafe_stops_the_mission() -> None:
     assert run.state() is MissionState.PAUSED
 
 
-def test_an_estimate_that_cannot_be_flown_on_stops_the_mission() -> None:
+def test_the_mission_waits_while_the_estimate_cannot_be_flown_on_and_goes_on_when_it_is_back() -> None:
     run = airborne_run([go(3.0, 0.0)])
     run.executor.start(0, run.vehicle)
     run.seconds(1.0)
     run.vehicle.healthy = False
     run.step()
-    assert run.texts == ["mission paused at item 0: the state estimate cannot be flown on"]
+    given = len(run.vehicle.given)
+    run.seconds(1.0)
+    assert run.texts == ["mission waiting at item 0: the state estimate cannot be flown on"]
+    assert run.state() is MissionState.ACTIVE
+    assert len(run.vehicle.given) == given  # the reference held where it was, not moved on
+    run.vehicle.healthy = True
+    run.step()
+    assert run.texts[-1] == "mission going on at item 0: the state estimate is back"
+    run.until(lambda: run.state() is MissionState.COMPLETE)
+    assert run.reached
+
+
+def test_a_lasting_estimate_loss_ends_in_the_machine_s_failsafe_which_pauses_the_mission() -> None:
+    run = airborne_run([go(3.0, 0.0)])
+    run.executor.start(0, run.vehicle)
+    run.seconds(1.0)
+    run.vehicle.healthy = False
+    run.seconds(ModeParams().estimator_loss_timeout_s + 0.5)
+    assert run.mode() is FlightMode.EMERGENCY_LAND
+    assert run.texts[-1] == "mission paused at item 0: failsafe, EMERGENCY_LAND"
+    assert run.state() is MissionState.PAUSED
 
 
 def test_a_command_the_machine_refuses_stops_the_mission_with_its_reason() -> None:

@@ -23,9 +23,12 @@ on when the item is done. A mission that ends in the air ends in HOVER.
 
 The executor stops, says so in a STATUSTEXT, and leaves the vehicle to the mode machine (which holds the
 reference it was given) when the operator takes over (any operator command carried out, or a mode
-change the executor did not ask for), on a failsafe (EMERGENCY_LAND), when the machine refuses one of
-its commands, or when the estimate cannot be flown on (the machine then flies blind, see
-:mod:`onboard.modes.machine`). A stopped mission is PAUSED at its current item: a start resumes it.
+change the executor did not ask for), on a failsafe (EMERGENCY_LAND), or when the machine refuses one
+of its commands. A stopped mission is PAUSED at its current item: a start resumes it. While the
+estimate cannot be flown on, the mission waits where it is, its reference held: the mode machine
+levels the vehicle on the barometer meanwhile and, when the estimate stays lost, lands it (its
+EMERGENCY_LAND, which pauses the mission; :mod:`onboard.modes.machine`); when the estimate comes back
+first, as it does after a short loss of the flow, the mission goes on.
 """
 
 from __future__ import annotations
@@ -141,6 +144,8 @@ class MissionExecutor:
         # The mode the vehicle was in after the executor's last step: a change it did not make (nor the
         # machine by itself) is a takeover.
         self._mode_after: FlightMode | None = None
+        # The estimate cannot be flown on: the mission waits (said once).
+        self._waiting = False
         # The last position reference given, where the next leg starts when the vehicle still holds it.
         self._reference: npt.NDArray[np.float64] | None = None
 
@@ -179,6 +184,7 @@ class MissionExecutor:
         self._begin_item(first)
         self._last_us = None
         self._mode_after = None
+        self._waiting = False
         return StartResult(True, f"mission {'resumed' if resumed else 'started'} at item {first}")
 
     def resume_item(self) -> int:
@@ -213,6 +219,15 @@ class MissionExecutor:
         if why is not None:
             self._stop(out, why)
             return out
+        if not self._progress.landing and not estimate_flyable(vehicle.estimate):
+            if not self._waiting:
+                self._waiting = True
+                out.warn(f"mission waiting at item {self.current}: the state estimate cannot be flown on")
+            self._mode_after = vehicle.mode
+            return out
+        if self._waiting:
+            self._waiting = False
+            out.say(f"mission going on at item {self.current}: the state estimate is back")
         # Items done at once (a speed change, a reached take-off in the air) do not wait for the next step.
         for _ in range(len(self.plan) + 1):
             if not self.active or not self._fly(self.plan.steps[self.current], now_us, dt_s, vehicle, out):
@@ -375,8 +390,6 @@ class MissionExecutor:
         after = self._mode_after
         if after is not None and mode is not after and (after, mode) not in _AUTOMATIC:
             return f"the vehicle went from {after.name} to {mode.name}"
-        if not self._progress.landing and not estimate_flyable(vehicle.estimate):
-            return "the state estimate cannot be flown on"
         return None
 
     def _stop(self, out: MissionOutput, why: str) -> None:

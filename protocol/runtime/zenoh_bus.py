@@ -52,6 +52,9 @@ from protocol.runtime.realtime import Delivery, Inbox
 from protocol.topics import Topics
 
 _PROBE = struct.Struct("<QQB")
+#: Batches the transmit queue of the radio's and the wiring's priorities holds (Zenoh's most; 2 by
+#: default).
+TX_QUEUE_BATCHES = 16
 #: Topics an origin can name in a probe (1 byte: the index + 1 of the topic's suffix).
 _ORIGIN_SUFFIXES = ("video", "radio/uplink", "radio/downlink", "wiring/sensors", "wiring/actuators", "truth")
 
@@ -82,6 +85,12 @@ def session_config(
     config.insert_json5("transport/link/tx/keep_alive", str(s.keep_alive_per_lease))
     config.insert_json5("transport/unicast/open_timeout", str(s.open_timeout_ms))
     config.insert_json5("transport/unicast/accept_timeout", str(s.open_timeout_ms))
+    # Express messages take a batch each, and a priority's queue holds 2 by default: a burst (a mode
+    # change sends HEARTBEAT, EXTENDED_SYS_STATE, CURRENT_MODE and the COMMAND_ACK at once) on a
+    # loaded machine, whose transmit thread waits more than the 1 ms before a drop, lost its last
+    # messages, silently. The radio's and the wiring's priorities queue a burst instead.
+    for priority in ("real_time", "interactive_high"):
+        config.insert_json5(f"transport/link/tx/queue/size/{priority}", str(TX_QUEUE_BATCHES))
     return config
 
 
