@@ -178,6 +178,11 @@ def send_item(client: Client, seq: int, item: tuple[int, float, float, float, fl
     )
 
 
+def seq_is(seq: int) -> Callable[[Any], bool]:
+    """A mission message's test: it is about item ``seq``."""
+    return lambda message: bool(message.seq == seq)
+
+
 def requested(client: Client, seq: int, after: float) -> list[Any]:
     return client.all_of(
         "MISSION_REQUEST_INT", after, lambda m: m.seq == seq and m.target_system == CLIENT[0]
@@ -193,7 +198,7 @@ def download(client: Client) -> list[Any]:
     for seq in range(count):
         asked = time.monotonic()
         client.mav.mission_request_int_send(*VEHICLE, seq, MISSION)
-        items.append(client.wait_for("MISSION_ITEM_INT", lambda m, s=seq: m.seq == s, 5.0, asked))
+        items.append(client.wait_for("MISSION_ITEM_INT", seq_is(seq), 5.0, asked))
     client.mav.mission_ack_send(*VEHICLE, mavlink.MAV_MISSION_ACCEPTED, MISSION)
     return items
 
@@ -211,7 +216,7 @@ def test_the_mission_protocol_message_by_message(client: Client) -> None:
     assert first_ask.target_component == CLIENT[1]
     for seq in range(1, len(plan)):
         if seq > 1:
-            client.wait_for("MISSION_REQUEST_INT", lambda m, s=seq: m.seq == s, 5.0, start)
+            client.wait_for("MISSION_REQUEST_INT", seq_is(seq), 5.0, start)
         send_item(client, seq, plan[seq])
     ack = client.wait_for("MISSION_ACK", lambda m: m.target_system == CLIENT[0], 5.0, start)
     assert ack.type == mavlink.MAV_MISSION_ACCEPTED
