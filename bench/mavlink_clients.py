@@ -7,7 +7,9 @@ ports), takes off with the ground's own operator and, in the hover, measures sid
   clock: from a pymavlink client writing to the endpoint (``udpout``, as MAVProxy connects), from
   MAVSDK-Python (``action.hold()``, which returns on the ACK; it listens on the API peer), and from the
   ground's own operator (the panel's path: its ``ack`` log lines), ``--commands`` of each, one every
-  0.2 s: MAV_CMD_NAV_LOITER_UNLIM (hold), answered while hovering;
+  0.2 s: MAV_CMD_NAV_LOITER_UNLIM (hold), answered while hovering (pymavlink sends a command again
+  after 1 s without its ACK, as MAVSDK does after 0.5 s; the radio is best effort, and the table says
+  how many were);
 - the time from connection to the full parameter list: pymavlink (its first vehicle HEARTBEAT ->
   PARAM_REQUEST_LIST -> every PARAM_VALUE, the missing ones asked for again by index) and MAVSDK
   (``first_autopilot`` returning -> ``param.get_all_params()`` returning), ``--lists`` of each.
@@ -47,6 +49,9 @@ from protocol.runtime.operator_requests import Arm, Hover, Land, Takeoff
 VEHICLE = (1, 1)
 PYMAVLINK_CLIENT = (250, 1)
 COMMAND_PERIOD_S = 0.2
+#: A command unanswered this long is sent again [s], up to COMMAND_ATTEMPTS times in all.
+ACK_TIMEOUT_S = 1.0
+COMMAND_ATTEMPTS = 3
 
 
 def _wait(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
@@ -86,21 +91,28 @@ class PymavlinkClient:
                 return message
         raise SystemExit(f"bench: the pymavlink client heard nothing it waited for in {timeout_s} s")
 
-    def command_round_trip_ms(self) -> float:
-        self.connection.recv_match(blocking=False)
+    def command_round_trip_ms(self) -> tuple[float, int]:
+        """A hold command's round trip [ms] and how many times it was sent: a command whose ACK has not
+        come in ``ACK_TIMEOUT_S`` is sent again (as MAVSDK and QGroundControl do; the radio is best
+        effort), and the round trip runs from the first send."""
         sent = time.monotonic_ns()
-        self.connection.mav.command_long_send(
-            *VEHICLE, mavlink.MAV_CMD_NAV_LOITER_UNLIM, 0, 0, 0, 0, 0, 0, 0, 0
-        )
-        self.receive(
-            lambda m: (
-                m.get_type() == "COMMAND_ACK"
-                and m.command == mavlink.MAV_CMD_NAV_LOITER_UNLIM
-                and m.target_system == PYMAVLINK_CLIENT[0]
-            ),
-            5.0,
-        )
-        return (time.monotonic_ns() - sent) / 1e6
+        for attempt in range(1, COMMAND_ATTEMPTS + 1):
+            self.connection.mav.command_long_send(
+                *VEHICLE, mavlink.MAV_CMD_NAV_LOITER_UNLIM, attempt - 1, 0, 0, 0, 0, 0, 0, 0
+            )
+            try:
+                self.receive(
+                    lambda m: (
+                        m.get_type() == "COMMAND_ACK"
+                        and m.command == mavlink.MAV_CMD_NAV_LOITER_UNLIM
+                        and m.target_system == PYMAVLINK_CLIENT[0]
+                    ),
+                    ACK_TIMEOUT_S,
+                )
+            except SystemExit:
+                continue
+            return (time.monotonic_ns() - sent) / 1e6, attempt
+        raise SystemExit(f"bench: no COMMAND_ACK to {COMMAND_ATTEMPTS} sends of a command")
 
     def parameter_list_ms(self) -> tuple[float, int]:
         """From the first vehicle HEARTBEAT to the whole list; (ms, parameters)."""
@@ -109,16 +121,16 @@ class PymavlinkClient:
         self.connection.mav.param_request_list_send(*VEHICLE)
         seen: set[int] = set()
         count: int | None = None
-        asked_again = False
+        rounds = 0
         while count is None or len(seen) < count:
             try:
                 value = self.receive(lambda m: m.get_type() == "PARAM_VALUE", 0.5)
             except SystemExit:
-                if count is None or asked_again:
+                if count is None or rounds == COMMAND_ATTEMPTS:
                     raise
                 for index in set(range(count)) - seen:  # lost on the way: asked for again
                     self.connection.mav.param_request_read_send(*VEHICLE, b"", index)
-                asked_again = True
+                rounds += 1
                 continue
             count = value.param_count
             seen.add(value.param_index)
@@ -202,9 +214,9 @@ def run(commands: int, lists: int, out_dir: Path) -> dict[str, Any]:
         try:
             pymav_lists = [pymav.parameter_list_ms() for _ in range(lists)]
             sdk_lists = [sdk.parameter_list_ms() for _ in range(lists)]
-            pymav_rtt = []
+            pymav_sends = []
             for _ in range(commands):
-                pymav_rtt.append(pymav.command_round_trip_ms())
+                pymav_sends.append(pymav.command_round_trip_ms())
                 time.sleep(COMMAND_PERIOD_S)
             sdk_rtt = sdk.command_round_trips_ms(commands)
             acks_before = len(launcher.children["ground"].find("ack"))
@@ -229,7 +241,10 @@ def run(commands: int, lists: int, out_dir: Path) -> dict[str, Any]:
             "platform": platform.platform(),
         },
         "command_round_trip": {
-            "pymavlink (endpoint, udpout)": _stats(pymav_rtt),
+            "pymavlink (endpoint, udpout)": {
+                **_stats([ms for ms, _ in pymav_sends]),
+                "sent_again": sum(attempts - 1 for _, attempts in pymav_sends),
+            },
             "MAVSDK action.hold() (API peer)": _stats(sdk_rtt),
             "ground operator (panel path)": _stats([float(a["round_trip_ms"]) for a in acks]),
         },
@@ -243,7 +258,10 @@ def run(commands: int, lists: int, out_dir: Path) -> dict[str, Any]:
 def report(result: dict[str, Any]) -> list[str]:
     lines = [f"{'command round trip':36s} {'count':>6s} {'p50 ms':>8s} {'p90 ms':>8s} {'max ms':>8s}"]
     for label, s in result["command_round_trip"].items():
-        lines.append(f"{label:36s} {s['count']:6d} {s['p50_ms']:8.2f} {s['p90_ms']:8.2f} {s['max_ms']:8.2f}")
+        again = f"   ({s['sent_again']} sent again)" if "sent_again" in s else ""
+        lines.append(
+            f"{label:36s} {s['count']:6d} {s['p50_ms']:8.2f} {s['p90_ms']:8.2f} {s['max_ms']:8.2f}{again}"
+        )
     lines.append(
         f"{'connection -> full parameter list':36s} {'count':>6s} {'p50 ms':>8s} {'p90 ms':>8s}"
         f" {'max ms':>8s}"

@@ -12,7 +12,8 @@ landing with its own commands.
   fly refused at upload with the standard result (the previous mission kept), MISSION_CLEAR_ALL.
 - MAVProxy 1.8 (its ``--master=udpout:`` to the endpoint's listening port, its default modules less the
   graphical ones), fed its commands on stdin one at a time as the vehicle answers: ``arm throttle``,
-  ``takeoff 1.5``, ``land``, and the vehicle lands and disarms.
+  ``takeoff 1.5``, ``land``, and the vehicle lands and disarms; its parameter list, fetched at the
+  connection, has every parameter, and its ``param set`` is kept.
 """
 
 from __future__ import annotations
@@ -345,5 +346,13 @@ def test_mavproxy_arms_takes_off_and_lands_from_its_own_commands(system: System,
         proxy.wait_output("Got COMMAND_ACK: DO_LAND_START: ACCEPTED", 10.0, landing)
         system.wait_mode("DISARMED", 60.0, hover["mono_ns"])
         proxy.wait_output("DISARMED", 10.0, landing)
+        # Its parameter list was fetched at the connection; a set goes to the vehicle and is kept.
+        proxy.wait_output(f"Received {len(TUNABLES)} parameters", 10.0)
+        proxy.command("param set TKO_HEIGHT 1.6")
+        parameters = Path(system.env["OFNAV_ONBOARD_PARAMETERS_FILE"])
+        deadline = time.monotonic() + 10.0
+        while ParameterFile(parameters).load().get("TKO_HEIGHT") != pytest.approx(1.6):
+            assert time.monotonic() < deadline, "MAVProxy's parameter set was not kept"
+            time.sleep(0.05)
     finally:
         proxy.close()
