@@ -451,6 +451,41 @@ def test_a_stock_client_flies_the_vehicle_with_mavsdks_messages() -> None:
     assert all(a.command != mavlink.MAV_CMD_DO_REPOSITION for a in flight.ground.commander.acks)
 
 
+def test_a_client_s_joystick_flies_manual_as_the_panel_s_keys_do() -> None:
+    """MANUAL_CONTROL from a stock station (QGroundControl's joystick) is the pilot's sticks in MANUAL,
+    asked for as PX4's STABILIZED; out of MANUAL the mode machine refuses them, quietly (a joystick
+    streams at 20 Hz), and the vehicle holds where it is."""
+    flight = Flight(quiet_scenario(40.0), camera_enabled=False)
+    client = RadioClient(flight)
+    client.run(1.0)
+    truth = flight.sim.vehicle.state
+
+    def sticks(pitch: int, thrust: int, seconds: float) -> None:
+        for _ in range(round(seconds * 20)):  # a joystick's 20 Hz
+            client.send(mavlink.MAVLink_manual_control_message(1, pitch, 0, thrust, 0, 0))
+            client.run(0.05)
+
+    assert accepted(client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+    assert accepted(client.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, 1.5))
+    client.run(7.0)
+    assert mode_of(flight) is FlightMode.HOVER
+    held = truth.position_W.copy()
+    sticks(300, 500, 1.0)
+    assert mode_of(flight) is FlightMode.HOVER
+    np.testing.assert_allclose(truth.position_W, held, atol=0.05)
+    stabilized = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert accepted(client.command(mavlink.MAV_CMD_DO_SET_MODE, stabilized, 7.0, 0.0))
+    assert mode_of(flight) is FlightMode.MANUAL
+    assert heartbeat_mode(client)[0] is FlightMode.MANUAL
+    north = float(truth.position_W[0])
+    sticks(300, 500, 2.0)  # pitch forward at hover thrust: the vehicle goes north
+    assert float(truth.velocity_W[0]) > 0.3 and float(truth.position_W[0]) > north + 0.3
+    sticks(0, 500, 0.5)
+    assert mode_of(flight) is FlightMode.MANUAL and -float(truth.position_W[2]) > 0.5
+    assert accepted(client.command(mavlink.MAV_CMD_NAV_LOITER_UNLIM))
+    assert mode_of(flight) is FlightMode.HOVER
+
+
 def test_current_mode_and_the_mode_change_are_sent_at_once() -> None:
     flight = Flight(quiet_scenario(4.0), camera_enabled=False)
     client = RadioClient(flight)
