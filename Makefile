@@ -13,7 +13,10 @@ test: venv test-deps
 	.venv/bin/ruff check .
 	.venv/bin/ruff format --check .
 	.venv/bin/mypy
-	.venv/bin/python -m pytest
+	@# The lockstep and unit tests on both cores, a file to a worker (its module fixtures with it);
+	@# then the real-time ones alone, one after another, as their timing asks.
+	.venv/bin/python -m pytest -m "not e2e" -n 2 --dist loadfile
+	.venv/bin/python -m pytest -m e2e
 
 test-deps:
 	@scripts/test_dependencies.sh

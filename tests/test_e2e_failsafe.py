@@ -1,7 +1,8 @@
-"""End to end: the radio cut at random times in flight (take-off, hover, manual). The onboard enters
+"""End to end: the radio cut at random times in flight (take-off, manual). The onboard enters
 EMERGENCY_LAND 5.0 s +- 0.1 s after its last valid uplink (its own log times), the vehicle lands and
-disarms (simulator truth), and no uplink got through while the radio was cut. One system flies the
-cases one after another.
+disarms (simulator truth), and no uplink got through while the radio was cut (in manual, the link comes
+back in the descent, and the landing goes on). One system flies the cases one after another. A cut in
+a hover is tests/test_e2e_flight.py's and tests/test_e2e_mavsdk.py's.
 
 The vehicle flies on vision: the optic flow, which reaches it over the radio, stops with the cut, and the
 autonomous modes fly blind (level, height on the barometer) until the link-loss failsafe's 5 s, which
@@ -39,9 +40,7 @@ def fly_into(system: System, case: str) -> Event:
     if case == "takeoff":
         # High enough that the climb (0.5 m/s) outlasts the cut plus the 5 s timeout.
         return system.take_off(3.5, wait_for_hover=False)
-    hover = system.take_off(1.5)
-    if case == "hover":
-        return hover
+    system.take_off(1.5)
     start = time.monotonic_ns()
     system.ctl.command(ManualMode())
     entered = system.wait_mode("MANUAL", 10.0, start)
@@ -52,9 +51,10 @@ def fly_into(system: System, case: str) -> Event:
 @pytest.mark.parametrize(
     ("case", "mode", "cut_after_s", "restore_in_descent"),
     [
+        # A cut in HOVER is flown on vision by tests/test_e2e_flight.py and in a MAVSDK-flown hover by
+        # tests/test_e2e_mavsdk.py (the link back in the descent there too).
         ("takeoff", "TAKEOFF", RNG.uniform(0.3, 1.5), False),
-        ("hover", "HOVER", RNG.uniform(0.0, 3.0), True),
-        ("manual", "MANUAL", RNG.uniform(0.5, 2.0), False),
+        ("manual", "MANUAL", RNG.uniform(0.5, 2.0), True),
     ],
 )
 def test_radio_cut_lands_the_vehicle_5_s_after_the_last_uplink(

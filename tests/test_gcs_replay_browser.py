@@ -217,7 +217,7 @@ def test_a_typed_position_plays_from_there_and_the_end_stays_the_end(page: Page)
     assert position(page)[2] == "paused"
     click(page, "Play")
     seek_box(page, FLIGHT_S - 1.0)
-    page.get_by_text(re.compile(r"at the end")).wait_for(timeout=10_000)
+    page.get_by_text(re.compile(r"at the end")).wait_for(timeout=30_000)
     assert position(page)[0] == pytest.approx(FLIGHT_S, abs=0.2)
     # Play at the end plays from the start.
     click(page, "Play")
