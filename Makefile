@@ -16,7 +16,7 @@ test: venv test-deps
 	@# The lockstep and unit tests on both cores, a file to a worker (its module fixtures with it);
 	@# then the real-time ones alone, one after another, as their timing asks.
 	.venv/bin/python -m pytest -m "not e2e" -n 2 --dist loadfile
-	.venv/bin/python -m pytest -m e2e
+	.venv/bin/python -m pytest -m e2e --durations=15
 
 test-deps:
 	@scripts/test_dependencies.sh

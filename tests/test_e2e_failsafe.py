@@ -2,7 +2,7 @@
 EMERGENCY_LAND 5.0 s +- 0.1 s after its last valid uplink (its own log times), the vehicle lands and
 disarms (simulator truth), and no uplink got through while the radio was cut (in manual, the link comes
 back in the descent, and the landing goes on). One system flies the cases one after another. A cut in
-a hover is tests/test_e2e_flight.py's and tests/test_e2e_mavsdk.py's.
+a hover, on vision and MAVSDK-flown, is tests/test_e2e_mavsdk.py's.
 
 The vehicle flies on vision: the optic flow, which reaches it over the radio, stops with the cut, and the
 autonomous modes fly blind (level, height on the barometer) until the link-loss failsafe's 5 s, which
@@ -51,8 +51,8 @@ def fly_into(system: System, case: str) -> Event:
 @pytest.mark.parametrize(
     ("case", "mode", "cut_after_s", "restore_in_descent"),
     [
-        # A cut in HOVER is flown on vision by tests/test_e2e_flight.py and in a MAVSDK-flown hover by
-        # tests/test_e2e_mavsdk.py (the link back in the descent there too).
+        # A cut in HOVER is flown on vision in a MAVSDK-flown hover by tests/test_e2e_mavsdk.py (the
+        # link back in the descent there too).
         ("takeoff", "TAKEOFF", RNG.uniform(0.3, 1.5), False),
         ("manual", "MANUAL", RNG.uniform(0.5, 2.0), True),
     ],

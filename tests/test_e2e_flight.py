@@ -1,8 +1,7 @@
 """End to end, real processes over Zenoh/UDP, on the vision estimator: take-off, hover and landing
 commanded from the ground; telemetry and video at the ground; the touchdown seen by the simulator. The
-ground computes the optic flow from the video in real time and the vehicle flies on it; then the radio
-is cut in a hover: the flow stops with it, the hover flies blind (level, height on the barometer), and
-the link-loss failsafe lands the vehicle 5.0 s after the last uplink."""
+ground computes the optic flow from the video in real time and the vehicle flies on it. (The radio cut
+in a hover on vision, the flow gone with it, is flown by tests/test_e2e_mavsdk.py.)"""
 
 from __future__ import annotations
 
@@ -11,15 +10,10 @@ from collections.abc import Iterator
 
 import pytest
 
-from protocol.runtime.link_requests import LinkRequest
 from tests.e2e_figures import record
 from tests.e2e_system import System, heartbeat_age_s, truth_of
 
 pytestmark = pytest.mark.e2e
-
-LINK_LOSS_TIMEOUT_S = 5.0
-#: The tolerance on the failsafe's timing, from the onboard's own log times.
-TOLERANCE_S = 0.1
 
 
 @pytest.fixture(scope="module")
@@ -67,38 +61,6 @@ def test_take_off_hover_land_on_vision_with_telemetry_at_the_ground(system: Syst
         predictions_sent=vision["predictions_sent"],
         touchdown_vertical_speed_mps=touchdown["vertical_speed_mps"],
         ground_latency=ground_status["runner"]["latency"],
-    )
-
-
-def test_a_radio_cut_in_a_vision_hover_flies_blind_then_fails_safe_at_5_s(system: System) -> None:
-    system.take_off(1.5)
-    time.sleep(2.0)
-    cut_ns = time.monotonic_ns()
-    system.ctl.link(LinkRequest.cut())
-    failsafe = system.wait_mode("EMERGENCY_LAND", 15.0, cut_ns)
-    assert failsafe["previous"] == "HOVER"
-    delay_s = (failsafe["t_us"] - failsafe["last_uplink_us"]) / 1e6
-    assert delay_s == pytest.approx(LINK_LOSS_TIMEOUT_S, abs=TOLERANCE_S)
-    # The flow stopped with the radio: the hover flew blind before the failsafe.
-    blind = system.wait_event("onboard", "mode_event", lambda e: e["kind"] == "BLIND_STARTED", 5.0, cut_ns)
-    assert blind["mode"] == "HOVER" and blind["mono_ns"] < failsafe["mono_ns"]
-    # The emergency landing came from the link (one from the estimate first would leave none to come).
-    said = system.wait_event("onboard", "mode_event", lambda e: e["kind"] == "LINK_LOST", 5.0, cut_ns)
-    assert said["mode"] == "EMERGENCY_LAND" and said["previous"] == "HOVER"
-    assert said["timeout_s"] == LINK_LOSS_TIMEOUT_S
-    disarmed = system.wait_mode("DISARMED", 30.0, cut_ns)
-    assert disarmed["previous"] == "EMERGENCY_LAND"
-    touchdown = system.wait_event("sim", "touchdown", timeout_s=10.0, after_mono_ns=cut_ns)
-    assert abs(touchdown["vertical_speed_mps"]) < 0.6
-    restored_ns = time.monotonic_ns()
-    system.ctl.link(LinkRequest.restore())
-    system.wait_event("onboard", "uplink_back", timeout_s=20.0, after_mono_ns=restored_ns)
-    record(
-        "vision_loss_radio_cut",
-        emergency_after_last_uplink_s=delay_s,
-        blind_after_cut_s=(blind["mono_ns"] - cut_ns) / 1e9,
-        descent_s=(disarmed["t_us"] - failsafe["t_us"]) / 1e6,
-        touchdown_vertical_speed_mps=touchdown["vertical_speed_mps"],
     )
 
 

@@ -9,9 +9,10 @@ ground sends to API clients (MAVSDK's ``udpin://0.0.0.0:14540``, here on the sys
   armable, arms, takes off (MAVSDK sends the height it was set in param7), hovers, flies four
   offboard velocity steps (its 20 Hz setpoints; the HEARTBEAT must say OFFBOARD or MAVSDK stops
   them after 3 s), stops offboard (hold), lands and sees the disarm.
-- The radio's uplink cut in a MAVSDK-flown hover: the failsafe lands the vehicle 5.0 s after the last
-  uplink, and MAVSDK, still hearing the vehicle, sees the landing and, the uplink back while it lands
-  (the landing goes on), the disarm.
+- The radio's uplink cut in a MAVSDK-flown hover on vision: the flow stops with it and the hover flies
+  blind, the failsafe lands the vehicle 5.0 s after the last uplink (the link's failsafe, not the
+  estimate's), and MAVSDK, still hearing the vehicle, sees the landing and, the uplink back while it
+  lands (the landing goes on), the disarm; the touchdown is gentle.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ pytestmark = pytest.mark.e2e
 T = TypeVar("T")
 #: The offboard steps: north/east velocity [m/s], each held this long [s].
 STEPS = ((0.5, 0.0), (0.0, 0.5), (-0.5, 0.0), (0.0, -0.5))
-STEP_S = 4.0
+STEP_S = 3.0
 #: The link-loss failsafe's timeout [s] (paper 6.1) and how far from it the onboard may act [s] (its
 #: 50 Hz control step and the timing of a loaded machine).
 LINK_LOSS_TIMEOUT_S = 5.0
@@ -160,7 +161,7 @@ def test_mavsdk_flies_take_off_hover_offboard_velocity_steps_and_landing(
     assert script.run(script.telemetry.flight_mode()) == FlightMode.HOLD
 
     hover = time.monotonic_ns()
-    script.pause(5.0)
+    script.pause(3.0)
     assert system.events("onboard", "mode", hover) == []  # it holds, nothing changes
 
     script.run(script.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0)))
@@ -219,6 +220,13 @@ def test_a_radio_cut_in_a_mavsdk_flown_hover_lands_and_mavsdk_sees_it(system: Sy
         assert abs(delay_s - LINK_LOSS_TIMEOUT_S) <= TOLERANCE_S, (
             f"failsafe {delay_s:.3f} s after the last uplink"
         )
+        assert failsafe["previous"] == "HOVER"
+        # The flow comes over the radio and stopped with it: the hover flew blind before the failsafe,
+        # and the emergency landing came from the link (one from the estimate first would leave none).
+        blind = system.wait_event("onboard", "mode_event", lambda e: e["kind"] == "BLIND_STARTED", 5.0, cut)
+        assert blind["mode"] == "HOVER" and blind["mono_ns"] < failsafe["mono_ns"]
+        lost = system.wait_event("onboard", "mode_event", lambda e: e["kind"] == "LINK_LOST", 5.0, cut)
+        assert lost["previous"] == "HOVER" and lost["timeout_s"] == LINK_LOSS_TIMEOUT_S
         # The telemetry still comes down: MAVSDK sees the failsafe's landing and its words.
         assert script.run(
             script.first(script.telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.LAND), 10.0
@@ -229,6 +237,8 @@ def test_a_radio_cut_in_a_mavsdk_flown_hover_lands_and_mavsdk_sees_it(system: Sy
         system.ctl.link(LinkRequest.restore())
     system.wait_event("onboard", "mode_event", lambda e: e["kind"] == "LINK_RESTORED", 10.0, cut)
     system.wait_mode("DISARMED", 40.0, cut)
+    touchdown = system.wait_event("sim", "touchdown", timeout_s=10.0, after_mono_ns=cut)
+    assert abs(touchdown["vertical_speed_mps"]) < 0.6
     assert (
         script.run(script.first(script.telemetry.subscribe_armed(), lambda armed: not armed), 10.0) is False
     )

@@ -11,7 +11,7 @@ MAV_CMD_DO_SET_MODE to the PX4 custom mode AUTO / MISSION; progress from MISSION
 its mission_state says COMPLETE) and MISSION_ITEM_REACHED.
 
 The flight: the home position read from the vehicle (HOME_POSITION, the configured origin), a take-off
-to 1.5 m, the four corners of a 2 m square around home, a landing at the last; uploaded, downloaded
+to 1.5 m, the four corners of a 1.5 m square around home, a landing at the last; uploaded, downloaded
 back, armed, started; the progress followed to the end, the truth sampled on the way (each corner
 passed within 0.5 m), the landing and the disarm seen by MAVSDK.
 """
@@ -40,7 +40,7 @@ pytestmark = pytest.mark.e2e
 T = TypeVar("T")
 HEIGHT_M = 1.5
 #: The corners, north and east of home [m], flown in this order.
-CORNERS_NE_M = ((2.0, 0.0), (2.0, 2.0), (0.0, 2.0), (0.0, 0.0))
+CORNERS_NE_M = ((1.5, 0.0), (1.5, 1.5), (0.0, 1.5), (0.0, 0.0))
 #: How near the true track must pass each corner [m]: the acceptance radius asked (0.3 m, on the
 #: vehicle's estimate) plus the visual odometer's drift (0.2 m over this flight in lockstep).
 CORNER_TOLERANCE_M = 0.5

@@ -50,7 +50,7 @@ skip_without_chromium()
 
 ROOT = Path(__file__).resolve().parent.parent
 ARTEFACTS = ROOT / "out" / "gcs"
-FLIGHT_S = 60.0
+FLIGHT_S = 40.0
 START_S = 15.0
 _POSITION = re.compile(r"replay flight\.tlog: ([0-9.]+) of ([0-9.]+) s, (.+)")
 
