@@ -37,9 +37,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.hovering import bring_up_and_hover  # noqa: E402
 from ofnav.launch import Controls, Launcher  # noqa: E402
 from protocol.runtime.config import SIGNING_KEY_BYTES, load_config, write_signing_key  # noqa: E402
-from protocol.runtime.operator_requests import Arm, Hover, Land, Takeoff  # noqa: E402
+from protocol.runtime.operator_requests import Hover, Land  # noqa: E402
 
 FLOW_TARGET_MS = 10.0
 CPU_TARGET_PCT = 50.0
@@ -51,14 +52,6 @@ PATHS = {
     "actuators: onboard -> sim": ("sim", "ofnav/1/wiring/actuators"),
     "telemetry: onboard -> ground": ("ground", "ofnav/1/radio/downlink"),
 }
-
-
-def _wait(condition, timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            raise SystemExit(f"bench: {what} did not happen within {timeout_s:.0f} s")
-        time.sleep(0.05)
 
 
 def _cpu_between(launcher: Launcher, name: str, start_ns: int, end_ns: int) -> float | None:
@@ -80,19 +73,9 @@ def run(duration_s: float, out_dir: Path) -> dict:
     }
     config = load_config(environ={**os.environ, **env})
     with Launcher(out_dir / "logs", env=env) as launcher, Controls(config) as controls:
-        launcher.start()
-        launcher.wait_ready(90.0)
-        launcher.wait_links([("ground", "radio"), ("onboard", "radio"), ("onboard", "truth_feed")], 30.0)
-        _wait(
-            lambda: (launcher.children["onboard"].last("status") or {}).get("height_m") is not None,
-            60.0,
-            "a flyable estimate at the onboard",
+        bring_up_and_hover(
+            launcher, controls, [("ground", "radio"), ("onboard", "radio"), ("onboard", "truth_feed")]
         )
-        start = time.monotonic_ns()
-        controls.command(Arm())
-        launcher.wait_for("onboard", "mode", lambda e: e["mode"] == "IDLE", 15.0, start)
-        controls.command(Takeoff(1.5))
-        launcher.wait_for("onboard", "mode", lambda e: e["mode"] == "HOVER", 30.0, start)
         window_start = time.monotonic_ns()
         acks_before = len(launcher.children["ground"].find("ack"))
         end = time.monotonic() + duration_s

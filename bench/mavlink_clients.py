@@ -41,10 +41,11 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.param import ParamAsync
 from pymavlink import mavutil
 
+from bench.hovering import bring_up_and_hover, wait_until
 from ofnav.launch import Controls, Launcher
 from protocol.mavlink import ofnav as mavlink
 from protocol.runtime.config import SIGNING_KEY_BYTES, endpoint_host_port, load_config, write_signing_key
-from protocol.runtime.operator_requests import Arm, Hover, Land, Takeoff
+from protocol.runtime.operator_requests import Hover, Land
 
 VEHICLE = (1, 1)
 PYMAVLINK_CLIENT = (250, 1)
@@ -52,14 +53,6 @@ COMMAND_PERIOD_S = 0.2
 #: A command unanswered this long is sent again [s], up to COMMAND_ATTEMPTS times in all.
 ACK_TIMEOUT_S = 1.0
 COMMAND_ATTEMPTS = 3
-
-
-def _wait(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            raise SystemExit(f"bench: {what} did not happen within {timeout_s:.0f} s")
-        time.sleep(0.02)
 
 
 def _stats(samples_ms: list[float]) -> dict[str, float | int]:
@@ -196,19 +189,9 @@ def run(commands: int, lists: int, out_dir: Path) -> dict[str, Any]:
     config = load_config(environ={**os.environ, **env})
     addresses = {name: endpoint_host_port(a) for name, a in config.mavlink.addresses().items()}
     with Launcher(out_dir / "logs", env=env) as launcher, Controls(config) as controls:
-        launcher.start()
-        launcher.wait_ready(90.0)
-        launcher.wait_links([("ground", "radio"), ("onboard", "radio"), ("ground", "video")], 30.0)
-        _wait(
-            lambda: (launcher.children["onboard"].last("status") or {}).get("height_m") is not None,
-            60.0,
-            "a flyable estimate at the onboard",
+        start = bring_up_and_hover(
+            launcher, controls, [("ground", "radio"), ("onboard", "radio"), ("ground", "video")]
         )
-        start = time.monotonic_ns()
-        controls.command(Arm())
-        launcher.wait_for("onboard", "mode", lambda e: e["mode"] == "IDLE", 15.0, start)
-        controls.command(Takeoff(1.5))
-        launcher.wait_for("onboard", "mode", lambda e: e["mode"] == "HOVER", 40.0, start)
         pymav = PymavlinkClient(addresses["listen"])
         sdk = MavsdkClient(addresses["api_peer"])
         try:
@@ -223,7 +206,7 @@ def run(commands: int, lists: int, out_dir: Path) -> dict[str, Any]:
             for _ in range(commands):
                 controls.command(Hover())
                 time.sleep(COMMAND_PERIOD_S)
-            _wait(
+            wait_until(
                 lambda: len(launcher.children["ground"].find("ack")) >= acks_before + commands,
                 10.0,
                 "the operator's acks",

@@ -17,18 +17,14 @@ ground sends to API clients (MAVSDK's ``udpin://0.0.0.0:14540``, here on the sys
 
 from __future__ import annotations
 
-import asyncio
 import time
-from collections.abc import AsyncIterator, Awaitable, Iterator
-from typing import Any, TypeVar
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk
-from mavsdk.asyncio.plugins.action import ActionAsync
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
-from mavsdk.asyncio.plugins.param import ParamAsync
-from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+from mavsdk.asyncio import Autopilot
+from mavsdk.asyncio.plugins.offboard import VelocityNedYaw
+from mavsdk.asyncio.plugins.telemetry import FlightMode
 from mavsdk.plugins.param import ParamError
 
 from onboard.parameters.spec import ParamKind
@@ -37,10 +33,10 @@ from onboard.parameters.tunables import TUNABLES
 from protocol.runtime.config import endpoint_host_port
 from protocol.runtime.link_requests import LinkDirection, LinkRequest
 from tests.e2e_system import System, truth_of
+from tests.mavsdk_session import MavsdkSession
 
 pytestmark = pytest.mark.e2e
 
-T = TypeVar("T")
 #: The offboard steps: north/east velocity [m/s], each held this long [s].
 STEPS = ((0.5, 0.0), (0.0, 0.5), (-0.5, 0.0), (0.0, -0.5))
 STEP_S = 3.0
@@ -61,60 +57,18 @@ def api_peer(system: System) -> tuple[str, int]:
     return endpoint_host_port(system.env["OFNAV_MAVLINK_API_PEER"])
 
 
-class Script:
-    """A MAVSDK session on one event loop, driven step by step from the test (which waits on the
-    processes' logs between steps), and every STATUSTEXT MAVSDK received."""
-
-    def __init__(self, system: System) -> None:
-        self.loop = asyncio.new_event_loop()
-        self.texts: list[str] = []
-        self.mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        host, port = api_peer(system)
-        self.run(self.mavsdk.add_any_connection(f"udpin://{host}:{port}"))
-        vehicle = self.run(self.mavsdk.first_autopilot(timeout_s=30.0))
-        assert vehicle is not None, "MAVSDK found no autopilot within 30 s"
-        self.vehicle = vehicle
-        self.action = ActionAsync(vehicle)
-        self.telemetry = TelemetryAsync(vehicle)
-        self.offboard = OffboardAsync(vehicle)
-        self.param = ParamAsync(vehicle)
-        self._texts_task = self.loop.create_task(self._collect_texts())
-
-    def run(self, step: Awaitable[T], timeout_s: float = 60.0) -> T:
-        return self.loop.run_until_complete(asyncio.wait_for(step, timeout_s))
-
-    def pause(self, seconds: float) -> None:
-        """Let MAVSDK's callbacks and the setpoints it sends go on for ``seconds``."""
-        self.run(asyncio.sleep(seconds), seconds + 10.0)
-
-    async def _collect_texts(self) -> None:
-        async for text in self.telemetry.subscribe_status_text():
-            self.texts.append(text.text)
-
-    async def first(self, stream: AsyncIterator[Any], wanted: Any) -> Any:
-        """The first value of ``stream`` for which ``wanted(value)``."""
-        async for value in stream:
-            if wanted(value):
-                return value
-        raise AssertionError("the stream ended")
-
-    def close(self) -> None:
-        self._texts_task.cancel()
-        self.loop.run_until_complete(asyncio.gather(self._texts_task, return_exceptions=True))
-        self.mavsdk.destroy()
-        self.loop.close()
-
-
 @pytest.fixture
-def script(system: System) -> Iterator[Script]:
-    session = Script(system)
+def script(system: System) -> Iterator[MavsdkSession]:
+    session = MavsdkSession(*api_peer(system))
     try:
         yield session
     finally:
         session.close()
 
 
-def test_mavsdk_reads_and_sets_parameters_and_a_refused_value_is_kept(system: System, script: Script) -> None:
+def test_mavsdk_reads_and_sets_parameters_and_a_refused_value_is_kept(
+    system: System, script: MavsdkSession
+) -> None:
     assert script.run(script.param.get_param_float("TKO_HEIGHT")) == pytest.approx(1.5)
     assert script.run(script.param.get_param_int("HOVER_POS_HOLD")) == 1
     every = script.run(script.param.get_all_params())
@@ -140,7 +94,7 @@ def test_mavsdk_reads_and_sets_parameters_and_a_refused_value_is_kept(system: Sy
 
 
 def test_mavsdk_flies_take_off_hover_offboard_velocity_steps_and_landing(
-    system: System, script: Script
+    system: System, script: MavsdkSession
 ) -> None:
     assert script.run(script.vehicle.autopilot_type()) == Autopilot.GENERIC
     health = script.run(
@@ -200,7 +154,9 @@ def test_mavsdk_flies_take_off_hover_offboard_velocity_steps_and_landing(
         assert words in script.texts, words
 
 
-def test_a_radio_cut_in_a_mavsdk_flown_hover_lands_and_mavsdk_sees_it(system: System, script: Script) -> None:
+def test_a_radio_cut_in_a_mavsdk_flown_hover_lands_and_mavsdk_sees_it(
+    system: System, script: MavsdkSession
+) -> None:
     script.run(
         script.first(script.telemetry.subscribe_health(), lambda h: h.is_local_position_ok and h.is_armable),
         timeout_s=60.0,

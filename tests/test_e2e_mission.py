@@ -18,26 +18,21 @@ passed within 0.5 m), the landing and the disarm seen by MAVSDK.
 
 from __future__ import annotations
 
-import asyncio
 import math
 import time
-from collections.abc import AsyncIterator, Awaitable, Callable, Iterator
-from typing import Any, TypeVar
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-from mavsdk.asyncio.plugins.action import ActionAsync
-from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
-from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.asyncio.plugins.mission import MissionItem, MissionPlan
 
 from protocol.geometry.geodesy import GeodeticOrigin, geodetic_from_ned
 from tests.e2e_system import System, truth_of
+from tests.mavsdk_session import MavsdkSession
 from tests.udp_ports import free_udp_ports
 
 pytestmark = pytest.mark.e2e
 
-T = TypeVar("T")
 HEIGHT_M = 1.5
 #: The corners, north and east of home [m], flown in this order.
 CORNERS_NE_M = ((1.5, 0.0), (1.5, 1.5), (0.0, 1.5), (0.0, 0.0))
@@ -59,48 +54,9 @@ def system(tmp_path_factory: pytest.TempPathFactory, api_port: int) -> Iterator[
         yield running
 
 
-class Session:
-    """A MAVSDK session on one event loop, driven step by step from the test, and every STATUSTEXT
-    MAVSDK received."""
-
-    def __init__(self, port: int) -> None:
-        self.loop = asyncio.new_event_loop()
-        self.texts: list[str] = []
-        self.mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        self.run(self.mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}"))
-        vehicle = self.run(self.mavsdk.first_autopilot(timeout_s=30.0))
-        assert vehicle is not None, "MAVSDK found no autopilot within 30 s"
-        self.action = ActionAsync(vehicle)
-        self.mission = MissionAsync(vehicle)
-        self.telemetry = TelemetryAsync(vehicle)
-        self._texts_task = self.loop.create_task(self._collect_texts())
-
-    def run(self, step: Awaitable[T], timeout_s: float = 60.0) -> T:
-        return self.loop.run_until_complete(asyncio.wait_for(step, timeout_s))
-
-    def pause(self, seconds: float) -> None:
-        self.run(asyncio.sleep(seconds), seconds + 10.0)
-
-    async def first(self, stream: AsyncIterator[Any], wanted: Callable[[Any], bool]) -> Any:
-        async for value in stream:
-            if wanted(value):
-                return value
-        raise AssertionError("the stream ended")
-
-    async def _collect_texts(self) -> None:
-        async for text in self.telemetry.subscribe_status_text():
-            self.texts.append(text.text)
-
-    def close(self) -> None:
-        self._texts_task.cancel()
-        self.loop.run_until_complete(asyncio.gather(self._texts_task, return_exceptions=True))
-        self.mavsdk.destroy()
-        self.loop.close()
-
-
 @pytest.fixture
-def session(system: System, api_port: int) -> Iterator[Session]:
-    running = Session(api_port)
+def session(system: System, api_port: int) -> Iterator[MavsdkSession]:
+    running = MavsdkSession("127.0.0.1", api_port)
     try:
         yield running
     finally:
@@ -132,7 +88,7 @@ def square_plan(home: GeodeticOrigin) -> MissionPlan:
 
 
 def test_mavsdk_uploads_a_four_waypoint_mission_that_the_vehicle_flies_on_vision_and_lands(
-    system: System, session: Session
+    system: System, session: MavsdkSession
 ) -> None:
     session.run(
         session.first(
