@@ -213,7 +213,13 @@ def test_back_goes_to_the_take_off_and_forward_comes_back(page: Page) -> None:
 
 def test_a_typed_position_plays_from_there_and_the_end_stays_the_end(page: Page) -> None:
     seek_box(page, 30.0)
-    wait_until(lambda: at_about(page, 30.0), 10.0, "the replay at 30 s")
+    # A seek back replays the flight up to the new position, passing it on the way: the seek is done
+    # when it says so.
+    wait_until(
+        lambda: at_about(page, 30.0) and not position(page)[2].startswith("seeking"),
+        20.0,
+        "the replay at 30 s",
+    )
     assert position(page)[2] == "paused"
     click(page, "Play")
     seek_box(page, FLIGHT_S - 1.0)
