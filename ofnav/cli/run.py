@@ -1,6 +1,7 @@
 """``ofnav run``: fly a scenario in lockstep and write its metrics, log and plots.
 
 ofnav run SCENARIO [--seed N] [--out DIR] [--duration S] [--no-camera]
+ofnav run SCENARIO --seeds 1-20 [--jobs 2] [--out DIR]   (a seed sweep: ofnav/sweep.py)
 ofnav run --list
 """
 
@@ -9,6 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import time
 from dataclasses import fields
 from pathlib import Path
 
@@ -115,6 +117,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument("scenario", nargs="?", help="a shipped scenario name or a .toml file")
     run.add_argument("--list", action="store_true", help="list the shipped scenarios")
     run.add_argument("--seed", type=int, help="override the scenario's seed")
+    run.add_argument(
+        "--seeds", help="fly these seeds (1-20, or 1,4,7-9) and summarise them (summary.txt, summary.json)"
+    )
+    run.add_argument("--jobs", type=int, default=2, help="seeds flown at once, one process each (default 2)")
     run.add_argument("--out", type=Path, help="output folder (default out/<scenario>-seed<N>)")
     run.add_argument("--duration", type=float, help="cut the scenario to this many seconds")
     run.add_argument(
@@ -134,4 +140,37 @@ def _run_command(args: argparse.Namespace) -> int:
         return 0
     if not args.scenario:
         args.parser.error("run needs a SCENARIO (or --list)")
+    if args.seeds is not None:
+        if args.seed is not None:
+            args.parser.error("--seed and --seeds: one or the other")
+        return run_sweep(args.scenario, args.seeds, args.jobs, args.out, args.duration, args.camera)
     return run_scenario(args.scenario, args.seed, args.out, args.duration, args.camera)
+
+
+def run_sweep(
+    name: str, seeds_text: str, jobs: int, out: Path | None, duration_s: float | None, camera: bool | None
+) -> int:
+    """``ofnav run SCENARIO --seeds ...``: the sweep, its table printed; 1 when a seed failed."""
+    from ofnav.sweep import parse_seeds, sweep, table
+
+    try:
+        seeds = parse_seeds(seeds_text)
+        scenario = load_scenario(name)
+        if jobs < 1:
+            raise ValueError(f"--jobs must be at least 1, got {jobs}")
+    except (ValueError, ScenarioError) as error:
+        print(f"ofnav: {error}", file=sys.stderr)
+        return 2
+    out_dir = out or Path("out") / f"{scenario.name}-seeds{seeds[0]}-{seeds[-1]}"
+    started = time.monotonic()
+
+    def progress(done: int, total: int) -> None:
+        ProgressBar(f"{scenario.name}: seeds flown")(done, total)
+        if done == total:
+            print(f"{total} seeds in {time.monotonic() - started:.0f} s", file=sys.stderr)
+
+    summary = sweep(name, seeds, out_dir, jobs, duration_s, camera, progress)
+    for line in table(summary):
+        print(line)
+    print(f"results in {out_dir}/: summary.txt, summary.json, per_seed.png, seed<N>/")
+    return 1 if summary.failed else 0
