@@ -76,13 +76,14 @@ class PymavlinkClient:
         )
         self.connection.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
 
-    def receive(self, wanted: Callable[[Any], bool], timeout_s: float) -> Any:
+    def receive(self, wanted: Callable[[Any], bool], timeout_s: float) -> Any | None:
+        """The first message for which ``wanted`` within ``timeout_s``, or None."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             message = self.connection.recv_match(blocking=True, timeout=0.05)
             if message is not None and wanted(message):
                 return message
-        raise SystemExit(f"bench: the pymavlink client heard nothing it waited for in {timeout_s} s")
+        return None
 
     def command_round_trip_ms(self) -> tuple[float, int]:
         """A hold command's round trip [ms] and how many times it was sent: a command whose ACK has not
@@ -93,40 +94,39 @@ class PymavlinkClient:
             self.connection.mav.command_long_send(
                 *VEHICLE, mavlink.MAV_CMD_NAV_LOITER_UNLIM, attempt - 1, 0, 0, 0, 0, 0, 0, 0
             )
-            try:
-                self.receive(
-                    lambda m: (
-                        m.get_type() == "COMMAND_ACK"
-                        and m.command == mavlink.MAV_CMD_NAV_LOITER_UNLIM
-                        and m.target_system == PYMAVLINK_CLIENT[0]
-                    ),
-                    ACK_TIMEOUT_S,
-                )
-            except SystemExit:
-                continue
-            return (time.monotonic_ns() - sent) / 1e6, attempt
+            ack = self.receive(
+                lambda m: (
+                    m.get_type() == "COMMAND_ACK"
+                    and m.command == mavlink.MAV_CMD_NAV_LOITER_UNLIM
+                    and m.target_system == PYMAVLINK_CLIENT[0]
+                ),
+                ACK_TIMEOUT_S,
+            )
+            if ack is not None:
+                return (time.monotonic_ns() - sent) / 1e6, attempt
         raise SystemExit(f"bench: no COMMAND_ACK to {COMMAND_ATTEMPTS} sends of a command")
 
     def parameter_list_ms(self) -> tuple[float, int]:
         """From the first vehicle HEARTBEAT to the whole list; (ms, parameters)."""
-        self.receive(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == VEHICLE[0], 5.0)
+        vehicle = VEHICLE[0]
+        if self.receive(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == vehicle, 5.0) is None:
+            raise SystemExit("bench: no HEARTBEAT from the vehicle in 5 s")
         start = time.monotonic_ns()
         self.connection.mav.param_request_list_send(*VEHICLE)
         seen: set[int] = set()
         count: int | None = None
         rounds = 0
         while count is None or len(seen) < count:
-            try:
-                value = self.receive(lambda m: m.get_type() == "PARAM_VALUE", 0.5)
-            except SystemExit:
-                if count is None or rounds == COMMAND_ATTEMPTS:
-                    raise
-                for index in set(range(count)) - seen:  # lost on the way: asked for again
-                    self.connection.mav.param_request_read_send(*VEHICLE, b"", index)
-                rounds += 1
+            value = self.receive(lambda m: m.get_type() == "PARAM_VALUE", 0.5)
+            if value is not None:
+                count = value.param_count
+                seen.add(value.param_index)
                 continue
-            count = value.param_count
-            seen.add(value.param_index)
+            if count is None or rounds == COMMAND_ATTEMPTS:
+                raise SystemExit(f"bench: the parameter list stopped at {len(seen)} of {count}")
+            for index in set(range(count)) - seen:  # lost on the way: asked for again
+                self.connection.mav.param_request_read_send(*VEHICLE, b"", index)
+            rounds += 1
         return (time.monotonic_ns() - start) / 1e6, len(seen)
 
     def close(self) -> None:

@@ -156,8 +156,6 @@ def run_sweep(
     try:
         seeds = parse_seeds(seeds_text)
         scenario = load_scenario(name)
-        if jobs < 1:
-            raise ValueError(f"--jobs must be at least 1, got {jobs}")
     except (ValueError, ScenarioError) as error:
         print(f"ofnav: {error}", file=sys.stderr)
         return 2
@@ -169,7 +167,11 @@ def run_sweep(
         if done == total:
             print(f"{total} seeds in {time.monotonic() - started:.0f} s", file=sys.stderr)
 
-    summary = sweep(name, seeds, out_dir, jobs, duration_s, camera, progress)
+    try:
+        summary = sweep(name, seeds, out_dir, jobs, duration_s, camera, progress)
+    except ValueError as error:  # --jobs below 1, refused before anything is flown or written
+        print(f"ofnav: {error}", file=sys.stderr)
+        return 2
     for line in table(summary):
         print(line)
     print(f"results in {out_dir}/: summary.txt, summary.json, per_seed.png, seed<N>/")

@@ -155,12 +155,24 @@ class MissionService:
     def _on_command(
         self, message: CommandMessage, now_us: int, vehicle: MissionVehicle, out: MissionOutput
     ) -> None:
-        result = self.command(message.command, _params(message), vehicle)
+        result, follow_up = self.carry_out(message.command, _params(message), vehicle, now_us)
         assert result is not None, "taken as a mission command"
         self._ack(message, result, out)
-        if result.accepted and message.command != mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
+        out.extend(follow_up)
+
+    def carry_out(
+        self, command: int, params: Sequence[float], vehicle: MissionVehicle, now_us: int
+    ) -> tuple[StartResult | None, MissionOutput]:
+        """:meth:`command`, and what follows its COMMAND_ACK: the started or resumed mission said, and
+        MISSION_CURRENT as it now is (None and nothing when it is not a mission command)."""
+        result = self.command(command, params, vehicle)
+        out = MissionOutput()
+        if result is None:
+            return None, out
+        if result.accepted and command != mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
             out.say(result.reason)
         self._send_current(now_us, out)
+        return result, out
 
     def command(self, command: int, params: Sequence[float], vehicle: MissionVehicle) -> StartResult | None:
         """Carry out mission command ``command`` with ``params`` (param1, param2, ...): its answer, None
@@ -208,12 +220,6 @@ class MissionService:
         executor = self.executor
         total = len(executor.plan) if len(executor.plan) else _NO_MISSION_TOTAL
         return executor.current, total, int(executor.state)
-
-    def current(self, now_us: int) -> MissionOutput:
-        """MISSION_CURRENT now (after a command that may have changed it)."""
-        out = MissionOutput()
-        self._send_current(now_us, out)
-        return out
 
     def _send_current(self, now_us: int, out: MissionOutput) -> None:
         seq, total, state = current = self._current()

@@ -58,14 +58,13 @@ class MissionUplink:
         return True
 
     def on_command(self, request: CommandRequest, now_us: int) -> CommandOutcome | None:
-        result = self.missions.command(request.command, request.params, self._vehicle(now_us))
+        result, follow_up = self.missions.carry_out(
+            request.command, request.params, self._vehicle(now_us), now_us
+        )
         if result is None:
             return None
-        out = MissionOutput()
-        if result.accepted and request.command != mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
-            out.say(result.reason)
-        out.extend(self.missions.current(now_us))
-        self.emit(out)
+        # Before the services' COMMAND_ACK: MISSION_CURRENT is a stream, not the answer.
+        self.emit(follow_up)
         if result.accepted:
             return CommandOutcome(mavlink.MAV_RESULT_ACCEPTED)
         return CommandOutcome(mavlink.MAV_RESULT_DENIED, result.reason)
