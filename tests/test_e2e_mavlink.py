@@ -15,18 +15,17 @@ from typing import Any
 
 import numpy as np
 import pytest
-from pymavlink import mavutil
 
 from protocol.mavlink import ofnav as mavlink
 from protocol.runtime.operator_requests import Disarm
 from tests.e2e_system import Event, System
+from tests.mavlink_client import API_CLIENT, PROXY_CLIENT
+from tests.mavlink_client import MavlinkClient as Client
 
 pytestmark = pytest.mark.e2e
 
 ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
-API_CLIENT = (245, 190)  # MAVSDK's identity as a ground station
-PROXY_CLIENT = (250, 1)
 JUNK_DATAGRAMS = 10_000
 
 
@@ -34,57 +33,6 @@ JUNK_DATAGRAMS = 10_000
 def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
     with System(tmp_path_factory.mktemp("mavlink")) as running:
         yield running
-
-
-class Client:
-    """A pymavlink client and what it heard, with the monotonic time [ns] each message was read.
-
-    The test reads its socket whenever it waits (:meth:`pump`), so that the vehicle's telemetry never
-    fills the socket's buffer and drops the message a test looks for."""
-
-    def __init__(self, url: str, identity: tuple[int, int]) -> None:
-        self.connection = mavutil.mavlink_connection(
-            url, source_system=identity[0], source_component=identity[1]
-        )
-        self.heard: list[tuple[int, Any]] = []
-
-    @classmethod
-    def api(cls, system: System) -> Client:
-        """Listening where the ground sends unasked (MAVSDK's ``udpin://:14540``)."""
-        host, port = system.mavlink_address("api_peer")
-        return cls(f"udpin:{host}:{port}", API_CLIENT)
-
-    @classmethod
-    def proxy(cls, system: System) -> Client:
-        """Writing first, as ``mavproxy.py --master=udpout:...`` does."""
-        host, port = system.mavlink_address("listen")
-        client = cls(f"udpout:{host}:{port}", PROXY_CLIENT)
-        client.connection.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        return client
-
-    def pump(self) -> None:
-        while (message := self.connection.recv_match(blocking=False)) is not None:
-            self.heard.append((time.monotonic_ns(), message))
-
-    def vehicle_heartbeats(self, after_ns: int = 0) -> list[Any]:
-        return [
-            m
-            for t, m in self.heard
-            if t > after_ns and m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1
-        ]
-
-    def acks(self) -> list[tuple[int, int, int, int]]:
-        return [
-            (m.command, m.result, m.target_system, m.target_component)
-            for _, m in self.heard
-            if m.get_type() == "COMMAND_ACK"
-        ]
-
-    def arm(self, arm: bool) -> None:
-        self.connection.mav.command_long_send(1, 1, ARM, 0, 1.0 if arm else 0.0, 0, 0, 0, 0, 0, 0)
-
-    def close(self) -> None:
-        self.connection.close()
 
 
 def pumping(clients: Sequence[Client], done: Callable[[], bool], timeout_s: float, what: str) -> None:

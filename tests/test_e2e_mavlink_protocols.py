@@ -28,18 +28,18 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from pymavlink import mavutil
 
 from onboard.mission.params import MissionParams
 from onboard.parameters.store import ParameterFile
 from onboard.parameters.tunables import TUNABLES
 from protocol.mavlink import ofnav as mavlink
 from tests.e2e_system import System
+from tests.mavlink_client import PROXY_CLIENT as CLIENT
+from tests.mavlink_client import VEHICLE
+from tests.mavlink_client import MavlinkClient as Client
 
 pytestmark = pytest.mark.e2e
 
-CLIENT = (250, 1)
-VEHICLE = (1, 1)
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 LOCAL = mavlink.MAV_FRAME_LOCAL_NED
 #: The vehicle's mission transfer settings (the defaults the system runs on).
@@ -52,61 +52,10 @@ def system(tmp_path_factory: pytest.TempPathFactory) -> Iterator[System]:
         yield running
 
 
-class Client:
-    """A pymavlink client writing first to the endpoint, and what it heard (monotonic time [s], message)."""
-
-    def __init__(self, system: System) -> None:
-        host, port = system.mavlink_address("listen")
-        self.connection = mavutil.mavlink_connection(
-            f"udpout:{host}:{port}", source_system=CLIENT[0], source_component=CLIENT[1]
-        )
-        self.mav = self.connection.mav
-        self.heard: list[tuple[float, Any]] = []
-        self.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        self.wait_for("HEARTBEAT", lambda m: m.get_srcSystem() == VEHICLE[0], 10.0)
-
-    def pump(self) -> None:
-        while (message := self.connection.recv_match(blocking=False)) is not None:
-            self.heard.append((time.monotonic(), message))
-
-    def wait_for(
-        self,
-        kind: str,
-        wanted: Callable[[Any], bool] = lambda m: True,
-        timeout_s: float = 5.0,
-        after: float = 0.0,
-    ) -> Any:
-        """The first ``kind`` message heard after monotonic time ``after`` for which ``wanted``."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            self.pump()
-            for t, message in self.heard:
-                if t > after and message.get_type() == kind and wanted(message):
-                    return message
-            assert time.monotonic() < deadline, f"no {kind} within {timeout_s} s"
-            time.sleep(0.01)
-
-    def all_of(self, kind: str, after: float, wanted: Callable[[Any], bool] = lambda m: True) -> list[Any]:
-        self.pump()
-        return [m for t, m in self.heard if t > after and m.get_type() == kind and wanted(m)]
-
-    def quiet(self, seconds: float) -> None:
-        """Read, and answer nothing, for ``seconds``."""
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.pump()
-            time.sleep(0.01)
-
-    def texts(self, after: float) -> list[str]:
-        return [m.text for m in self.all_of("STATUSTEXT", after)]
-
-    def close(self) -> None:
-        self.connection.close()
-
-
 @pytest.fixture
 def client(system: System) -> Iterator[Client]:
-    session = Client(system)
+    session = Client.proxy(system)
+    session.wait_for("HEARTBEAT", lambda m: m.get_srcSystem() == VEHICLE[0], 10.0)
     try:
         yield session
     finally:
@@ -119,7 +68,7 @@ def param_id(message: Any) -> str:
 
 
 def test_the_param_protocol_message_by_message(system: System, client: Client) -> None:
-    start = time.monotonic()
+    start = time.monotonic_ns()
     client.mav.param_request_list_send(*VEHICLE)
     names = [spec.name for spec in TUNABLES]
     client.wait_for("PARAM_VALUE", lambda m: m.param_index == len(names) - 1, 10.0, start)
@@ -129,7 +78,7 @@ def test_the_param_protocol_message_by_message(system: System, client: Client) -
     assert {m.param_count for m in values} == {len(names)}
     assert all(m.get_srcSystem() == VEHICLE[0] for m in values)
     # Two values lost on the way: the client asks for them again, by index and by name.
-    asked = time.monotonic()
+    asked = time.monotonic_ns()
     client.mav.param_request_read_send(*VEHICLE, b"", 3)
     client.mav.param_request_read_send(*VEHICLE, names[7].encode(), -1)
     again = client.wait_for("PARAM_VALUE", lambda m: m.param_index == 3, 5.0, asked)
@@ -138,20 +87,20 @@ def test_the_param_protocol_message_by_message(system: System, client: Client) -
     assert by_name.param_index == 7 and by_name.param_value == values[7].param_value
     # A set within range: echoed with the new value, and kept for the next start.
     index = names.index("TKO_HEIGHT")
-    setting = time.monotonic()
+    setting = time.monotonic_ns()
     client.mav.param_set_send(*VEHICLE, b"TKO_HEIGHT", 1.75, mavlink.MAV_PARAM_TYPE_REAL32)
     echo = client.wait_for("PARAM_VALUE", lambda m: param_id(m) == "TKO_HEIGHT", 5.0, setting)
     assert echo.param_index == index and abs(echo.param_value - 1.75) < 1e-6
     kept = ParameterFile(Path(system.env["OFNAV_ONBOARD_PARAMETERS_FILE"])).load()
     assert kept["TKO_HEIGHT"] == pytest.approx(1.75)
     # Out of range: the current value comes back, and a STATUSTEXT says why.
-    refusing = time.monotonic()
+    refusing = time.monotonic_ns()
     client.mav.param_set_send(*VEHICLE, b"LINK_TIMEOUT", 0.0, mavlink.MAV_PARAM_TYPE_REAL32)
     current = client.wait_for("PARAM_VALUE", lambda m: param_id(m) == "LINK_TIMEOUT", 5.0, refusing)
     assert current.param_value == pytest.approx(5.0)
     client.wait_for("STATUSTEXT", lambda m: "LINK_TIMEOUT" in m.text, 5.0, refusing)
     # An unknown name: nothing to send back but the reason.
-    unknown = time.monotonic()
+    unknown = time.monotonic_ns()
     client.mav.param_request_read_send(*VEHICLE, b"NO_SUCH_PARAM", -1)
     client.wait_for("STATUSTEXT", lambda m: "NO_SUCH_PARAM" in m.text, 5.0, unknown)
     assert client.all_of("PARAM_VALUE", unknown, lambda m: param_id(m) == "NO_SUCH_PARAM") == []
@@ -184,7 +133,7 @@ def seq_is(seq: int) -> Callable[[Any], bool]:
     return lambda message: bool(message.seq == seq)
 
 
-def requested(client: Client, seq: int, after: float) -> list[Any]:
+def requested(client: Client, seq: int, after: int) -> list[Any]:
     return client.all_of(
         "MISSION_REQUEST_INT", after, lambda m: m.seq == seq and m.target_system == CLIENT[0]
     )
@@ -192,12 +141,12 @@ def requested(client: Client, seq: int, after: float) -> list[Any]:
 
 def download(client: Client) -> list[Any]:
     """The vehicle's mission, downloaded item by item (the client drives it)."""
-    start = time.monotonic()
+    start = time.monotonic_ns()
     client.mav.mission_request_list_send(*VEHICLE, MISSION)
     count = client.wait_for("MISSION_COUNT", lambda m: m.target_system == CLIENT[0], 5.0, start).count
     items = []
     for seq in range(count):
-        asked = time.monotonic()
+        asked = time.monotonic_ns()
         client.mav.mission_request_int_send(*VEHICLE, seq, MISSION)
         items.append(client.wait_for("MISSION_ITEM_INT", seq_is(seq), 5.0, asked))
     client.mav.mission_ack_send(*VEHICLE, mavlink.MAV_MISSION_ACCEPTED, MISSION)
@@ -206,7 +155,7 @@ def download(client: Client) -> list[Any]:
 
 def test_the_mission_protocol_message_by_message(client: Client) -> None:
     plan = square()
-    start = time.monotonic()
+    start = time.monotonic_ns()
     client.mav.mission_count_send(*VEHICLE, len(plan), MISSION)
     client.wait_for("MISSION_REQUEST_INT", lambda m: m.seq == 0, 5.0, start)
     send_item(client, 0, plan[0])
@@ -228,7 +177,7 @@ def test_the_mission_protocol_message_by_message(client: Client) -> None:
     ]
     # An upload the client abandons: asked for again item_retries times, then cancelled; the previous
     # mission stays.
-    abandoned = time.monotonic()
+    abandoned = time.monotonic_ns()
     client.mav.mission_count_send(*VEHICLE, 2, MISSION)
     cancelled = client.wait_for(
         "MISSION_ACK", lambda m: m.target_system == CLIENT[0], TRANSFER.item_timeout_s * 20, abandoned
@@ -237,7 +186,7 @@ def test_the_mission_protocol_message_by_message(client: Client) -> None:
     assert len(requested(client, 0, abandoned)) == TRANSFER.item_retries + 1
     assert len(download(client)) == len(plan)
     # An item the vehicle cannot fly (a loiter in turns) is refused at upload with the standard result.
-    refused = time.monotonic()
+    refused = time.monotonic_ns()
     client.mav.mission_count_send(*VEHICLE, 2, MISSION)
     client.wait_for("MISSION_REQUEST_INT", lambda m: m.seq == 0, 5.0, refused)
     send_item(client, 0, plan[0])
@@ -248,12 +197,12 @@ def test_the_mission_protocol_message_by_message(client: Client) -> None:
     assert client.texts(refused), "no STATUSTEXT said why"
     assert len(download(client)) == len(plan)
     # Another mission type is not kept here.
-    fence = time.monotonic()
+    fence = time.monotonic_ns()
     client.mav.mission_request_list_send(*VEHICLE, mavlink.MAV_MISSION_TYPE_FENCE)
     unsupported = client.wait_for("MISSION_ACK", lambda m: m.target_system == CLIENT[0], 5.0, fence)
     assert unsupported.type == mavlink.MAV_MISSION_UNSUPPORTED
     # Cleared.
-    clearing = time.monotonic()
+    clearing = time.monotonic_ns()
     client.mav.mission_clear_all_send(*VEHICLE, MISSION)
     cleared = client.wait_for("MISSION_ACK", lambda m: m.target_system == CLIENT[0], 5.0, clearing)
     assert cleared.type == mavlink.MAV_MISSION_ACCEPTED
