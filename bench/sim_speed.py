@@ -1,13 +1,15 @@
 """How fast the lockstep simulation runs: real-time factor with and without the camera, time per frame.
 
-Flies the 200 s hover scenario (take-off, hover, landing) in lockstep with and without the camera,
-``--repeat`` times each (the median is reported: this machine's timings vary by tens of percent from
-run to run), times the camera renderer alone over a few hundred frames along a flight path, and breaks
-the loop's wall time down by task. Prints a table and writes JSON (``--json``, default
-out/bench/sim_speed.json).
+Flies the 240 s hover scenario (take-off, 200 s hover on vision, landing) in lockstep with and without
+the camera, ``--repeat`` times each (the median is reported: this machine's timings vary by tens of
+percent from run to run), times the camera renderer alone over a few hundred frames along a flight path,
+and breaks the loop's wall time down by task. With ``--baseline REV`` the same bench is run first in a
+checkout of that revision (the code before a change), and the two are printed side by side. Prints a
+table and writes JSON (``--json``, default out/bench/sim_speed.json).
 
-Target: the whole loop with the camera at least 20x faster than real time on a 2-core machine.
-Usage: ``python bench/sim_speed.py [--duration S] [--repeat N] [--profile]``
+Targets on a 2-core machine: the loop with the camera at least 25x faster than real time (a 240 s
+flight in under 10 s), without the camera at least 60x.
+Usage: ``python -m bench.sim_speed [--duration S] [--repeat N] [--profile] [--baseline REV]``
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import io
 import json
 import platform
 import pstats
+import subprocess
 import sys
 import time
 from dataclasses import replace
@@ -25,10 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.side_by_side import checkout, environment_of
 from ofnav.flight import Flight, sim_config_for
 from ofnav.scenarios.spec import load_scenario
 
-TARGET_REAL_TIME_FACTOR = 20.0
+TARGET_WITH_CAMERA = 25.0
+TARGET_WITHOUT_CAMERA = 60.0
 
 
 def fly(duration_s: float | None, camera: str, profile: bool) -> tuple[dict, str]:
@@ -102,6 +107,33 @@ def time_renderer(frames: int = 300) -> dict:
     }
 
 
+def run_baseline(revision: str, duration_s: float | None, repeat: int, out: Path) -> dict:
+    """This bench's JSON from a checkout of ``revision`` (made once under ``out``, then reused)."""
+    tree = checkout(revision, out)
+    json_path = out / f"sim_speed-{revision}.json"
+    command = [sys.executable, "-m", "bench.sim_speed", "--repeat", str(repeat), "--json", str(json_path)]
+    if duration_s is not None:
+        command += ["--duration", str(duration_s)]
+    subprocess.run(command, cwd=tree, env=environment_of(tree), check=True, capture_output=True)
+    return json.loads(json_path.read_text())
+
+
+def print_side_by_side(revision: str, before: dict, after: dict) -> None:
+    print(f"\nside by side (median of each side's runs): {revision} -> this tree")
+    print(f"{'configuration':26s} {'before':>9s} {'after':>9s} {'speed-up':>9s} {'target':>8s}")
+    rows = (
+        ("with the camera", "with_camera", TARGET_WITH_CAMERA),
+        ("camera in a child process", "with_camera_in_child_process", TARGET_WITH_CAMERA),
+        ("without the camera", "without_camera", TARGET_WITHOUT_CAMERA),
+    )
+    for name, key, target in rows:
+        b, a = before[key]["real_time_factor"], after[key]["real_time_factor"]
+        verdict = "met" if a >= target else "MISSED"
+        print(f"{name:26s} {b:8.1f}x {a:8.1f}x {a / b:8.2f}x {target:6.0f}x {verdict}")
+    b, a = before["render"]["median_ms"], after["render"]["median_ms"]
+    print(f"{'render alone [ms/frame]':26s} {b:9.2f} {a:9.2f} {b / a:8.2f}x")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=None, help="cut the scenario (default: all 240 s)")
@@ -112,7 +144,15 @@ def main(argv: list[str] | None = None) -> int:
         "--profile", action="store_true", help="print the top of a cProfile of each configuration"
     )
     parser.add_argument("--json", type=Path, default=Path("out/bench/sim_speed.json"))
+    parser.add_argument(
+        "--baseline", help="a git revision to measure first, side by side (e.g. issue14-baseline)"
+    )
     args = parser.parse_args(argv)
+    before = (
+        run_baseline(args.baseline, args.duration, args.repeat, Path("out/bench").resolve())
+        if args.baseline
+        else None
+    )
 
     with_camera, profile_camera = fly_repeated(args.duration, "in-process", args.repeat, args.profile)
     with_worker, _ = fly_repeated(args.duration, "child-process", args.repeat, False)
@@ -138,8 +178,11 @@ def main(argv: list[str] | None = None) -> int:
         f"({render['frames']} frames, 320x240, supersampled 2x)"
     )
     best = max(with_camera["real_time_factor"], with_worker["real_time_factor"])
-    verdict = "meets" if best >= TARGET_REAL_TIME_FACTOR else "MISSES"
-    print(f"target >= {TARGET_REAL_TIME_FACTOR:.0f}x real time with the camera: {verdict} ({best:.1f}x)")
+    verdict = "meets" if best >= TARGET_WITH_CAMERA else "MISSES"
+    print(f"target >= {TARGET_WITH_CAMERA:.0f}x real time with the camera: {verdict} ({best:.1f}x)")
+    plain = without_camera["real_time_factor"]
+    verdict = "meets" if plain >= TARGET_WITHOUT_CAMERA else "MISSES"
+    print(f"target >= {TARGET_WITHOUT_CAMERA:.0f}x real time without the camera: {verdict} ({plain:.1f}x)")
     print("\nwhere the wall time goes, per simulated second (median run, camera in-process):")
     duration = with_camera["sim_duration_s"]
     for name, wall_s in sorted(with_camera["wall_s_by_task"].items(), key=lambda kv: -kv[1]):
@@ -152,7 +195,9 @@ def main(argv: list[str] | None = None) -> int:
         json.dumps(
             {
                 "machine": {"python": sys.version.split()[0], "platform": platform.platform()},
-                "target_real_time_factor": TARGET_REAL_TIME_FACTOR,
+                "target_real_time_factor": TARGET_WITH_CAMERA,
+                "target_real_time_factor_without_camera": TARGET_WITHOUT_CAMERA,
+                "baseline": {"revision": args.baseline, "results": before} if before is not None else None,
                 "with_camera": with_camera,
                 "with_camera_in_child_process": with_worker,
                 "without_camera": without_camera,
@@ -162,6 +207,14 @@ def main(argv: list[str] | None = None) -> int:
         )
         + "\n"
     )
+    if before is not None:
+        after = {
+            "with_camera": with_camera,
+            "with_camera_in_child_process": with_worker,
+            "without_camera": without_camera,
+            "render": render,
+        }
+        print_side_by_side(args.baseline, before, after)
     print(f"wrote {args.json}")
     return 0
 

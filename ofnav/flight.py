@@ -34,6 +34,7 @@ from ofnav.report.metrics import (
     VisionCounters,
 )
 from ofnav.report.plots import write_plots
+from ofnav.scenarios.checks import CheckResult, evaluate
 from ofnav.scenarios.spec import Scenario
 from onboard.estimation.vision_estimator import PositionSource, VisionEstimator, VisionParams
 from onboard.modes.events import ModeEvent
@@ -142,6 +143,12 @@ class FlightResult:
     files: list[str] = field(default_factory=list)
     #: The mode machine's events, in order (their words reached the ground as STATUSTEXT).
     mode_events: list[ModeEvent] = field(default_factory=list)
+    #: The scenario's checks on the metrics, in the scenario's order.
+    checks: list[CheckResult] = field(default_factory=list)
+
+    @property
+    def failed_checks(self) -> list[CheckResult]:
+        return [c for c in self.checks if not c.passed]
 
 
 class Flight:
@@ -156,6 +163,7 @@ class Flight:
         vision: the vision estimator's settings, instead of the flight software's
             (:func:`onboard.node.flight_vision_params`; the odometer is still the scenario's
             ``flight.odometer``).
+        plots: write the PNG plots into ``out_dir`` (off: metrics.json, the tlog and the frames only).
     """
 
     def __init__(
@@ -165,8 +173,10 @@ class Flight:
         camera_enabled: bool | None = None,
         sim_config: SimConfig | None = None,
         vision: VisionParams | None = None,
+        plots: bool = True,
     ) -> None:
         self.scenario = scenario
+        self.plots = plots
         self.out_dir = Path(out_dir) if out_dir is not None else None
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -300,9 +310,12 @@ class Flight:
         files: list[str] = []
         if self.out_dir is not None:
             (self.out_dir / "metrics.json").write_text(json.dumps(metrics.to_json(), indent=2) + "\n")
-            plots = write_plots(record, self.scenario, self.out_dir, self.sim.config.camera)
+            plots = (
+                write_plots(record, self.scenario, self.out_dir, self.sim.config.camera) if self.plots else []
+            )
             files = ["metrics.json", "flight.tlog", "flight.frames", *plots]
-        return FlightResult(metrics, record, self.out_dir, files, list(self.mode_events))
+        checks = evaluate(self.scenario.checks, metrics.to_json())
+        return FlightResult(metrics, record, self.out_dir, files, list(self.mode_events), checks)
 
     def _run_info(self, wall_s: float) -> RunInfo:
         """The run's own figures, and the nodes' counters as they are now (copies: the nodes go on)."""

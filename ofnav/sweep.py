@@ -6,7 +6,8 @@ lockstep flight is one busy thread: two cores fly two seeds), and writes beside 
 
 - ``summary.json``: per metric (every number of ``metrics.json``, named by its path, e.g.
   ``estimate_vs_truth.velocity_rmse_mps``), the seeds' mean, standard deviation, and the lowest and the
-  highest with their seeds; the seeds whose flight failed, with the reason;
+  highest with their seeds; the seeds whose flight failed, with the reason, and the seeds that failed
+  one of the scenario's checks (:mod:`ofnav.scenarios.checks`), with the checks' verdicts;
 - ``summary.txt``: the same as a table;
 - ``per_seed.png``: the chosen figures seed by seed.
 
@@ -70,6 +71,7 @@ class SeedRun:
         figures: every number of its metrics.json by path (empty when it failed).
         error: why the flight failed ("" when it flew).
         wall_s: how long it took [s].
+        failed_checks: the verdict line of each scenario check the flight failed.
     """
 
     seed: int
@@ -77,6 +79,7 @@ class SeedRun:
     figures: dict[str, float]
     error: str
     wall_s: float
+    failed_checks: list[str] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -101,14 +104,21 @@ class SweepSummary:
     failed: dict[int, str]
     metrics: dict[str, MetricSpread] = field(default_factory=dict)
     runs: list[SeedRun] = field(default_factory=list)
+    #: The seeds that flew but failed a check, with the failed checks' verdicts.
+    failed_checks: dict[int, list[str]] = field(default_factory=dict)
 
 
 def numeric_leaves(value: JsonValue, prefix: str = "") -> dict[str, float]:
-    """Every finite number in a JSON tree, by its dotted path (lists and booleans are left out)."""
+    """Every finite number in a JSON tree, by its dotted path; the objects of a list of objects are
+    named by their index (``camera_cover.covers.0.blind_drift_m``); other lists and booleans are left
+    out (the paths :func:`ofnav.scenarios.checks.metric_at` reads)."""
     out: dict[str, float] = {}
     if isinstance(value, dict):
         for key, child in value.items():
             out.update(numeric_leaves(child, f"{prefix}.{key}" if prefix else key))
+    elif isinstance(value, list) and value and all(isinstance(item, dict) for item in value):
+        for index, child in enumerate(value):
+            out.update(numeric_leaves(child, f"{prefix}.{index}" if prefix else str(index)))
     elif isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value):
         out[prefix] = float(value)
     return out
@@ -130,7 +140,14 @@ def fly_seed(
         result = Flight(spec, out_dir, camera_enabled=camera).run()
     except Exception as error:  # one seed's failure is the sweep's data, not its end
         return SeedRun(seed, str(out_dir), {}, f"{type(error).__name__}: {error}", time.monotonic() - start)
-    return SeedRun(seed, str(out_dir), numeric_leaves(result.metrics.to_json()), "", time.monotonic() - start)
+    return SeedRun(
+        seed,
+        str(out_dir),
+        numeric_leaves(result.metrics.to_json()),
+        "",
+        time.monotonic() - start,
+        [c.line() for c in result.failed_checks],
+    )
 
 
 def summarise(scenario: str, runs: Sequence[SeedRun]) -> SweepSummary:
@@ -157,6 +174,7 @@ def summarise(scenario: str, runs: Sequence[SeedRun]) -> SweepSummary:
         failed={r.seed: r.error for r in runs if r.error},
         metrics=metrics,
         runs=list(runs),
+        failed_checks={r.seed: r.failed_checks for r in flown if r.failed_checks},
     )
 
 
@@ -164,7 +182,8 @@ def table(summary: SweepSummary) -> list[str]:
     """``summary.txt``: a line per metric."""
     width = max((len(n) for n in summary.metrics), default=10)
     lines = [
-        f"{summary.scenario}: {len(summary.seeds)} seeds, {len(summary.failed)} failed",
+        f"{summary.scenario}: {len(summary.seeds)} seeds, {len(summary.failed)} failed to fly, "
+        f"{len(summary.failed_checks)} failed a check",
         f"{'metric':<{width}} {'seeds':>5} {'mean':>11} {'std':>10} {'lowest (seed)':>18}"
         f" {'highest (seed)':>18}",
     ]
@@ -175,6 +194,8 @@ def table(summary: SweepSummary) -> list[str]:
         )
     for seed, error in summary.failed.items():
         lines.append(f"seed {seed} failed: {error}")
+    for seed, failures in summary.failed_checks.items():
+        lines.extend(f"seed {seed} check {line}" for line in failures)
     return lines
 
 
@@ -247,4 +268,5 @@ def write(summary: SweepSummary, out: Path) -> None:
 def _jsonable(summary: SweepSummary) -> Mapping[str, object]:
     data = asdict(summary)
     data["failed"] = {str(seed): error for seed, error in summary.failed.items()}
+    data["failed_checks"] = {str(seed): lines for seed, lines in summary.failed_checks.items()}
     return data

@@ -146,11 +146,11 @@ def test_link_loss_lands_the_vehicle_five_seconds_after_the_last_uplink() -> Non
 
 def test_lockstep_runs_are_deterministic(tmp_path: Path) -> None:
     scenario = replace(load_scenario("velocity_square"), estimator="truth").with_duration(20.0)
-    Flight(scenario, tmp_path / "a").run()
-    Flight(scenario, tmp_path / "b").run()
+    Flight(scenario, tmp_path / "a", plots=False).run()
+    Flight(scenario, tmp_path / "b", plots=False).run()
     first = (tmp_path / "a" / "flight.tlog").read_bytes()
     assert len(first) > 100_000
     assert first == (tmp_path / "b" / "flight.tlog").read_bytes()
     # And a different seed flies a different (noisy) flight.
-    Flight(scenario.with_seed(99), tmp_path / "c").run()
+    Flight(scenario.with_seed(99), tmp_path / "c", plots=False).run()
     assert first != (tmp_path / "c" / "flight.tlog").read_bytes()

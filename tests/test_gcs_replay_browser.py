@@ -59,7 +59,7 @@ _POSITION = re.compile(r"replay flight\.tlog: ([0-9.]+) of ([0-9.]+) s, (.+)")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 60 s take-off and hover in lockstep: its flight.tlog and flight.frames."""
     out = tmp_path_factory.mktemp("flight")
-    Flight(load_scenario("hover").with_duration(FLIGHT_S), out).run()
+    Flight(load_scenario("hover").with_duration(FLIGHT_S), out, plots=False).run()
     assert (out / "flight.frames").stat().st_size > 1_000_000
     return out / "flight.tlog"
 

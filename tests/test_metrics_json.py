@@ -130,7 +130,7 @@ def flown(tmp_path_factory: pytest.TempPathFactory) -> Flown:
     out: Flown = {}
     for text in (EVERY_METRIC, NO_TAKEOFF):
         scenario = parse_scenario(text, "test")
-        result = Flight(scenario, tmp_path_factory.mktemp(scenario.name)).run()
+        result = Flight(scenario, tmp_path_factory.mktemp(scenario.name), plots=False).run()
         assert result.out_dir is not None
         out[scenario.name] = (result, json.loads((result.out_dir / "metrics.json").read_text()))
     return out

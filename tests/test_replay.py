@@ -83,7 +83,7 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> LiveFlight:
     scenario = load_scenario("hover").with_duration(DURATION_S)
     scenario = replace(scenario, links=replace(scenario.links, radio_latency_ms=0.0))
     out = tmp_path_factory.mktemp("live")
-    flight = Flight(scenario, out)
+    flight = Flight(scenario, out, plots=False)
     assert flight.recorder.frames is not None
     flight.recorder.frames.encoding = FrameEncoding.PNG
     feed = PanelFeed(flight.ground, lambda function: None)

@@ -6,6 +6,8 @@ import math
 
 import pytest
 
+from ofnav.report.json_form import JsonValue
+from ofnav.scenarios.checks import Check, ModeCheck, evaluate
 from ofnav.scenarios.spec import (
     Scenario,
     ScenarioError,
@@ -199,6 +201,29 @@ kind = "camera_uncover"
             r"commands\[1\].speed_mps: must be a positive number",
         ),
         ("name = [", r"not valid TOML"),
+        (
+            MINIMAL + '[[checks]]\nmetric = "landing.touchdowns"\n',
+            r"checks\[0\].min: check of .* needs a min or a max",
+        ),
+        (
+            MINIMAL + '[[checks]]\nmetric = "phases.nope.max_horizontal_drift_m"\nmax = 1\n',
+            r"checks\[0\].metric: 'phases.nope.max_horizontal_drift_m' names no phase",
+        ),
+        (
+            MINIMAL + '[[checks]]\nmetric = "landing..x"\nmax = 1\n',
+            r"checks\[0\].metric: must be a dotted path",
+        ),
+        (MINIMAL + '[[checks]]\nmetric = "a.b"\nmin = 2\nmax = 1\n', r"checks\[0\].max: .*min 2.0 is above"),
+        (MINIMAL + '[[checks]]\nmetric = "a.b"\nmax = "low"\n', r"checks\[0\].max: must be a finite number"),
+        (MINIMAL + '[[checks]]\nmetric = "a.b"\nmax = 1\nlimit = 2\n', r"checks\[0\].limit: unknown key"),
+        (
+            MINIMAL + '[[checks]]\nmode = "LOITER"\n',
+            r"checks\[0\].mode: must be one of DISARMED, .*; got 'LOITER'",
+        ),
+        (
+            MINIMAL + '[[checks]]\nmode = "HOVER"\nentered = "no"\n',
+            r"checks\[0\].entered: must be true or false",
+        ),
     ],
 )
 def test_bad_scenarios_name_the_key_and_the_reason(text: str, message: str) -> None:
@@ -217,3 +242,82 @@ def test_cutting_a_scenario_drops_what_comes_after() -> None:
     assert scenario.duration_s == 30.0
     assert [c.do for c in scenario.commands] == ["arm", "takeoff"]
     assert scenario.phases == ()
+
+
+def test_every_shipped_scenario_has_checks_on_what_it_flies_for() -> None:
+    for name in shipped_scenarios():
+        scenario = load_scenario(name)
+        assert scenario.checks, name
+        # A cut flight is not judged by the full flight's checks.
+        assert scenario.with_duration(scenario.duration_s / 2).checks == ()
+        assert scenario.with_duration(scenario.duration_s).checks == scenario.checks
+
+
+def test_checks_judge_the_metrics_and_what_was_not_measured_fails() -> None:
+    metrics: dict[str, JsonValue] = {
+        "landing": {"touchdowns": 1, "touchdown_vertical_speed_mps": 0.31},
+        "phases": {"hover": {"max_horizontal_drift_m": None}},
+        "flow": {"valid_fraction": 0.93},
+        "legs": {"velocity_0.3": {"rmse": 0.05}},
+        "camera_cover": {"covers": [{"blind_drift_m": 0.9}]},
+    }
+    checks = [
+        Check("landing.touchdown_vertical_speed_mps", maximum=0.5),
+        Check("landing.touchdown_vertical_speed_mps", maximum=0.3, why="a soft landing"),
+        Check("flow.valid_fraction", minimum=0.8, maximum=1.0),
+        Check("phases.hover.max_horizontal_drift_m", maximum=0.4),
+        Check("phases.missing.x", minimum=0.0),
+        Check("camera_cover.covers.0.blind_drift_m", maximum=2.0),
+        Check("camera_cover.covers.1.blind_drift_m", maximum=2.0),
+        Check("legs.velocity_0.3.rmse", maximum=0.1),
+    ]
+    verdicts = evaluate(checks, metrics)
+    assert [v.passed for v in verdicts] == [True, False, True, False, False, True, False, True]
+    assert verdicts[1].line() == ("FAIL landing.touchdown_vertical_speed_mps = 0.31 (<= 0.3): a soft landing")
+    assert verdicts[2].line() == "ok   flow.valid_fraction = 0.93 (in [0.8, 1])"
+    assert verdicts[3].value is None and "not measured" in verdicts[3].line()
+
+
+def test_a_mode_check_says_whether_the_flight_entered_the_mode() -> None:
+    metrics: dict[str, JsonValue] = {"modes": [[0.0, "DISARMED"], [1.0, "IDLE"], [41.5, "EMERGENCY_LAND"]]}
+    entered, never, must = evaluate(
+        [
+            ModeCheck("EMERGENCY_LAND", entered=True),
+            ModeCheck("EMERGENCY_LAND", entered=False, why="no vision-loss landing"),
+            ModeCheck("MANUAL", entered=True),
+        ],
+        metrics,
+    )
+    on_time, late = evaluate(
+        [
+            ModeCheck("EMERGENCY_LAND", entered=True, earliest_s=41.0, latest_s=42.0),
+            ModeCheck("EMERGENCY_LAND", entered=True, latest_s=40.0),
+        ],
+        metrics,
+    )
+    assert on_time.passed and not late.passed
+    assert late.line() == "FAIL mode EMERGENCY_LAND entered at 41.5 s (must be entered by 40 s)"
+    assert entered.passed and entered.value == 41.5
+    assert entered.line() == "ok   mode EMERGENCY_LAND entered at 41.5 s (must be entered)"
+    assert not never.passed
+    assert never.line() == (
+        "FAIL mode EMERGENCY_LAND entered at 41.5 s (must not be entered): no vision-loss landing"
+    )
+    assert not must.passed and must.value is None and "not entered" in must.line()
+    # With a time bound, the first entry at or after its start counts (DISARMED at 0 s is not the one).
+    metrics["modes"] = [[0.0, "DISARMED"], [1.0, "IDLE"], [30.2, "DISARMED"]]
+    (disarmed,) = evaluate([ModeCheck("DISARMED", entered=True, earliest_s=25.0)], metrics)
+    assert disarmed.passed and disarmed.value == 30.2
+
+
+def test_checks_are_read_from_the_scenario_file() -> None:
+    text = MINIMAL + (
+        '[[checks]]\nmetric = "landing.touchdowns"\nmin = 1\nmax = 1\nwhy = "one landing"\n'
+        '[[checks]]\nmode = "EMERGENCY_LAND"\nentered = false\n'
+        '[[checks]]\nmode = "LAND"\nearliest_s = 4\nlatest_s = 6\n'
+    )
+    assert parse_scenario(text).checks == (
+        Check("landing.touchdowns", minimum=1.0, maximum=1.0, why="one landing"),
+        ModeCheck("EMERGENCY_LAND", entered=False),
+        ModeCheck("LAND", entered=True, earliest_s=4.0, latest_s=6.0),
+    )

@@ -32,8 +32,12 @@ def test_a_bad_seed_list_says_what_is_wrong(text: str) -> None:
 
 
 def test_numeric_leaves_name_every_number_by_its_path() -> None:
-    tree: JsonValue = {"a": 1, "b": {"c": 2.5, "d": None, "e": [1, 2], "f": True, "g": float("nan")}}
-    assert numeric_leaves(tree) == {"a": 1.0, "b.c": 2.5}
+    tree: JsonValue = {
+        "a": 1,
+        "b": {"c": 2.5, "d": None, "e": [1, 2], "f": True, "g": float("nan")},
+        "h": {"covers": [{"x": 1.5}, {"x": 2.5, "y": None}]},
+    }
+    assert numeric_leaves(tree) == {"a": 1.0, "b.c": 2.5, "h.covers.0.x": 1.5, "h.covers.1.x": 2.5}
 
 
 def test_the_summary_gives_each_metric_s_spread_and_both_ends_and_the_failed_seeds() -> None:
@@ -78,7 +82,7 @@ def test_a_seed_that_fails_is_reported_with_its_reason_and_the_others_summarised
     assert set(summary.failed) == {1, 2}
     assert all("no_such_scenario" in reason for reason in summary.failed.values())
     assert summary.metrics == {}
-    assert "2 seeds, 2 failed" in (tmp_path / "summary.txt").read_text()
+    assert "2 seeds, 2 failed to fly" in (tmp_path / "summary.txt").read_text()
     assert json.loads((tmp_path / "summary.json").read_text())["failed"].keys() == {"1", "2"}
 
 

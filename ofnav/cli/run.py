@@ -105,8 +105,14 @@ def run_scenario(
     result = flight.run(progress=ProgressBar(scenario.name))
     for line in _summary(result.metrics):
         print(line)
+    if result.checks:
+        print(f"checks ({len(result.checks) - len(result.failed_checks)} of {len(result.checks)} passed):")
+        for check in result.checks:
+            print("  " + check.line())
+    elif scenario.duration_s < load_scenario(name).duration_s:
+        print("checks: not evaluated (the flight was cut short)")
     print(f"results in {out_dir}/: " + ", ".join(result.files))
-    return 0
+    return 1 if result.failed_checks else 0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -150,7 +156,8 @@ def _run_command(args: argparse.Namespace) -> int:
 def run_sweep(
     name: str, seeds_text: str, jobs: int, out: Path | None, duration_s: float | None, camera: bool | None
 ) -> int:
-    """``ofnav run SCENARIO --seeds ...``: the sweep, its table printed; 1 when a seed failed."""
+    """``ofnav run SCENARIO --seeds ...``: the sweep, its table printed; 1 when a seed failed to fly or
+    failed a check."""
     from ofnav.sweep import parse_seeds, sweep, table
 
     try:
@@ -175,4 +182,4 @@ def run_sweep(
     for line in table(summary):
         print(line)
     print(f"results in {out_dir}/: summary.txt, summary.json, per_seed.png, seed<N>/")
-    return 1 if summary.failed else 0
+    return 1 if summary.failed or summary.failed_checks else 0

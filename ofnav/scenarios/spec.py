@@ -61,6 +61,11 @@ Layout (every section but ``commands`` is optional)::
     start_s = 30.0
     end_s = 230.0
 
+    [[checks]]                     # what the flight must achieve (ofnav.scenarios.checks)
+    metric = "phases.hover.max_horizontal_drift_m"   # a number of metrics.json by dotted path
+    max = 0.4                      # and/or min
+    why = "the hover holds within a few decimetres"
+
 A command is an operator command (:mod:`protocol.runtime.operator_requests`: the same keys as the
 ground's JSON control requests) with the time it is sent; the flight hands each to the ground's
 operator core at its time, as the panel would. A trajectory is what a GCS does with a pre-programmed
@@ -80,6 +85,8 @@ from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 from ground.operator.trajectories import Anchor, make_trajectory, path
+from ofnav.scenarios.checks import Check, ModeCheck
+from protocol.flight_modes import FlightMode
 from protocol.runtime.arguments import RequestError
 from protocol.runtime.operator_requests import (
     NamedTrajectory,
@@ -184,18 +191,22 @@ class Scenario:
     faults: tuple[Fault, ...]
     phases: tuple[Phase, ...]
     source: str = ""
+    #: What the flight must achieve (:mod:`ofnav.scenarios.checks`).
+    checks: tuple[Check | ModeCheck, ...] = ()
 
     def with_seed(self, seed: int) -> Scenario:
         return _replace(self, seed=seed)
 
     def with_duration(self, duration_s: float) -> Scenario:
-        """The same scenario cut (or extended) to ``duration_s``: later commands and faults are dropped."""
+        """The same scenario cut (or extended) to ``duration_s``: later commands and faults are dropped,
+        and a cut flight has no checks (it is not the flight they were written for)."""
         return _replace(
             self,
             duration_s=duration_s,
             commands=tuple(c for c in self.commands if c.at_s <= duration_s),
             faults=tuple(f for f in self.faults if f.at_s <= duration_s),
             phases=tuple(p for p in self.phases if p.end_s <= duration_s),
+            checks=self.checks if duration_s >= self.duration_s else (),
         )
 
 
@@ -440,6 +451,7 @@ def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
             raise r.fail("end_s", f"{phase.end_s} s is after the end of the scenario ({duration_s} s)")
         r.finish()
         phases.append(phase)
+    checks = tuple(_check(r, {p.name for p in phases}) for r in top.tables("checks"))
     top.finish()
     return Scenario(
         name,
@@ -456,7 +468,39 @@ def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
         tuple(sorted(faults, key=lambda f: f.at_s)),
         tuple(phases),
         source,
+        checks,
     )
+
+
+def _check(reader: _Reader, phase_names: set[str]) -> Check | ModeCheck:
+    """One ``[[checks]]`` table; a phase metric must name one of the scenario's phases."""
+    if "mode" in reader.table:
+        mode = reader.string("mode", choices=tuple(m.name for m in FlightMode))
+        bounds = [
+            reader.number(k, minimum=0.0) if k in reader.table else None for k in ("earliest_s", "latest_s")
+        ]
+        try:
+            mode_check = ModeCheck(mode, reader.boolean("entered", True), reader.string("why", ""), *bounds)
+        except ValueError as error:
+            raise reader.fail("entered", str(error)) from None
+        reader.finish()
+        return mode_check
+    metric = reader.string("metric", required=True)
+    parts = metric.split(".")
+    if not all(parts):
+        raise reader.fail("metric", f"must be a dotted path of metrics.json, got {metric!r}")
+    if parts[0] == "phases" and not any(metric.startswith(f"phases.{name}.") for name in phase_names):
+        known = ", ".join(sorted(phase_names)) or "none"
+        raise reader.fail("metric", f"{metric!r} names no phase of this scenario (phases: {known})")
+    minimum = reader.number("min", required=False) if "min" in reader.table else None
+    maximum = reader.number("max", required=False) if "max" in reader.table else None
+    why = reader.string("why", "")
+    try:
+        check = Check(metric, minimum, maximum, why)
+    except ValueError as error:
+        raise reader.fail("max" if "max" in reader.table else "min", str(error)) from None
+    reader.finish()
+    return check
 
 
 def load_scenario(path_or_name: str | Path) -> Scenario:
