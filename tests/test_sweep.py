@@ -9,11 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from ofnav.cli.run import run_sweep
+from ofnav.cli.run import run_scenario, run_sweep
 from ofnav.flight import Flight
 from ofnav.report.json_form import JsonValue
 from ofnav.scenarios.spec import load_scenario
-from ofnav.sweep import SeedRun, numeric_leaves, parse_seeds, summarise, sweep
+from ofnav.sweep import SeedRun, numeric_leaves, parse_seeds, summarise, sweep, table
 
 #: Figures that measure the machine, not the flight.
 MACHINE = {"wall_time_s", "real_time_factor"}
@@ -95,3 +95,30 @@ def test_a_bad_seed_list_or_scenario_is_refused_before_flying(
     assert run_sweep("hover", "1-2", 0, tmp_path, None, False) == 2
     assert "--jobs" in capsys.readouterr().err
     assert not (tmp_path / "summary.json").exists()
+
+
+def test_the_seeds_that_failed_a_check_are_listed_with_the_verdicts() -> None:
+    failing = "FAIL landing.touchdown_vertical_speed_mps = 0.7 (<= 0.5)"
+    runs = [SeedRun(1, "s1", {"x": 1.0}, "", 1.0), SeedRun(2, "s2", {"x": 2.0}, "", 1.0, [failing])]
+    summary = summarise("demo", runs)
+    assert summary.failed == {} and summary.failed_checks == {2: [failing]}
+    lines = table(summary)
+    assert lines[0] == "demo: 2 seeds, 0 failed to fly, 1 failed a check"
+    assert lines[-1] == f"seed 2 check {failing}"
+
+
+def test_ofnav_run_prints_the_checks_and_fails_on_a_failed_one(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(
+        'name = "short"\nduration_s = 3.0\nestimator = "truth"\n[camera]\nenabled = false\n'
+        '[[commands]]\nat_s = 0.5\ndo = "arm"\n'
+        '[[checks]]\nmode = "IDLE"\nentered = true\nlatest_s = 1.0\n'
+        '[[checks]]\nmode = "TAKEOFF"\nentered = true\nwhy = "it never took off"\n'
+    )
+    assert run_scenario(str(scenario), None, tmp_path / "out") == 1
+    out = capsys.readouterr().out
+    assert "checks (1 of 2 passed):" in out
+    assert "ok   mode IDLE entered at 0.5" in out
+    assert "FAIL mode TAKEOFF not entered (must be entered): it never took off" in out
