@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 import numpy.typing as npt
-from numpy.lib.stride_tricks import sliding_window_view
+from numpy.lib.stride_tricks import as_strided
 
 
 @dataclass(frozen=True)
@@ -94,9 +94,12 @@ def self_sad_dn(templates: np.ndarray) -> np.ndarray:
     """(N,) mean SAD per pixel [DN] between each patch (N, P, P) and itself shifted by one pixel
     (the average of the horizontal and vertical shifts)."""
     t = templates.astype(np.int16)
-    dx: npt.NDArray[np.float64] = np.abs(np.diff(t, axis=2)).mean(axis=(1, 2))
-    dy: npt.NDArray[np.float64] = np.abs(np.diff(t, axis=1)).mean(axis=(1, 2))
-    return 0.5 * (dx + dy)
+    _, P, Q = t.shape
+    # The integer sums are exact in float64: the same means as np.mean's.
+    dx = np.abs(t[:, :, 1:] - t[:, :, :-1]).sum(axis=(1, 2)) / (P * (Q - 1))
+    dy = np.abs(t[:, 1:, :] - t[:, :-1, :]).sum(axis=(1, 2)) / ((P - 1) * Q)
+    mean: npt.NDArray[np.float64] = 0.5 * (dx + dy)
+    return mean
 
 
 def sad_maps(image: np.ndarray, templates: np.ndarray, centres_px: np.ndarray, radius_px: int) -> np.ndarray:
@@ -111,16 +114,22 @@ def sad_maps(image: np.ndarray, templates: np.ndarray, centres_px: np.ndarray, r
     nu, r = P // 2, radius_px
     side = 2 * r + P
     height, width = image.shape
-    windows = np.zeros((n, side, side), dtype=np.uint8)
-    for k in range(n):
-        c0 = int(centres_px[k, 0]) - r - nu
-        r0 = int(centres_px[k, 1]) - r - nu
-        x0, y0 = max(c0, 0), max(r0, 0)
-        x1, y1 = min(c0 + side, width), min(r0 + side, height)
-        if x1 > x0 and y1 > y0:
-            windows[k, y0 - r0 : y1 - r0, x0 - c0 : x1 - c0] = image[y0:y1, x0:x1]
+    corners: list[list[int]] = (np.asarray(centres_px, dtype=np.int64) - (r + nu)).tolist()
+    if all(c0 >= 0 and r0 >= 0 and c0 + side <= width and r0 + side <= height for c0, r0 in corners):
+        windows = np.empty((n, side, side), dtype=np.uint8)
+        for k, (c0, r0) in enumerate(corners):
+            windows[k] = image[r0 : r0 + side, c0 : c0 + side]
+    else:
+        windows = np.zeros((n, side, side), dtype=np.uint8)
+        for k, (c0, r0) in enumerate(corners):
+            x0, y0 = max(c0, 0), max(r0, 0)
+            x1, y1 = min(c0 + side, width), min(r0 + side, height)
+            if x1 > x0 and y1 > y0:
+                windows[k, y0 - r0 : y1 - r0, x0 - c0 : x1 - c0] = image[y0:y1, x0:x1]
     m = (2 * r + 1) ** 2
-    candidates = np.ascontiguousarray(sliding_window_view(windows, (P, P), axis=(1, 2))).reshape(n * m, P * P)
+    s0, s1, s2 = windows.strides
+    view = as_strided(windows, (n, 2 * r + 1, 2 * r + 1, P, P), (s0, s1, s2, s1, s2), writeable=False)
+    candidates = np.ascontiguousarray(view).reshape(n * m, P * P)
     reference = np.repeat(templates.reshape(n, 1, P * P), m, axis=1).reshape(n * m, P * P)
     sad = cv2.reduce(cv2.absdiff(candidates, reference), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S)
     return sad.reshape(n, 2 * r + 1, 2 * r + 1)
@@ -159,58 +168,75 @@ def block_match(
         templates: (N, P, P) uint8 reference patches, P = 2 nu + 1.
         centres_px: (N, 2) int search centres in the searched image, pixel (column, row).
         radius_px: (N,) int starting radius of each search.
+
+    The SAD maps of each radius are computed for all its points at once; what follows the argmin
+    (edge, threshold, enlargement) is plain Python over the points: for the 9 regions a numpy call
+    on a (9,) array costs about a microsecond, more than its arithmetic, and it took a score of them.
     """
     n, P, _ = templates.shape
     nu = P // 2
     height, width = image.shape
     centres = np.asarray(centres_px, dtype=np.int64)
-    radius = np.minimum(np.asarray(radius_px, dtype=np.int64), params.max_radius_px)
+    max_radius = int(params.max_radius_px)
+    radius: list[int] = np.minimum(np.asarray(radius_px, dtype=np.int64), max_radius).tolist()
     threshold = params.sad_ratio * self_sad_dn(templates) + params.noise_floor_dn
-    offset = np.zeros((n, 2), dtype=np.int64)
-    best_sad = np.full(n, np.inf)
-    enlarged = np.zeros(n, dtype=bool)
-    found = np.zeros(n, dtype=bool)
-    inside = np.zeros(n, dtype=bool)
-    todo = np.ones(n, dtype=bool)
+    threshold_list: list[float] = threshold.tolist()
+    offset = [[0, 0] for _ in range(n)]
+    best_sad = [math.inf] * n
+    enlarged = [False] * n
+    found = [False] * n
+    inside = [False] * n
+    todo = list(range(n))
     scale = 1.0 / (P * P)
-    while todo.any():
-        for r in np.unique(radius[todo]):
-            group = np.flatnonzero(todo & (radius == r))
-            r = int(r)
-            sad = sad_maps(image, templates[group], centres[group], r) * scale
-            c = centres[group]
+    while todo:
+        groups: dict[int, list[int]] = {}
+        for k in todo:
+            groups.setdefault(radius[k], []).append(k)
+        todo = []
+        for r in sorted(groups):
+            group = groups[r]
+            everyone = len(group) == n
+            c = centres if everyone else centres[group]
+            sad = sad_maps(image, templates if everyone else templates[group], c, r) * scale
+            lo_x, lo_y = (int(v) for v in c.min(axis=0))
+            hi_x, hi_y = (int(v) for v in c.max(axis=0))
             if (
-                (c.min(axis=0) - r - nu < 0).any()
-                or (c[:, 0].max() + r + nu > width - 1)
-                or (c[:, 1].max() + r + nu > height - 1)
+                lo_x - r - nu < 0
+                or lo_y - r - nu < 0
+                or hi_x + r + nu > width - 1
+                or hi_y + r + nu > height - 1
             ):
                 mask = _inside_mask(c, r, nu, width, height)
                 sad[~mask] = np.inf
+                any_inside = np.asarray(mask.reshape(len(group), -1).any(axis=1)).tolist()
             else:
-                mask = None
+                any_inside = [True] * len(group)
             # Ties (flat texture) go to the candidate nearest the prediction.
             sad += _tie_break(r)
-            flat = sad.reshape(len(group), -1).argmin(axis=1)
-            a, b = np.divmod(flat, 2 * r + 1)
-            offset[group, 0] = b - r
-            offset[group, 1] = a - r
-            best_sad[group] = sad.reshape(len(group), -1)[np.arange(len(group)), flat]
-            inside[group] = True if mask is None else mask.reshape(len(group), -1).any(axis=1)
-            on_edge = np.maximum(np.abs(b - r), np.abs(a - r)) == r
-            good = (best_sad[group] <= threshold[group]) & ~on_edge & inside[group]
-            found[group] = good
-            again = ~good & inside[group] & (r < params.max_radius_px)
-            todo[group] = again
-            grown = group[again]
-            radius[grown] = np.minimum(2 * r, params.max_radius_px)
-            enlarged[grown] = True
+            flat_sad = sad.reshape(len(group), -1)
+            flat = flat_sad.argmin(axis=1)
+            best: list[float] = np.take_along_axis(flat_sad, flat[:, None], axis=1)[:, 0].tolist()
+            side = 2 * r + 1
+            for j, (k, f) in enumerate(zip(group, flat.tolist(), strict=True)):
+                a, b = divmod(f, side)
+                offset[k] = [b - r, a - r]
+                best_sad[k] = best[j]
+                inside[k] = any_inside[j]
+                on_edge = max(abs(b - r), abs(a - r)) == r
+                good = best[j] <= threshold_list[k] and not on_edge and any_inside[j]
+                found[k] = good
+                if not good and any_inside[j] and r < max_radius:
+                    todo.append(k)
+                    radius[k] = min(2 * r, max_radius)
+                    enlarged[k] = True
+        todo.sort()
     # The search maps moved the patch in the other image by +offset: the displacement changes by -offset.
     return BlockMatchResult(
-        offset_px=-offset,
-        sad_dn=best_sad,
+        offset_px=-np.array(offset, dtype=np.int64).reshape(n, 2),
+        sad_dn=np.array(best_sad, dtype=np.float64),
         threshold_dn=threshold,
-        radius_px=radius,
-        enlarged=enlarged,
-        found=found,
-        inside=inside,
+        radius_px=np.array(radius, dtype=np.int64),
+        enlarged=np.array(enlarged, dtype=bool),
+        found=np.array(found, dtype=bool),
+        inside=np.array(inside, dtype=bool),
     )

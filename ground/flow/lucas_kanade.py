@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ground.flow.adaptive_patch import patch_offsets_px, remap_grid
+from ground.flow.adaptive_patch import patch_offsets_px
 
 
 @dataclass(frozen=True)
@@ -87,6 +87,12 @@ def _gaussian_window(half_size_px: int, sigma_px: float) -> np.ndarray:
     return w
 
 
+@functools.lru_cache(maxsize=8)
+def _weight_sum(half_size_px: int, sigma_px: float) -> float:
+    """The sum of the weights of :func:`_gaussian_window` (summed in float32, as the window is)."""
+    return float(_gaussian_window(half_size_px, sigma_px).reshape(-1).sum())
+
+
 @dataclass(frozen=True, eq=False)
 class LucasKanadeResult:
     """Refinement of N points.
@@ -117,13 +123,15 @@ def scharr_gradients(crops: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     The Scharr kernel (3, 10, 3) x (-1, 0, 1) / 32 is the most rotation-invariant 3x3 derivative,
     which matters for the sub-pixel accuracy of an oblique displacement. The crops are filtered as
-    one stacked image: the interior of each crop only reads its own pixels.
+    one image, side by side: the interior of each crop only reads its own pixels. Side by side, not
+    stacked: OpenCV splits a filter over threads by rows, and on a tall thin image the split costs
+    several times the filtering (40 us against 6 us for the 9 regions).
     """
     n, side, _ = crops.shape
-    stacked = crops.reshape(n * side, side)
-    gx = cv2.Scharr(stacked, cv2.CV_32F, 1, 0, scale=1.0 / 32.0).reshape(n, side, side)
-    gy = cv2.Scharr(stacked, cv2.CV_32F, 0, 1, scale=1.0 / 32.0).reshape(n, side, side)
-    return gx[:, 1:-1, 1:-1], gy[:, 1:-1, 1:-1]
+    wide = np.ascontiguousarray(crops.transpose(1, 0, 2)).reshape(side, n * side)
+    gx = cv2.Scharr(wide, cv2.CV_32F, 1, 0, scale=1.0 / 32.0).reshape(side, n, side)
+    gy = cv2.Scharr(wide, cv2.CV_32F, 0, 1, scale=1.0 / 32.0).reshape(side, n, side)
+    return gx.transpose(1, 0, 2)[:, 1:-1, 1:-1], gy.transpose(1, 0, 2)[:, 1:-1, 1:-1]
 
 
 def refine(
@@ -146,108 +154,78 @@ def refine(
     """
     h = params.half_size_px
     P = 2 * h + 1
+    PP = P * P
     n = X_px.shape[0]
     height, width = curr_u8.shape
     X = np.asarray(X_px, dtype=np.int64)
+    X_list: list[list[int]] = X.tolist()
     crops = np.empty((n, P + 2, P + 2), dtype=np.uint8)
-    for k in range(n):
-        x, y = int(X[k, 0]), int(X[k, 1])
+    for k, (x, y) in enumerate(X_list):
         crops[k] = curr_u8[y - h - 1 : y + h + 2, x - h - 1 : x + h + 2]
-    T = crops[:, 1:-1, 1:-1].reshape(n, P * P).astype(np.float32)
+    T = crops[:, 1:-1, 1:-1].reshape(n, PP).astype(np.float32)
     gx, gy = scharr_gradients(crops)
-    g = np.empty((n, 2, P * P), dtype=np.float32)  # (n, 2, P^2): the rows of A^T (eq. 11)
-    g[:, 0] = gx.reshape(n, P * P)
-    g[:, 1] = gy.reshape(n, P * P)
-    w = params.weights().reshape(-1).astype(np.float32)
-    w_sum = float(w.sum())
+    g = np.empty((n, 2, PP), dtype=np.float32)  # (n, 2, P^2): the rows of A^T (eq. 11)
+    g[:, 0] = gx.reshape(n, PP)
+    g[:, 1] = gy.reshape(n, PP)
+    w = params.weights().reshape(-1)
+    w_sum = _weight_sum(h, params.sigma_px)
     gw = g * w  # rows of A^T W^2 (eq. 11)
-    G = (gw @ g.transpose(0, 2, 1)).astype(np.float64)  # A^T W^2 A, (n, 2, 2)
-    det = G[:, 0, 0] * G[:, 1, 1] - G[:, 0, 1] ** 2
-    trace = G[:, 0, 0] + G[:, 1, 1]
+    gT = g.transpose(0, 2, 1)
+    G = (gw @ gT).astype(np.float64)  # A^T W^2 A, (n, 2, 2)
+    G00, G01, G11 = G[:, 0, 0], G[:, 0, 1], G[:, 1, 1]
+    det = G00 * G11 - G01**2
+    trace = G00 + G11
     texture = (0.5 * (trace - np.sqrt(np.maximum(trace**2 - 4.0 * det, 0.0)))) / w_sum
     solvable = det > 1e-9 * np.maximum(trace, 1e-12) ** 2
     adj = np.empty_like(G)
-    adj[:, 0, 0], adj[:, 1, 1] = G[:, 1, 1], G[:, 0, 0]
-    adj[:, 0, 1] = adj[:, 1, 0] = -G[:, 0, 1]
+    adj[:, 0, 0], adj[:, 1, 1] = G11, G00
+    adj[:, 0, 1] = adj[:, 1, 0] = -G01
     Ginv = adj / np.where(solvable, det, np.inf)[:, None, None]
     # The step s = [A^T W^2 A]^-1 A^T W^2 (T - J) of eq. 11 is K (T - J), K = G^-1 A^T W^2: (n, 2, P^2).
-    K = (Ginv.astype(np.float32) @ gw).astype(np.float32)
+    K = Ginv.astype(np.float32) @ gw
 
     # The sampling grid of the older frame at d = 0: X + u - Delta(u) (eq. 4), in float64 until d is
     # subtracted, so that the maps are exact to float32.
-    u = patch_offsets_px(h).reshape(P * P, 2)
+    u = patch_offsets_px(h).reshape(PP, 2)
     Xf = X.astype(np.float64)
     base_x = Xf[:, 0:1] + u[None, :, 0]
     base_y = Xf[:, 1:2] + u[None, :, 1]
     reach = float(h) + 1.0
     deform_max = 0.0
     if deformation_px is not None:
-        base_x = base_x - deformation_px[..., 0].reshape(n, P * P)
-        base_y = base_y - deformation_px[..., 1].reshape(n, P * P)
-        deform_max = float(np.sqrt(np.max(np.sum(deformation_px**2, axis=-1))))
+        delta_x = deformation_px[..., 0]
+        delta_y = deformation_px[..., 1]
+        base_x -= delta_x.reshape(n, PP)
+        base_y -= delta_y.reshape(n, PP)
+        deform_max = math.sqrt(float((delta_x * delta_x + delta_y * delta_y).max()))
         reach += deform_max
 
     # Float crops of the older frame, stacked: each holds every sample its window can take while the
     # correction stays within max_correction_px (the iteration stops beyond).
     margin = math.ceil(params.max_correction_px + deform_max) + 2
     side = P + 2 * margin
-    start = np.rint(X - np.nan_to_num(np.asarray(nominal_px, dtype=np.float64))).astype(np.int64) - h - margin
-    mosaic = np.zeros((n * side, side), dtype=np.float32)
-    for k in range(n):
-        c0, r0 = int(start[k, 0]), int(start[k, 1])
+    nominal = np.asarray(nominal_px, dtype=np.float64)
+    finite = bool(np.isfinite(nominal).all())
+    start = np.rint(X - (nominal if finite else np.nan_to_num(nominal))).astype(np.int64) - h - margin
+    start_list: list[list[int]] = start.tolist()
+    inner = all(c0 >= 0 and r0 >= 0 and c0 + side <= width and r0 + side <= height for c0, r0 in start_list)
+    mosaic = (np.empty if inner else np.zeros)((n * side, side), dtype=np.float32)
+    for k, (c0, r0) in enumerate(start_list):
         x0, y0 = max(c0, 0), max(r0, 0)
         x1, y1 = min(c0 + side, width), min(r0 + side, height)
         if x1 > x0 and y1 > y0:
             mosaic[k * side + y0 - r0 : k * side + y1 - r0, x0 - c0 : x1 - c0] = prev_u8[y0:y1, x0:x1]
-    base_x = base_x - start[:, 0:1]
-    base_y = base_y - (start[:, 1:2] - side * np.arange(n)[:, None])
+    base_x -= start[:, 0:1]
+    base_y -= start[:, 1:2] - side * np.arange(n)[:, None]
 
-    nominal = np.asarray(nominal_px, dtype=np.float64)
-    d = nominal.copy()
-    lo = np.array([reach, reach])
-    hi = np.array([width - 1 - reach, height - 1 - reach])
-    everyone = np.arange(n)
-    iterations = np.zeros(n, dtype=np.int64)
-    converged = np.zeros(n, dtype=bool)
-    inside = np.ones(n, dtype=bool)
-    sampled = np.zeros(n, dtype=bool)
-    err = np.zeros((n, P * P), dtype=np.float32)
-    active = solvable.copy()
-    eps2 = params.epsilon_px**2
-    max_corr2 = params.max_correction_px**2
-    for _ in range(params.max_iterations):
-        centres = X - d
-        in_view = ((centres >= lo) & (centres <= hi)).all(axis=1)
-        inside &= in_view | ~active
-        active &= in_view
-        if active.all():
-            idx = everyone
-            dx, dy, Ti, Ki = d[:, 0:1], d[:, 1:2], T, K
-            bx, by = base_x, base_y
-        else:
-            idx = np.flatnonzero(active)
-            if idx.size == 0:
-                break
-            dx, dy, Ti, Ki = d[idx, 0:1], d[idx, 1:2], T[idx], K[idx]
-            bx, by = base_x[idx], base_y[idx]
-        map_x = (bx - dx).astype(np.float32).reshape(idx.size, P, P)
-        map_y = (by - dy).astype(np.float32).reshape(idx.size, P, P)
-        e = Ti - remap_grid(mosaic, map_x, map_y).reshape(idx.size, P * P)
-        err[idx] = e
-        sampled[idx] = True
-        step = (Ki @ e[:, :, None])[:, :, 0].astype(np.float64)
-        d[idx] -= step
-        iterations[idx] += 1
-        moved = d[idx] - nominal[idx]
-        wandered = (moved * moved).sum(axis=1) > max_corr2
-        done = (step * step).sum(axis=1) < eps2
-        converged[idx] = done & ~wandered
-        active[idx] = ~done & ~wandered
+    d, iterations, converged, inside, err, sampled = _iterate(
+        mosaic, T, K, base_x, base_y, X_list, nominal, finite, solvable, (width, height), reach, params
+    )
     # The residual of the last sampled window (the last step moved d by less than epsilon).
     residual = np.sqrt(((err * err) @ w).astype(np.float64) / w_sum)
     residual[~sampled] = np.nan
     # cov(d) = sigma^2 G^-1 (A^T W^4 A) G^-1, the weighted least-squares covariance.
-    H2 = ((gw * w) @ g.transpose(0, 2, 1)).astype(np.float64)
+    H2 = ((gw * w) @ gT).astype(np.float64)
     covariance = (residual**2)[:, None, None] * (Ginv @ H2 @ Ginv)
     d[~inside] = np.nan
     converged &= inside
@@ -259,4 +237,111 @@ def refine(
         texture_dn2=texture,
         covariance_px2=covariance,
         inside=inside,
+    )
+
+
+def _iterate(
+    mosaic: np.ndarray,
+    T: np.ndarray,
+    K: np.ndarray,
+    base_x: np.ndarray,
+    base_y: np.ndarray,
+    X_list: list[list[int]],
+    nominal: np.ndarray,
+    finite: bool,
+    solvable: np.ndarray,
+    size: tuple[int, int],
+    reach: float,
+    params: LucasKanadeParams,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The iteration d <- d - K (T - J(d)) of :func:`refine`, for N points at once.
+
+    Each pass samples every window (one ``cv2.remap``) and takes every step (one batched matmul); the
+    per-point bookkeeping (in view, converged, wandered) is plain Python over the N points: for the 9
+    regions a numpy call on a (9,) array costs about a microsecond, more than its arithmetic, and the
+    pass needed a dozen of them. The arithmetic is the same, in float64, as the array form's.
+
+    Args:
+        mosaic: the stacked float32 crops of the older frame; base_x, base_y: (N, P^2) float64 grid
+            positions in it at d = 0; T: (N, P^2) float32 reference patches; K: (N, 2, P^2) float32.
+        X_list: the patch centres [[column, row], ...]; nominal: (N, 2) d_n [px] (``finite``: all
+            finite); solvable: (N,) the structure tensor is invertible; size: (width, height) [px];
+            reach: how far the window reaches from its centre [px].
+
+    Returns:
+        d (N, 2), iterations (N,), converged (N,), inside (N,), the last sampled T - J (N, P^2), and
+        whether each window was sampled at all (N,).
+    """
+    n, PP = T.shape
+    width, height = size
+    lo_x = lo_y = reach
+    hi_x, hi_y = width - 1 - reach, height - 1 - reach
+    eps2 = params.epsilon_px**2
+    max_corr2 = params.max_correction_px**2
+    nominal_list: list[list[float]] = nominal.tolist()
+    d_list = [list(row) for row in nominal_list]
+    # A window whose d_n is not finite is never sampled (it is out of view); its map reads d = 0.
+    d_map = nominal.copy() if finite else np.nan_to_num(nominal)
+    iterations = [0] * n
+    converged = [False] * n
+    inside = [True] * n
+    sampled = [False] * n
+    active = [k for k, ok in enumerate(solvable.tolist()) if ok]
+    # One map row per window: OpenCV splits a remap over threads by rows, and on (N P, P) maps the
+    # split costs three times the sampling.
+    map_x = np.empty((n, PP), dtype=np.float32)
+    map_y = np.empty((n, PP), dtype=np.float32)
+    J = np.empty((n, PP), dtype=np.float32)
+    e = np.empty((n, PP), dtype=np.float32)
+    err = np.zeros((n, PP), dtype=np.float32)
+    step = np.empty((n, 2, 1), dtype=np.float32)
+    e3 = e[:, :, None]
+    for _ in range(params.max_iterations):
+        in_view = []
+        for k in active:
+            X_k, d_k = X_list[k], d_list[k]
+            cx, cy = X_k[0] - d_k[0], X_k[1] - d_k[1]
+            if lo_x <= cx <= hi_x and lo_y <= cy <= hi_y:
+                in_view.append(k)
+            else:
+                inside[k] = False
+        active = in_view
+        if not active:
+            break
+        np.subtract(base_x, d_map[:, 0:1], out=map_x, casting="same_kind")
+        np.subtract(base_y, d_map[:, 1:2], out=map_y, casting="same_kind")
+        cv2.remap(mosaic, map_x, map_y, cv2.INTER_LINEAR, dst=J, borderMode=cv2.BORDER_REPLICATE)
+        np.subtract(T, J, out=e)
+        if len(active) == n:
+            err, e = e, err
+            e3 = e[:, :, None]
+            np.matmul(K, err[:, :, None], out=step)
+        else:
+            rows = np.array(active)
+            err[rows] = e[rows]
+            np.matmul(K, e3, out=step)
+        steps: list[list[float]] = step.reshape(n, 2).tolist()
+        still = []
+        for k in active:
+            sx, sy = steps[k]
+            d_k, nom_k = d_list[k], nominal_list[k]
+            dx, dy = d_k[0] - sx, d_k[1] - sy
+            d_k[0], d_k[1] = dx, dy
+            sampled[k] = True
+            iterations[k] += 1
+            mx, my = dx - nom_k[0], dy - nom_k[1]
+            wandered = mx * mx + my * my > max_corr2
+            done = sx * sx + sy * sy < eps2
+            converged[k] = done and not wandered
+            if not (done or wandered):
+                still.append(k)
+        d_map[active] = [d_list[k] for k in active]
+        active = still
+    return (
+        np.array(d_list, dtype=np.float64).reshape(n, 2),
+        np.array(iterations, dtype=np.int64),
+        np.array(converged, dtype=bool),
+        np.array(inside, dtype=bool),
+        err,
+        np.array(sampled, dtype=bool),
     )

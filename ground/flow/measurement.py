@@ -22,6 +22,7 @@ reference patch is read without interpolation; the reported positions are the sn
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -167,8 +168,8 @@ def measure(
         ValueError: images that are not 2-D uint8 of one size, points or predictions of the wrong
             shape or not finite, a gyro rate without a positive interval.
     """
-    params = params if params is not None else MeasureParams()
-    camera = camera if camera is not None else CameraModel()
+    params = params if params is not None else _default_params()
+    camera = camera if camera is not None else _default_camera()
     margin = params.margin_px
     prev = check_image("prev", prev, 2 * margin + 1)
     curr = check_image("curr", curr, 2 * margin + 1)
@@ -188,28 +189,29 @@ def measure(
             raise ValueError(f"the adaptive patch needs a positive frame interval dt, got {dt!r}")
     if search_radius_px is None:
         search_radius_px = params.default_radius_px
-    radius = np.broadcast_to(np.asarray(search_radius_px), (n,)).astype(np.int64)
-    if np.any(radius < 1):
+    if isinstance(search_radius_px, int):
+        radius = np.full(n, search_radius_px, dtype=np.int64)
+        too_small = search_radius_px < 1
+    else:
+        radius = np.broadcast_to(np.asarray(search_radius_px), (n,)).astype(np.int64)
+        too_small = bool(np.any(radius < 1))
+    if too_small:
         raise ValueError(f"search radii must be >= 1, got {search_radius_px!r}")
 
     height, width = curr.shape
     principal = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
     X_all = np.rint(points + principal).astype(np.int64)
     positions = X_all - principal
-    in_frame = (
-        (X_all[:, 0] >= margin)
-        & (X_all[:, 0] <= width - 1 - margin)
-        & (X_all[:, 1] >= margin)
-        & (X_all[:, 1] <= height - 1 - margin)
-    )
     centre_d = np.rint(predicted).astype(np.int64)
     # A point predicted to have come from outside the older image cannot be matched there.
     lk_margin = params.lucas_kanade.half_size_px + 1
     came_from = X_all - centre_d
-    in_frame &= (
-        (came_from[:, 0] >= lk_margin)
+    in_frame = (
+        (X_all.min(axis=1) >= margin)
+        & (X_all[:, 0] <= width - 1 - margin)
+        & (X_all[:, 1] <= height - 1 - margin)
+        & (came_from.min(axis=1) >= lk_margin)
         & (came_from[:, 0] <= width - 1 - lk_margin)
-        & (came_from[:, 1] >= lk_margin)
         & (came_from[:, 1] <= height - 1 - lk_margin)
     )
 
@@ -229,14 +231,16 @@ def measure(
 
     idx = np.flatnonzero(in_frame)
     if idx.size:
-        X = X_all[idx]
+        # Index by a slice when every point takes part: no copies of the (N, ...) arrays.
+        sel: slice | np.ndarray = slice(None) if idx.size == n else idx
+        X = X_all[sel]
         nu = params.block.half_size_px
         h = params.lucas_kanade.half_size_px
         deformation = None
         if omega_C is not None:
             assert dt is not None, "a gyro rate comes with a checked positive dt"
             h_max = max(nu, h)
-            full = rotation_deformation_px(positions[idx], h_max, omega_C, float(dt), camera.beta)
+            full = rotation_deformation_px(positions[sel], h_max, omega_C, float(dt), camera.beta)
             if float(np.max(max_deformation_px(full))) >= params.min_deformation_px:
                 deformation = full
 
@@ -248,18 +252,18 @@ def measure(
             templates = sample_patches(curr, X, nu, d_bm)
         else:
             templates = np.empty((idx.size, 2 * nu + 1, 2 * nu + 1), dtype=np.uint8)
-            for j, (x, y) in enumerate(X):
+            for j, (x, y) in enumerate(X.tolist()):
                 templates[j] = curr[y - nu : y + nu + 1, x - nu : x + nu + 1]
 
         # Search centres X - d_pred in the older image (inside it, see above).
-        centres = X - centre_d[idx]
-        bm = block_match(prev, templates, centres, radius[idx], params.block)
-        nominal[idx] = centre_d[idx] + bm.offset_px
-        final_radius[idx] = bm.radius_px
-        enlarged[idx] = bm.enlarged
-        sad[idx] = bm.sad_dn
-        threshold[idx] = bm.threshold_dn
-        found[idx] = bm.found
+        bm = block_match(prev, templates, came_from[sel], radius[sel], params.block)
+        nominal_sel = centre_d[sel] + bm.offset_px
+        nominal[sel] = nominal_sel
+        final_radius[sel] = bm.radius_px
+        enlarged[sel] = bm.enlarged
+        sad[sel] = bm.sad_dn
+        threshold[sel] = bm.threshold_dn
+        found[sel] = bm.found
 
         d_lk = None
         if deformation is not None:
@@ -267,15 +271,16 @@ def measure(
             d_lk = deformation[:, k : k + 2 * h + 1, k : k + 2 * h + 1]
         run = np.flatnonzero(bm.inside)
         if run.size:
+            every = run.size == idx.size
             lk = refine(
                 prev,
                 curr,
-                X[run],
-                nominal[idx][run].astype(float),
-                d_lk[run] if d_lk is not None else None,
+                X if every else X[run],
+                nominal_sel.astype(float) if every else nominal_sel[run].astype(float),
+                d_lk if every or d_lk is None else d_lk[run],
                 params.lucas_kanade,
             )
-            target = idx[run]
+            target = sel if every else idx[run]
             displacement[target] = lk.displacement_px
             iterations[target] = lk.iterations
             converged[target] = lk.converged
@@ -308,3 +313,15 @@ def measure(
         quality=q.quality,
         valid=q.valid,
     )
+
+
+@functools.lru_cache(maxsize=1)
+def _default_params() -> MeasureParams:
+    """The default settings (frozen: one instance serves every call)."""
+    return MeasureParams()
+
+
+@functools.lru_cache(maxsize=1)
+def _default_camera() -> CameraModel:
+    """The default camera (frozen: one instance serves every call)."""
+    return CameraModel()
