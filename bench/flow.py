@@ -23,11 +23,15 @@ the older, so that all measure the flow at the same points of the newer frame.
 
 Columns: median, mean and 95th-percentile end-point error of the vectors returned [px]; failure rate
 (error above 5 px, or no vector returned) over the vectors whose truth stays inside the image; time per
-frame pair [ms] (median). Prints a table and writes JSON (``--json``, default out/bench/flow.json).
+frame pair [ms] (median). A second table puts the times side by side: median and 99th percentile per
+pair of ours, ours+KF and pyrLK on the same pairs, with a prediction. Prints both and writes JSON
+(``--json``, default out/bench/flow.json; the times under each row's ``ms_per_pair`` and
+``p99_ms_per_pair``).
 
 Targets: median error no worse than pyramidal LK's on every case; < 1 % failures at 30-45
 px/frame with a 2 px prediction error; 95th percentile at most half of the best OpenCV method's on every
-case with a prediction; all 9 vectors in <= 1 ms per frame pair.
+case with a prediction; all 9 vectors with prediction and gyro in <= 1 ms per frame pair at the median
+and <= 2 ms at the 99th percentile.
 
 Usage: ``python bench/flow.py [--pairs N] [--cases a,b] [--profile]``
 """
@@ -64,6 +68,9 @@ FRAME_PERIOD_US = 40_000
 PREDICTIONS = ("none", "2px", "6px")
 PREDICTION_ERROR_PX = {"none": None, "2px": 2.0, "6px": 6.0}
 TARGET_MS = 1.0
+TARGET_P99_MS = 2.0
+#: The methods whose times the timing table puts side by side.
+TIMED = ("ours", "ours+KF", "pyrLK")
 
 
 @dataclass(frozen=True)
@@ -224,11 +231,15 @@ class Tally:
             "failure_rate": self.failures / self.judged if self.judged else float("nan"),
             "returned_fraction": self.returned / self.judged if self.judged else float("nan"),
             "ms_per_pair": float(np.median(self.times_ms)) if self.times_ms else float("nan"),
+            "p99_ms_per_pair": float(np.percentile(self.times_ms, 99)) if self.times_ms else float("nan"),
             "vectors": self.judged,
         }
 
 
-def run_case(case: Case, camera: CameraModel, n_pairs: int, seed: int) -> tuple[list[dict], dict]:
+def run_case(
+    case: Case, camera: CameraModel, n_pairs: int, seed: int
+) -> tuple[list[dict], dict, dict[tuple[str, str], list[float]]]:
+    """The rows of one case, its description, and each (method, prediction)'s times per pair [ms]."""
     seq = render_sequence(case, camera, n_pairs, seed)
     rng = np.random.default_rng(seed + 7)
     points = camera.region_centres_xy()
@@ -307,6 +318,7 @@ def run_case(case: Case, camera: CameraModel, n_pairs: int, seed: int) -> tuple[
     rows = []
     for (method, pred), tally in tallies.items():
         rows.append({"case": case.name, "method": method, "prediction": pred} | tally.row())
+    times = {key: tally.times_ms for key, tally in tallies.items()}
     tn = np.array(truth_norms)
     info = {
         "what": case.what,
@@ -317,7 +329,7 @@ def run_case(case: Case, camera: CameraModel, n_pairs: int, seed: int) -> tuple[
             "p95": float(np.percentile(tn, 95)),
         },
     }
-    return rows, info
+    return rows, info, times
 
 
 def check_targets(rows: list[dict]) -> dict:
@@ -338,8 +350,14 @@ def check_targets(rows: list[dict]) -> dict:
             best = min(by[(case, "pyrLK", pred)]["p95_px"], by[(case, "DIS", "none")]["p95_px"])
             p95[pred] = {"ours": ours, "best_opencv": best, "met": bool(ours <= 0.5 * best)}
         out["p95_vs_best_opencv"][case] = p95
-        ms = by[(case, "ours", "2px")]["ms_per_pair"]
-        out["time_ms"][case] = {"ours_2px": ms, "met": bool(ms <= TARGET_MS)}
+        ours_2px = by[(case, "ours", "2px")]
+        ms, p99 = ours_2px["ms_per_pair"], ours_2px["p99_ms_per_pair"]
+        out["time_ms"][case] = {
+            "ours_2px": ms,
+            "ours_2px_p99": p99,
+            "pyrLK_2px": by[(case, "pyrLK", "2px")]["ms_per_pair"],
+            "met": bool(ms <= TARGET_MS and p99 <= TARGET_P99_MS),
+        }
     if "very_large" in cases:
         ours = by[("very_large", "ours", "2px")]["failure_rate"]
         lk = by[("very_large", "pyrLK", "2px")]["failure_rate"]
@@ -369,6 +387,29 @@ def print_table(rows: list[dict], infos: dict) -> None:
         )
 
 
+def print_timing(
+    rows: list[dict], pooled: dict[tuple[str, str], list[float]] | None = None, prediction: str = "2px"
+) -> None:
+    """The time per frame pair of each method in :data:`TIMED` on the same pairs, side by side, per
+    case and (``pooled``: each (method, prediction)'s times over all cases [ms]) over all cases."""
+    by = {(r["case"], r["method"], r["prediction"]): r for r in rows}
+    cases = [c.name for c in CASES if any(r["case"] == c.name for r in rows)]
+    print(f"time per pair [ms], prediction {prediction}: median / p99")
+    print(f"{'case':16s} " + " ".join(f"{m:>15s}" for m in TIMED))
+    for case in cases:
+        cells = []
+        for method in TIMED:
+            r = by[(case, method, prediction)]
+            cells.append(f"{r['ms_per_pair']:7.3f}/{r['p99_ms_per_pair']:7.3f}")
+        print(f"{case:16s} " + " ".join(f"{c:>15s}" for c in cells))
+    if pooled:
+        cells = []
+        for method in TIMED:
+            t = np.asarray(pooled.get((method, prediction), [np.nan]))
+            cells.append(f"{np.median(t):7.3f}/{np.percentile(t, 99):7.3f}")
+        print(f"{'all cases':16s} " + " ".join(f"{c:>15s}" for c in cells))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pairs", type=int, default=60, help="frame pairs per case")
@@ -380,17 +421,22 @@ def main(argv: list[str] | None = None) -> int:
     camera = CameraModel()
     chosen = [c for c in CASES if args.cases is None or c.name in args.cases.split(",")]
     rows, infos = [], {}
+    pooled: dict[tuple[str, str], list[float]] = {}
     profiler = cProfile.Profile() if args.profile else None
     for i, case in enumerate(chosen):
         if profiler:
             profiler.enable()
-        case_rows, info = run_case(case, camera, args.pairs, args.seed + 100 * i)
+        case_rows, info, times = run_case(case, camera, args.pairs, args.seed + 100 * i)
+        for key, t in times.items():
+            pooled.setdefault(key, []).extend(t)
         if profiler:
             profiler.disable()
         rows.extend(case_rows)
         infos[case.name] = info
         print(f"{case.name}: done", file=sys.stderr)
     print_table(rows, infos)
+    print()
+    print_timing(rows, pooled)
     targets = check_targets(rows)
     print()
     print(json.dumps(targets, indent=1))
@@ -408,6 +454,10 @@ def main(argv: list[str] | None = None) -> int:
         "pairs_per_case": args.pairs,
         "cases": infos,
         "rows": rows,
+        "timing_all_cases_ms": {
+            f"{method} {pred}": {"median": float(np.median(t)), "p99": float(np.percentile(t, 99))}
+            for (method, pred), t in pooled.items()
+        },
         "targets": targets,
     }
     args.json.write_text(json.dumps(result, indent=1) + "\n")

@@ -68,19 +68,31 @@ def rotation_deformation_px(
     """
     X = np.asarray(points_xy, dtype=float)
     wx, wy, wz = (float(w) * dt_s for w in np.asarray(omega_C, dtype=float))
-    u = patch_offsets_px(half_size_px)
-    ux, uy = u[..., 0], u[..., 1]
+    ux, uy, uxuy, uxux, uyuy = _patch_monomials(half_size_px)
     x = X[:, 0, None, None]
     y = X[:, 1, None, None]
     b = beta
     out = np.empty((X.shape[0], *ux.shape, 2))
-    out[..., 0] = (
-        (b * y * wx - 2 * b * x * wy) * ux + (b * x * wx + wz) * uy + b * (ux * uy * wx - ux * ux * wy)
-    )
-    out[..., 1] = (
-        (-b * y * wy - wz) * ux + (2 * b * y * wx - b * x * wy) * uy + b * (uy * uy * wx - ux * uy * wy)
-    )
+    # Evaluated term by term in the order of the formulas above, into the output (no temporaries
+    # of the output's size beyond two).
+    linear = np.multiply(b * y * wx - 2 * b * x * wy, ux)
+    linear += np.multiply(b * x * wx + wz, uy)
+    np.add(linear, b * (uxuy * wx - uxux * wy), out=out[..., 0])
+    np.multiply(-b * y * wy - wz, ux, out=linear)
+    linear += np.multiply(2 * b * y * wx - b * x * wy, uy)
+    np.add(linear, b * (uyuy * wx - uxuy * wy), out=out[..., 1])
     return out
+
+
+@functools.lru_cache(maxsize=8)
+def _patch_monomials(half_size_px: int) -> tuple[np.ndarray, ...]:
+    """(ux, uy, ux uy, ux^2, uy^2) over a (2h + 1)^2 patch, each (P, P), read-only."""
+    u = patch_offsets_px(half_size_px)
+    ux, uy = u[..., 0], u[..., 1]
+    monomials = (ux, uy, ux * uy, ux * ux, uy * uy)
+    for m in monomials[2:]:
+        m.flags.writeable = False
+    return monomials
 
 
 def sample_patches(

@@ -209,12 +209,14 @@ def refine(
     start = np.rint(X - (nominal if finite else np.nan_to_num(nominal))).astype(np.int64) - h - margin
     start_list: list[list[int]] = start.tolist()
     inner = all(c0 >= 0 and r0 >= 0 and c0 + side <= width and r0 + side <= height for c0, r0 in start_list)
-    mosaic = (np.empty if inner else np.zeros)((n * side, side), dtype=np.float32)
+    # Cut in 8 bits and converted at once: one conversion instead of one per crop.
+    mosaic_u8 = (np.empty if inner else np.zeros)((n * side, side), dtype=np.uint8)
     for k, (c0, r0) in enumerate(start_list):
         x0, y0 = max(c0, 0), max(r0, 0)
         x1, y1 = min(c0 + side, width), min(r0 + side, height)
         if x1 > x0 and y1 > y0:
-            mosaic[k * side + y0 - r0 : k * side + y1 - r0, x0 - c0 : x1 - c0] = prev_u8[y0:y1, x0:x1]
+            mosaic_u8[k * side + y0 - r0 : k * side + y1 - r0, x0 - c0 : x1 - c0] = prev_u8[y0:y1, x0:x1]
+    mosaic = mosaic_u8.astype(np.float32)
     base_x -= start[:, 0:1]
     base_y -= start[:, 1:2] - side * np.arange(n)[:, None]
 
