@@ -69,28 +69,36 @@ def rotation_deformation_px(
     X = np.asarray(points_xy, dtype=float)
     wx, wy, wz = (float(w) * dt_s for w in np.asarray(omega_C, dtype=float))
     ux, uy, uxuy, uxux, uyuy = _patch_monomials(half_size_px)
-    x = X[:, 0, None, None]
-    y = X[:, 1, None, None]
+    n, P = X.shape[0], 2 * half_size_px + 1
     b = beta
-    out = np.empty((X.shape[0], *ux.shape, 2))
-    # Evaluated term by term in the order of the formulas above, into the output (no temporaries
-    # of the output's size beyond two).
-    linear = np.multiply(b * y * wx - 2 * b * x * wy, ux)
-    linear += np.multiply(b * x * wx + wz, uy)
+    # The four coefficients of each centre, in Python floats (the same float64 arithmetic): for the
+    # 9 regions, a numpy call on a (9,) array costs more than its arithmetic, and this took twelve.
+    coefficients = np.array(
+        [
+            (b * y * wx - 2 * b * x * wy, b * x * wx + wz, -b * y * wy - wz, 2 * b * y * wx - b * x * wy)
+            for x, y in X.tolist()
+        ]
+    ).reshape(n, 4)
+    out = np.empty((n, P * P, 2))
+    # Term by term in the order of the formulas above, on (N, P^2) with the patch flattened: numpy's
+    # per-element loop then runs along the whole patch, not along one row of it.
+    linear = np.multiply(coefficients[:, 0:1], ux)
+    linear += np.multiply(coefficients[:, 1:2], uy)
     np.add(linear, b * (uxuy * wx - uxux * wy), out=out[..., 0])
-    np.multiply(-b * y * wy - wz, ux, out=linear)
-    linear += np.multiply(2 * b * y * wx - b * x * wy, uy)
+    np.multiply(coefficients[:, 2:3], ux, out=linear)
+    linear += np.multiply(coefficients[:, 3:4], uy)
     np.add(linear, b * (uyuy * wx - uxuy * wy), out=out[..., 1])
-    return out
+    return out.reshape(n, P, P, 2)
 
 
 @functools.lru_cache(maxsize=8)
 def _patch_monomials(half_size_px: int) -> tuple[np.ndarray, ...]:
-    """(ux, uy, ux uy, ux^2, uy^2) over a (2h + 1)^2 patch, each (P, P), read-only."""
-    u = patch_offsets_px(half_size_px)
-    ux, uy = u[..., 0], u[..., 1]
+    """(ux, uy, ux uy, ux^2, uy^2) over a (2h + 1)^2 patch, each (P^2,) in row-major pixel order,
+    read-only."""
+    u = patch_offsets_px(half_size_px).reshape(-1, 2)
+    ux, uy = np.ascontiguousarray(u[:, 0]), np.ascontiguousarray(u[:, 1])
     monomials = (ux, uy, ux * uy, ux * ux, uy * uy)
-    for m in monomials[2:]:
+    for m in monomials:
         m.flags.writeable = False
     return monomials
 
@@ -116,10 +124,14 @@ def sample_patches(
         (callers check that the patch is inside).
     """
     centres = np.asarray(centres_px, dtype=np.float64)
-    grid = centres[:, None, None, :] + patch_offsets_px(half_size_px)[None]
+    u = patch_offsets_px(half_size_px)
+    # x and y apart: on (N, P, P, 2) numpy's per-element loop would run along the last axis, 2 long.
+    grid_x = centres[:, 0, None, None] + u[..., 0]
+    grid_y = centres[:, 1, None, None] + u[..., 1]
     if deformation_px is not None:
-        grid = grid + deformation_px
-    return remap_grid(image, grid[..., 0].astype(np.float32), grid[..., 1].astype(np.float32))
+        grid_x += deformation_px[..., 0]
+        grid_y += deformation_px[..., 1]
+    return remap_grid(image, grid_x.astype(np.float32), grid_y.astype(np.float32))
 
 
 def remap_grid(image: np.ndarray, map_x: np.ndarray, map_y: np.ndarray) -> np.ndarray:
