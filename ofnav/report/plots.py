@@ -1,7 +1,8 @@
 """The plots of one lockstep flight, as PNG files, from its :class:`ofnav.recorder.FlightRecord`.
 
 Drawn with matplotlib's object API (:class:`matplotlib.figure.Figure`): no pyplot state and no backend
-to choose, so importing this module changes nothing for anyone else using matplotlib.
+to choose, so importing this module changes nothing for anyone else using matplotlib. Each figure is
+laid out and written by :mod:`ofnav.report.figure_layout` (fixed margins, one draw per figure).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from ofnav.recorder import FlightRecord, Series
+from ofnav.report.figure_layout import lay_out, new_figure, save_png, stacked_panels
 from ofnav.report.flow_errors import FLOW_FAILURE_PX, FlowErrors, flow_errors
 from ofnav.report.measure import mode_transitions
 from ofnav.scenarios.spec import Scenario, sent_commands
@@ -52,7 +54,7 @@ def write_plots(
     gps: dict[str, Any] = {"color": "tab:orange", "linewidth": 0.8, "alpha": 0.8}
     title = f"{scenario.name} (seed {scenario.seed})"
 
-    fig = Figure(figsize=(6.5, 6))
+    fig = new_figure(6.5, 6, DPI)
     ax = fig.subplots()
     if len(record.gps_position):
         ax.plot(
@@ -89,8 +91,7 @@ def write_plots(
 
     names.append(_position_plot(record, title, out_dir, truth, est, gps))
 
-    fig = Figure(figsize=(10, 6))
-    axes = fig.subplots(2, 1, sharex=True)
+    fig, axes = stacked_panels(10, 6, 2, DPI)
     ax = axes[0]
     if len(record.truth_position):
         ax.plot(record.truth_position.t_s, -record.truth_position.values[:, 2], label="truth", **truth)
@@ -110,8 +111,7 @@ def write_plots(
     ax.grid(True, alpha=0.3)
     names.append(_save(fig, out_dir, "height.png"))
 
-    fig = Figure(figsize=(10, 8))
-    axes = fig.subplots(3, 1, sharex=True)
+    fig, axes = stacked_panels(10, 8, 3, DPI)
     for i, axis_name in enumerate(("north", "east", "down")):
         ax = axes[i]
         _plot_series(ax, record.truth_velocity, i, "truth", **truth)
@@ -125,8 +125,7 @@ def write_plots(
     axes[-1].set_xlabel("time [s]")
     names.append(_save(fig, out_dir, "velocity.png"))
 
-    fig = Figure(figsize=(10, 8))
-    axes = fig.subplots(3, 1, sharex=True)
+    fig, axes = stacked_panels(10, 8, 3, DPI)
     for i, axis_name in enumerate(("roll", "pitch", "yaw")):
         ax = axes[i]
         for series, label, style in (
@@ -142,7 +141,7 @@ def write_plots(
     axes[-1].set_xlabel("time [s]")
     names.append(_save(fig, out_dir, "attitude.png"))
 
-    fig = Figure(figsize=(10, 3))
+    fig = new_figure(10, 3, DPI)
     ax = fig.subplots()
     modes = list(FlightMode)
     for start, end, name in _mode_spans(record):
@@ -174,8 +173,7 @@ def _position_plot(
 ) -> str:
     """North and east over time: the reported estimate, both odometers when sampled, GPS and truth
     (the paper's Figs. 7 and 8)."""
-    fig = Figure(figsize=(10, 6))
-    axes = fig.subplots(2, 1, sharex=True)
+    fig, axes = stacked_panels(10, 6, 2, DPI)
     odometer_styles: dict[str, dict[str, Any]] = {
         "flow": {"color": "tab:purple", "linewidth": 0.8, "linestyle": "--"},
         "ekf": {"color": "tab:cyan", "linewidth": 0.8, "linestyle": ":"},
@@ -199,8 +197,7 @@ def _integrated_flow_plot(errors: FlowErrors, title: str, out_dir: Path | str) -
     """The image displacement at the image centre, the flow integrated over the flight, measured
     against truth (the paper's Fig. 9); a pair without a valid centre vector adds nothing to the
     measured sum."""
-    fig = Figure(figsize=(10, 6))
-    axes = fig.subplots(2, 1, sharex=True)
+    fig, axes = stacked_panels(10, 6, 2, DPI)
     c = CENTRE_REGION
     known = np.all(np.isfinite(errors.true_px[:, c]), axis=-1)
     for i, axis_name in enumerate(("x", "y")):
@@ -219,8 +216,7 @@ def _integrated_flow_plot(errors: FlowErrors, title: str, out_dir: Path | str) -
 
 def _flow_plot(errors: FlowErrors, title: str, out_dir: Path | str) -> str:
     """The centre region's flow against truth, and every vector's error, over time."""
-    fig = Figure(figsize=(10, 8))
-    axes = fig.subplots(3, 1, sharex=True)
+    fig, axes = stacked_panels(10, 8, 3, DPI)
     c = CENTRE_REGION
     for i, axis_name in enumerate(("x", "y")):
         ax = axes[i]
@@ -256,6 +252,6 @@ def _flow_plot(errors: FlowErrors, title: str, out_dir: Path | str) -> str:
 
 
 def _save(fig: Figure, out_dir: Path | str, name: str) -> str:
-    fig.tight_layout()
-    fig.savefig(Path(out_dir) / name, dpi=DPI)
+    lay_out(fig)
+    save_png(fig, Path(out_dir) / name)
     return name
