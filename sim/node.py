@@ -27,7 +27,7 @@ from protocol.runtime.node import PeriodicTask
 from protocol.topics import Link, Topics
 from protocol.video import VideoFrame, encode_frame
 from sim.camera import CameraRenderer, RenderParams
-from sim.render_worker import RenderWorker
+from sim.render_worker import RenderThread, RenderWorker
 from sim.sensors import Barometer, BaroParams, Gps, GpsParams, Imu, ImuParams
 from sim.state import VehicleState
 from sim.vehicle import MotorMixer, Quadrotor, QuadrotorParams, resting_state
@@ -58,6 +58,9 @@ class SimConfig:
         camera_enabled: render the camera (off for the fastest runs of the control loop alone).
         camera_in_child_process: render in a child process (:mod:`sim.render_worker`), so a second
             core draws the frames while the loop goes on; the frames are the same either way.
+        camera_in_thread: render on a thread of this process (:class:`sim.render_worker.RenderThread`):
+            in real time the physics steps go on while OpenCV draws (it releases the GIL); the
+            frames are the same. Not with ``camera_in_child_process``.
         video_latency_s: from the middle of the exposure to the frame leaving the video receiver:
             the analogue camera, its transmitter and the ground's frame grabber [s] (rounded up to the
             physics period). The network's own latency comes on top.
@@ -80,6 +83,7 @@ class SimConfig:
     actuator_timeout_s: float = 0.5
     camera_enabled: bool = True
     camera_in_child_process: bool = False
+    camera_in_thread: bool = False
     video_latency_s: float = 0.040
     ground: str = "grass"
     ground_map_period_s: float = 0.0
@@ -95,6 +99,8 @@ class SimConfig:
     def __post_init__(self) -> None:
         if self.physics_rate_hz < 500.0:
             raise ValueError(f"physics_rate_hz must be >= 500 Hz, got {self.physics_rate_hz}")
+        if self.camera_in_child_process and self.camera_in_thread:
+            raise ValueError("camera_in_child_process and camera_in_thread: the camera renders in one place")
         if self.video_latency_s < 0:
             raise ValueError(f"video_latency_s must be >= 0, got {self.video_latency_s}")
         if not self.ground_map_period_s >= 0:
@@ -143,15 +149,14 @@ class SimNode:
         self.gps = Gps(config.gps, gps_rng)
         self._camera_rng = np.random.default_rng(camera_seed)
         self.renderer: CameraRenderer | None = None
-        self.render_worker: RenderWorker | None = None
+        self.render_worker: RenderWorker | RenderThread | None = None
         # Frames exposed and not yet out of the video pipeline: (release time, exposure time, sequence,
         # the image or the render worker's ticket for it).
         self._frames_in_flight: deque[tuple[int, int, int, np.ndarray | int]] = deque()
         self._video_latency_us = round(config.video_latency_s * 1e6)
-        if config.camera_enabled and config.camera_in_child_process:
-            self.render_worker = RenderWorker(
-                config.camera, config.ground, ground_seed, config.render, camera_seed
-            )
+        if config.camera_enabled and (config.camera_in_child_process or config.camera_in_thread):
+            worker = RenderThread if config.camera_in_thread else RenderWorker
+            self.render_worker = worker(config.camera, config.ground, ground_seed, config.render, camera_seed)
         elif config.camera_enabled:
             ground = make_ground(config.ground, np.random.default_rng(ground_seed))
             self.renderer = CameraRenderer(config.camera, ground, config.render)

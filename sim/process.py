@@ -7,6 +7,12 @@ link (the ground connects), with a downsampled map of the ground every few secon
 scene (display only, :mod:`protocol.ground_map`). With ``onboard.test_truth_estimator`` (TEST ONLY)
 it also offers its truth on the truth-feed link, for the onboard's stand-in estimator.
 
+The camera is rendered off the physics step (``sim.camera_render``): on a render thread (the
+default) or in a child process, and the video frames are handed to Zenoh from a thread of their own
+(:class:`protocol.runtime.publisher_thread.PublisherThread`), so that neither a 1-3 ms render nor a
+77 KB publication delays the 2 ms physics step and the sensor samples after it. With
+``camera_render = "physics"`` both happen on the runner's thread, between physics steps.
+
 Besides the node's own output it logs, as simulator truth: ``motors`` (the armed flag the motor
 controllers obey changed), ``liftoff`` and ``touchdown`` (with the vertical speed at contact).
 """
@@ -23,7 +29,9 @@ from protocol.mavlink.messages import ActuatorWrenchMessage
 from protocol.runtime.bus import Bus, Callback
 from protocol.runtime.config import OfnavConfig
 from protocol.runtime.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
-from protocol.runtime.realtime import RunnerHooks
+from protocol.runtime.publisher_thread import PublisherThread
+from protocol.runtime.realtime import Inbox, RunnerHooks
+from protocol.runtime.zenoh_bus import ZenohBus
 from protocol.topics import Link
 from sim.node import SimConfig, SimNode
 
@@ -45,6 +53,8 @@ def sim_config_from(config: OfnavConfig) -> SimConfig:
         camera_rate_hz=r.camera,
         truth_rate_hz=r.truth,
         camera_enabled=s.camera,
+        camera_in_thread=s.camera_render == "thread",
+        camera_in_child_process=s.camera_render == "process",
         video_latency_s=s.video_latency_ms / 1000.0,
         ground=s.ground,
         ground_map_period_s=GROUND_MAP_PERIOD_S,
@@ -131,9 +141,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     config = load_or_fail("sim", args.config)
     process = RealtimeProcess("sim", config)
     links = config.links
+    sender: PublisherThread | None = None
     try:
         wiring = process.open_link("wiring", listen=[links.wiring.listen])
-        video = process.open_link("video", listen=[links.video.listen])
+        video: Bus = process.open_link("video", listen=[links.video.listen])
+        if config.sim.camera_render != "physics":
+            # Its own inbox (the sim receives nothing on the video link): the sender thread's frames
+            # must not be stamped with the origin of what the runner's thread is handling.
+            video = process.buses["video"] = ZenohBus(
+                process.sessions["video"],
+                Inbox(),
+                process.topics,
+                "video",
+                probes=config.realtime.latency_probes,
+            )
+            sender = PublisherThread(video, "video-publisher")
+            video = sender
         truth: Bus = process.open_link("truth", listen=[links.truth.listen])
         if config.onboard.test_truth_estimator:
             feed = process.open_link("truth_feed", listen=[links.truth_feed.listen])
@@ -149,18 +172,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     truth_log = SimTruthLog(node, process)
     process.add_status(truth_log.status)
-    return process.run(
-        node,
-        catch_up=["physics"],
-        hooks=RunnerHooks(after_task=truth_log.after_task),
-        duration_s=args.duration,
-        ready={
-            "camera": config.sim.camera,
-            "truth_feed": "offered to the onboard (TEST ONLY)"
-            if config.onboard.test_truth_estimator
-            else None,
-        },
-    )
+    if sender is not None:
+        process.add_status(lambda: {"video_sender": sender.counts()})
+    if node.render_worker is not None:
+        node.render_worker.wait_ready()  # a child still starting would stall the first frame's release
+    try:
+        return process.run(
+            node,
+            catch_up=["physics"],
+            hooks=RunnerHooks(after_task=truth_log.after_task),
+            duration_s=args.duration,
+            ready={
+                "camera": config.sim.camera,
+                "camera_render": config.sim.camera_render if config.sim.camera else None,
+                "truth_feed": "offered to the onboard (TEST ONLY)"
+                if config.onboard.test_truth_estimator
+                else None,
+            },
+        )
+    finally:
+        node.close()
+        if sender is not None:
+            sender.close()
 
 
 if __name__ == "__main__":

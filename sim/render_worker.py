@@ -11,6 +11,11 @@ The child is a fresh interpreter (``python -m sim.render_worker``), not a fork (
 threads: OpenCV's pool, Zenoh) and not multiprocessing's spawn (which re-imports the caller's main
 script). Images come back through shared memory (a memfd both map, a ring of slots); poses and replies
 go through a socket.
+
+:class:`RenderThread` is the same renderer on a thread of the simulator's own process, with the same
+interface. In real time that keeps the render off the physics step without a second interpreter:
+``cv2.warpPerspective``, ``cv2.resize``, ``cv2.add`` and numpy's noise draw and ``take`` release the
+GIL while they work, and the Python between them is a few tens of microseconds a frame.
 """
 
 from __future__ import annotations
@@ -19,9 +24,11 @@ import argparse
 import contextlib
 import mmap
 import os
+import queue
 import socket
 import subprocess
 import sys
+import threading
 import traceback
 import weakref
 from dataclasses import dataclass
@@ -53,6 +60,16 @@ class RenderJob:
         """(slots, height, width) of the shared frame ring."""
         return (self.slots, self.camera.height_px, self.camera.width_px)
 
+    def build(self) -> tuple[CameraRenderer, np.random.Generator]:
+        """The renderer and its noise generator, as an in-process renderer would have them."""
+        ground = make_ground(self.ground_name, np.random.default_rng(self.ground_seed))
+        return CameraRenderer(self.camera, ground, self.render), np.random.default_rng(self.camera_seed)
+
+
+def _describe(error: Exception) -> str:
+    """A failed render, for the caller that raises it: the error and where it happened."""
+    return f"{type(error).__name__}: {error}\n{traceback.format_exc()}"
+
 
 def _serve(conn: Connection, frames_fd: int) -> None:
     """The child's loop: render each pose into its slot, reply with the ticket (or the error)."""
@@ -61,9 +78,7 @@ def _serve(conn: Connection, frames_fd: int) -> None:
     os.close(frames_fd)
     try:
         frames = np.ndarray(job.frames_shape, dtype=np.uint8, buffer=shared)
-        ground = make_ground(job.ground_name, np.random.default_rng(job.ground_seed))
-        renderer = CameraRenderer(job.camera, ground, job.render)
-        rng = np.random.default_rng(job.camera_seed)
+        renderer, rng = job.build()
         conn.send(("ready", None))
         while (request := conn.recv()) is not None:
             ticket, R_WB, p_W, v_W, omega_B = request
@@ -71,7 +86,7 @@ def _serve(conn: Connection, frames_fd: int) -> None:
                 frames[ticket % job.slots] = renderer.render_moving(R_WB, p_W, v_W, omega_B, rng)
                 conn.send((ticket, None))
             except Exception as error:  # reported to the parent, which raises it
-                conn.send((ticket, f"{type(error).__name__}: {error}\n{traceback.format_exc()}"))
+                conn.send((ticket, _describe(error)))
         del frames
     except EOFError:
         pass  # the parent went away
@@ -79,8 +94,9 @@ def _serve(conn: Connection, frames_fd: int) -> None:
         shared.close()
 
 
-class RenderWorker:
-    """Renders camera frames in a child process, in the order they are submitted.
+class _OrderedRenderer:
+    """What both renderers share: their inputs, and the tickets of frames rendered in submission
+    order (at most ``slots`` in flight, results taken in the order they were submitted).
 
     Args:
         camera, ground_name, ground_seed, render, camera_seed: as for an in-process renderer
@@ -98,8 +114,37 @@ class RenderWorker:
         camera_seed: np.random.SeedSequence,
         slots: int = 4,
     ) -> None:
+        if slots < 1:
+            raise ValueError(f"slots must be >= 1, got {slots}")
         self._slots = slots
-        job = RenderJob(camera, ground_name, ground_seed, render, camera_seed, slots)
+        self._next_ticket = 0
+        self._next_result = 0
+        self._start(RenderJob(camera, ground_name, ground_seed, render, camera_seed, slots))
+
+    def _start(self, job: RenderJob) -> None:
+        """Build the renderer (or have it built) for ``job``."""
+        raise NotImplementedError
+
+    def _take_ticket(self) -> int:
+        if self._next_ticket - self._next_result >= self._slots:
+            raise RuntimeError(f"more than {self._slots} frames in flight: collect results first")
+        ticket = self._next_ticket
+        self._next_ticket += 1
+        return ticket
+
+    def _check_turn(self, ticket: int) -> None:
+        if ticket != self._next_result:
+            raise ValueError(f"results are taken in order: expected ticket {self._next_result}, got {ticket}")
+
+
+class RenderWorker(_OrderedRenderer):
+    """Renders camera frames in a child process, in the order they are submitted.
+
+    Args: see :class:`_OrderedRenderer` (``camera, ground_name, ground_seed, render, camera_seed,
+    slots=4``).
+    """
+
+    def _start(self, job: RenderJob) -> None:
         size = int(np.prod(job.frames_shape))
         frames_fd = os.memfd_create("ofnav-camera-frames")
         os.ftruncate(frames_fd, size)
@@ -116,35 +161,34 @@ class RenderWorker:
         os.close(frames_fd)  # each side keeps its mapping; the memory goes with the last one
         self._conn = Connection(parent_sock.detach())
         self._conn.send(job)
-        self._next_ticket = 0
-        self._next_result = 0
         self._ready = False
         # Whatever happens to the owner, the child is stopped and the mapping released.
         self._close = weakref.finalize(self, _shut_down, self._process, self._conn, self._shared)
 
     def submit(self, R_WB: np.ndarray, p_W: np.ndarray, v_W: np.ndarray, omega_B: np.ndarray) -> int:
         """Queue the frame of this pose and motion; returns its ticket for :meth:`result`."""
-        if self._next_ticket - self._next_result >= self._slots:
-            raise RuntimeError(f"more than {self._slots} frames in flight: collect results first")
-        ticket = self._next_ticket
+        ticket = self._take_ticket()
         self._conn.send((ticket, R_WB, p_W, v_W, omega_B))
-        self._next_ticket += 1
         return ticket
 
     def result(self, ticket: int) -> np.ndarray:
         """The (H, W) uint8 image of ``ticket`` (a copy); results are taken in submission order."""
         if self._frames is None:
             raise RuntimeError("the camera worker is closed")
-        if ticket != self._next_result:
-            raise ValueError(f"results are taken in order: expected ticket {self._next_result}, got {ticket}")
-        if not self._ready:
-            self._receive("ready")
-            self._ready = True
+        self._check_turn(ticket)
+        self.wait_ready()
         self._receive(ticket)
         self._next_result += 1
         # Annotated: numpy's stubs type an indexed element as Any.
         frame: np.ndarray = self._frames[ticket % self._slots].copy()
         return frame
+
+    def wait_ready(self) -> None:
+        """Wait until the child has built its renderer (a second or two after the start; the first
+        :meth:`result` waits for it anyway): in real time, before the clock starts."""
+        if not self._ready:
+            self._receive("ready")
+            self._ready = True
 
     def _receive(self, expected: object) -> None:
         try:
@@ -160,6 +204,96 @@ class RenderWorker:
         """Stop the child and release the shared memory (also done when the worker is collected)."""
         self._frames = None
         self._close()
+
+
+#: What the render thread is asked: a frame's ticket and pose and motion, or None to stop.
+_Request = tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None
+
+
+class RenderThread(_OrderedRenderer):
+    """Renders camera frames on a thread of this process, in the order they are submitted.
+
+    The same interface and the same frames as :class:`RenderWorker` (the renderer is built from the
+    same inputs and draws its noise from the same seeded generator, frame after frame), without a
+    second interpreter; it overlaps with the caller while OpenCV and numpy hold no GIL.
+
+    Args: as :class:`RenderWorker`.
+    """
+
+    def _start(self, job: RenderJob) -> None:
+        renderer, rng = job.build()
+        self._requests: queue.SimpleQueue[_Request] = queue.SimpleQueue()
+        self._done = threading.Condition()
+        # Rendered frames (or the error text of a failed render) by ticket, until taken.
+        self._results: dict[int, np.ndarray | str] = {}
+        self._closed = False
+        self._thread = threading.Thread(
+            target=_render_loop,
+            args=(renderer, rng, self._requests, self._done, self._results),
+            name="camera-render",
+            daemon=True,  # never keeps the process alive; close() stops it in order
+        )
+        self._thread.start()
+        # The loop holds no reference to this object: when it is collected, the thread is told to stop.
+        self._close = weakref.finalize(self, _stop_thread, self._requests, self._thread)
+
+    def wait_ready(self) -> None:
+        """Ready from the start (the constructor builds the renderer); as :meth:`RenderWorker.wait_ready`."""
+
+    def submit(self, R_WB: np.ndarray, p_W: np.ndarray, v_W: np.ndarray, omega_B: np.ndarray) -> int:
+        """Queue the frame of this pose and motion; returns its ticket for :meth:`result`."""
+        if self._closed:
+            raise RuntimeError("the camera render thread is closed")
+        ticket = self._take_ticket()
+        self._requests.put((ticket, R_WB, p_W, v_W, omega_B))
+        return ticket
+
+    def result(self, ticket: int) -> np.ndarray:
+        """The (H, W) uint8 image of ``ticket`` (waiting for it); results are taken in submission order."""
+        if self._closed:
+            raise RuntimeError("the camera render thread is closed")
+        self._check_turn(ticket)
+        with self._done:
+            while ticket not in self._results:
+                if not self._thread.is_alive():
+                    raise RuntimeError("the camera render thread died")
+                self._done.wait(0.5)
+            outcome = self._results.pop(ticket)
+        self._next_result += 1
+        if isinstance(outcome, str):
+            raise RuntimeError(f"camera render failed: {outcome}")
+        return outcome
+
+    def close(self) -> None:
+        """Stop the thread (also done when the object is collected); frames in flight are dropped."""
+        self._closed = True
+        self._close()
+
+
+def _render_loop(
+    renderer: CameraRenderer,
+    rng: np.random.Generator,
+    requests: queue.SimpleQueue[_Request],
+    done: threading.Condition,
+    results: dict[int, np.ndarray | str],
+) -> None:
+    """The render thread: each request's frame (a new array each time) or its error, by ticket."""
+    while (request := requests.get()) is not None:
+        ticket, R_WB, p_W, v_W, omega_B = request
+        outcome: np.ndarray | str
+        try:
+            outcome = renderer.render_moving(R_WB, p_W, v_W, omega_B, rng)
+        except Exception as error:  # reported to the caller of result(), which raises it
+            outcome = _describe(error)
+        with done:
+            results[ticket] = outcome
+            done.notify_all()
+
+
+def _stop_thread(requests: queue.SimpleQueue[_Request], thread: threading.Thread) -> None:
+    requests.put(None)
+    if thread is not threading.current_thread():
+        thread.join(timeout=5.0)
 
 
 def _shut_down(process: subprocess.Popen[bytes], conn: Connection, shared: mmap.mmap) -> None:

@@ -236,3 +236,22 @@ def test_latency_summary() -> None:
     summary = stats.summary()
     assert summary["count"] == 100 and summary["max_ms"] == 100.0
     assert summary["p50_ms"] == pytest.approx(50.5) and summary["p99_ms"] == pytest.approx(99.01)
+
+
+def test_the_status_has_each_tasks_lateness_percentiles_and_histogram() -> None:
+    clock_box: list[SimClock] = []
+
+    def render(now_us: int) -> None:
+        clock_box[0].advance_to(now_us + 5_000)  # a 5 ms frame render delays the physics behind it
+
+    tasks = [PeriodicTask("camera", 40_000, render), PeriodicTask("physics", 2_000, lambda t: None)]
+    runner, clock, _ = make(tasks, catch_up=["physics"])
+    clock_box.append(clock)
+    runner.run(duration_s=0.4)
+    physics = runner.stats()["tasks"]["physics"]
+    # Every 40 ms, the step due with the render starts 5 ms late and the two after it 3 and 1 ms late.
+    assert physics["max_late_ms"] == 5.0
+    assert physics["p999_late_ms"] == 5.0
+    assert physics["p99_late_ms"] == 5.0  # 3 of every 20 steps are late: more than 1 %
+    assert physics["late_hist_ms"]["5"] == physics["late_hist_ms"]["3"] == physics["late_hist_ms"]["1"]
+    assert sum(physics["late_hist_ms"].values()) == physics["runs"]

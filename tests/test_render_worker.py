@@ -1,4 +1,5 @@
-"""The camera render worker draws exactly what an in-process renderer draws, and fails loudly."""
+"""The camera render worker (a child process) and render thread draw exactly what an in-process renderer
+draws, and fail loudly."""
 
 from __future__ import annotations
 
@@ -7,10 +8,11 @@ import pytest
 
 from protocol.camera import CameraModel
 from sim.camera import CameraRenderer, RenderParams
-from sim.render_worker import RenderWorker
+from sim.render_worker import RenderThread, RenderWorker
 from sim.world import make_ground
 
 SEEDS = np.random.SeedSequence(42).spawn(2)
+RENDERERS = pytest.mark.parametrize("renderer", [RenderWorker, RenderThread], ids=["child", "thread"])
 
 
 def poses(n: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
@@ -24,11 +26,12 @@ def poses(n: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
     return out
 
 
-def test_worker_frames_equal_in_process_frames() -> None:
+@RENDERERS
+def test_worker_frames_equal_in_process_frames(renderer: type[RenderWorker | RenderThread]) -> None:
     camera, params = CameraModel(), RenderParams(blur_samples=2)
     local = CameraRenderer(camera, make_ground("grass", np.random.default_rng(SEEDS[0])), params)
     rng = np.random.default_rng(SEEDS[1])
-    worker = RenderWorker(camera, "grass", SEEDS[0], params, SEEDS[1], slots=2)
+    worker = renderer(camera, "grass", SEEDS[0], params, SEEDS[1], slots=2)
     try:
         tickets, expected = [], []
         for pose in poses(6):
@@ -42,12 +45,13 @@ def test_worker_frames_equal_in_process_frames() -> None:
         worker.close()
 
 
-def test_worker_reports_a_failed_render_and_keeps_order() -> None:
-    worker = RenderWorker(CameraModel(), "grass", SEEDS[0], RenderParams(), SEEDS[1])
+@RENDERERS
+def test_worker_reports_a_failed_render_and_keeps_order(renderer: type[RenderWorker | RenderThread]) -> None:
+    worker = renderer(CameraModel(), "grass", SEEDS[0], RenderParams(), SEEDS[1])
     try:
         below_ground = (np.eye(3), np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3))
         ticket = worker.submit(*below_ground)
-        with pytest.raises(RuntimeError, match="camera worker failed: ValueError"):
+        with pytest.raises(RuntimeError, match=r"camera (worker|render) failed: ValueError"):
             worker.result(ticket)
         with pytest.raises(ValueError, match="in order"):
             worker.result(ticket + 5)
@@ -56,4 +60,9 @@ def test_worker_reports_a_failed_render_and_keeps_order() -> None:
                 worker.submit(*pose)
     finally:
         worker.close()
-    assert worker._process.poll() is not None  # the child is gone
+    if isinstance(worker, RenderWorker):
+        assert worker._process.poll() is not None  # the child is gone
+    else:
+        assert not worker._thread.is_alive()  # the thread is gone
+        with pytest.raises(RuntimeError, match="closed"):
+            worker.submit(*poses(1)[0])

@@ -223,18 +223,37 @@ class RatesSection:
     gcs_heartbeat: float = _check(_at_least(1.0), 2.0)
 
 
+#: Where the real-time simulator renders the camera (``sim.camera_render``).
+CAMERA_RENDER_MODES = ("thread", "process", "physics")
+
+
+def _camera_render(value: str) -> str | None:
+    if value in CAMERA_RENDER_MODES:
+        return None
+    return (
+        "must be 'thread' (a render thread of the simulator), 'process' (a child process) or "
+        "'physics' (on the physics thread, which then waits for each frame)"
+    )
+
+
 @dataclass(frozen=True)
 class SimSection:
     """Attributes:
     seed: seeds the simulator's random processes.
     ground: the ground texture (``sim.world.make_ground``).
     camera: render and send the camera frames.
+    camera_render: where the frames are rendered, off the physics step or on it: ``thread`` (a
+        thread of the simulator, ``sim.render_worker.RenderThread``), ``process`` (a child process,
+        ``sim.render_worker.RenderWorker``) or ``physics`` (on the runner's thread, between physics
+        steps: a frame that takes longer than the 2 ms physics period delays the steps and sensor
+        samples after it). The frames are the same whichever.
     video_latency_ms: the camera pipeline's latency before a frame leaves the video receiver [ms].
     """
 
     seed: int = _check(_at_least(0), 1)
     ground: str = _check(_not_empty, "grass")
     camera: bool = True
+    camera_render: str = _check(_camera_render, "thread")
     video_latency_ms: float = _check(_non_negative, 40.0)
 
 

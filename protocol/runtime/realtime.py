@@ -12,7 +12,9 @@ messages until the next task is due. A task's deadline is its next due time: a r
 it is a *missed deadline*. A task that fell behind runs once and skips the occurrences it missed
 (each skip is a missed deadline), except the tasks named in ``catch_up`` (the simulator's physics,
 whose fixed step must keep simulated time on the wall clock), which run every missed occurrence as long
-as they are no more than ``max_catch_up_us`` behind.
+as they are no more than ``max_catch_up_us`` behind. How late each run starts after it was due is
+binned per task (:class:`protocol.runtime.lateness.LatenessHistogram`): the status has its p99 and
+p99.9, so that "no IMU sample more than 5 ms late" can be read off a run.
 
 A message is *late* when it is handled more than ``late_message_us`` after its publication (the
 publication time comes with the message, see :class:`protocol.runtime.zenoh_bus.ZenohBus`; without it, after
@@ -32,12 +34,13 @@ import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Hashable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, TypeGuard
 
 import numpy as np
 
 from protocol.runtime.clock import Clock
+from protocol.runtime.lateness import LatenessHistogram
 from protocol.runtime.node import Node, PeriodicTask
 
 #: A probe older than this is not a latency (another machine's clock, or garbage) [ns].
@@ -191,7 +194,14 @@ class LatencyStats:
 
 @dataclass
 class TaskRecord:
-    """What the runner knows of one periodic task."""
+    """What the runner knows of one periodic task.
+
+    Attributes:
+        runs, missed, errors: runs, missed deadlines (see the module docstring), runs that raised.
+        max_late_us: the latest a run started after it was due [us].
+        lateness: every run's lateness, binned (its percentiles are in the status).
+        busy_s: time spent in the task [s].
+    """
 
     name: str
     period_us: int
@@ -200,6 +210,7 @@ class TaskRecord:
     max_late_us: int = 0
     busy_s: float = 0.0
     errors: int = 0
+    lateness: LatenessHistogram = field(default_factory=LatenessHistogram)
 
 
 @dataclass
@@ -327,6 +338,7 @@ class RealTimeRunner:
         now = self.clock.now_us()
         late = now - due_us
         record.max_late_us = max(record.max_late_us, late)
+        record.lateness.add(late)
         if late >= task.period_us:
             behind = late // task.period_us
             if scheduled.catch_up and late <= self.max_catch_up_us:
@@ -395,14 +407,19 @@ class RealTimeRunner:
             self.hooks.on_error(where, text)
 
     def stats(self, latency: bool = True) -> dict[str, Any]:
-        """Counts of the run so far: per task, per topic, the inbox's drops, and the latency summaries
-        (with ``latency`` False, only the number of samples of each path: the percentiles cost)."""
+        """Counts of the run so far: per task (runs, missed deadlines, how late runs started: the
+        largest, the p99 and p99.9 as bin edges and the histogram, :mod:`protocol.runtime.lateness`),
+        per topic, the inbox's drops, and the latency summaries (with ``latency`` False, only the
+        number of samples of each path: the percentiles cost)."""
         return {
             "tasks": {
                 r.name: {
                     "runs": r.runs,
                     "missed": r.missed,
                     "max_late_ms": round(r.max_late_us / 1000, 3),
+                    "p99_late_ms": r.lateness.percentile_ms(99.0),
+                    "p999_late_ms": r.lateness.percentile_ms(99.9),
+                    "late_hist_ms": r.lateness.sparse(),
                     "busy_s": round(r.busy_s, 3),
                     "errors": r.errors,
                 }
