@@ -15,7 +15,11 @@ missed < 0.1 %, IMU lateness p99.9 <= 5 ms.
 Prints a table and writes JSON (``--json``, default out/bench/realtime_deadlines.json). The machine's
 load average before and after each mode is in both: on a shared machine the figures are pessimistic.
 
-Usage: ``python bench/realtime_deadlines.py [--duration S] [--modes thread,process,physics]``.
+With ``--fifo-priority N`` the sim asks for the real-time scheduler (``sim.fifo_priority``): what is
+left late then is the sim's own doing, not the machine's other work.
+
+Usage: ``python bench/realtime_deadlines.py [--duration S] [--modes thread,process,physics]
+[--fifo-priority N] [--no-tab]``.
 """
 
 from __future__ import annotations
@@ -92,9 +96,15 @@ def measure_window(before: Event, after: Event) -> dict[str, Any]:
     }
 
 
-def fly_one_mode(mode: str, duration_s: float, out_dir: Path, tab: bool) -> dict[str, Any]:
+def fly_one_mode(
+    mode: str, duration_s: float, out_dir: Path, tab: bool, fifo_priority: int
+) -> dict[str, Any]:
     """Bring the system up with ``mode``, open the tab, fly, and return the window's figures."""
-    env = {"OFNAV_SIM_CAMERA_RENDER": mode, "OFNAV_GROUND_GCS_PORT": str(free_tcp_port())}
+    env = {
+        "OFNAV_SIM_CAMERA_RENDER": mode,
+        "OFNAV_SIM_FIFO_PRIORITY": str(fifo_priority),
+        "OFNAV_GROUND_GCS_PORT": str(free_tcp_port()),
+    }
     load_before = os.getloadavg()
     browser = chromium(f"ofnav-bench-deadlines-{mode}-") if tab else nullcontext()
     with System(out_dir / mode, env=env) as system, browser as context:
@@ -112,10 +122,12 @@ def fly_one_mode(mode: str, duration_s: float, out_dir: Path, tab: bool) -> dict
         landed = system.land()
         after = system.wait_status("sim", lambda e: True, 5.0, landed["mono_ns"])
         flight_s = time.monotonic() - start
+        scheduler = system.last_event("sim", "scheduler")
     result = measure_window(before, after)
     result.update(
         flight_s=round(flight_s, 1),
         tab_open=tab,
+        scheduler=scheduler or {"policy": "normal"},
         load_average_before=load_before,
         load_average_after=os.getloadavg(),
     )
@@ -161,7 +173,7 @@ def report(results: dict[str, dict[str, Any]]) -> list[str]:
         lines.append(
             f"{mode:8s} window {r['window_s']:.0f} s, sim CPU {r['sim_cpu_pct']:.0f} % of a core, "
             f"{r['frames_rendered']} frames; load average {r['load_average_before'][0]:.1f} before, "
-            f"{r['load_average_after'][0]:.1f} after; {checks}"
+            f"{r['load_average_after'][0]:.1f} after; scheduler {r['scheduler']['policy']}; {checks}"
         )
     lines.append("lateness: how long after it was due a run started; p99 and p99.9 are upper bin edges")
     return lines
@@ -176,6 +188,9 @@ def main(argv: list[str] | None = None) -> int:
         help=f"comma-separated, of {', '.join(CAMERA_RENDER_MODES)}",
     )
     parser.add_argument("--no-tab", action="store_true", help="no GCS tab open")
+    parser.add_argument(
+        "--fifo-priority", type=int, default=0, help="the sim's sim.fifo_priority (0: the normal scheduler)"
+    )
     parser.add_argument("--json", type=Path, default=ROOT / "out" / "bench" / "realtime_deadlines.json")
     args = parser.parse_args(argv)
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
@@ -188,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="ofnav-bench-deadlines-") as tmp:
         for mode in modes:
             print(f"bench: {mode} ...", flush=True)
-            results[mode] = fly_one_mode(mode, args.duration, Path(tmp), not args.no_tab)
+            results[mode] = fly_one_mode(mode, args.duration, Path(tmp), not args.no_tab, args.fifo_priority)
             results[mode]["verdict"] = verdict(results[mode])
     for line in report(results):
         print(line)

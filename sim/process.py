@@ -19,6 +19,7 @@ controllers obey changed), ``liftoff`` and ``touchdown`` (with the vertical spee
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -28,6 +29,7 @@ from protocol.mavlink.codec import MavlinkCodec
 from protocol.mavlink.messages import ActuatorWrenchMessage
 from protocol.runtime.bus import Bus, Callback
 from protocol.runtime.config import OfnavConfig
+from protocol.runtime.eventlog import EventLog
 from protocol.runtime.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
 from protocol.runtime.publisher_thread import PublisherThread
 from protocol.runtime.realtime import Inbox, RunnerHooks
@@ -35,9 +37,29 @@ from protocol.runtime.zenoh_bus import ZenohBus
 from protocol.topics import Link
 from sim.node import SimConfig, SimNode
 
+#: The longest the runner's thread waits for the GIL held by another thread running Python (the render
+#: thread between its OpenCV calls, the video publisher, Zenoh's callbacks) before it is handed over
+#: [s]. Python's default, 5 ms, is more than two physics periods; a handover costs a few microseconds.
+GIL_SWITCH_INTERVAL_S = 0.0005
+
 #: How often the map of the ground is sent on the truth link [s]: a ground station that starts (or
 #: restarts) later has it within seconds, and 256 KB every 5 s is nothing on a local link.
 GROUND_MAP_PERIOD_S = 5.0
+
+
+def ask_for_fifo_scheduling(priority: int, log: EventLog) -> None:
+    """Put the calling thread, and every thread and child it starts from now on, on ``SCHED_FIFO`` at
+    ``priority`` (0: leave the scheduler alone); logs ``scheduler`` with what was granted. Called
+    before any other thread exists: a render or Zenoh thread left on the normal scheduler could be
+    preempted while it holds the GIL, and the physics would wait for it."""
+    if priority == 0:
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as error:
+        log.event("scheduler", policy="normal", asked=f"SCHED_FIFO {priority}", reason=str(error))
+        return
+    log.event("scheduler", policy="SCHED_FIFO", priority=priority)
 
 
 def sim_config_from(config: OfnavConfig) -> SimConfig:
@@ -140,12 +162,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parse_process_args("sim", argv, "The simulator (vehicle, sensors, camera, world) in real time.")
     config = load_or_fail("sim", args.config)
     process = RealtimeProcess("sim", config)
+    ask_for_fifo_scheduling(config.sim.fifo_priority, process.log)  # before the first session's threads
     links = config.links
     sender: PublisherThread | None = None
     try:
         wiring = process.open_link("wiring", listen=[links.wiring.listen])
         video: Bus = process.open_link("video", listen=[links.video.listen])
         if config.sim.camera_render != "physics":
+            sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
             # Its own inbox (the sim receives nothing on the video link): the sender thread's frames
             # must not be stamped with the origin of what the runner's thread is handling.
             video = process.buses["video"] = ZenohBus(

@@ -71,6 +71,7 @@ def test_environment_overrides_each_kind_of_value() -> None:
         ),
         ({"OFNAV_VEHICLE_ID": "a b"}, "vehicle.id) = 'a b': must be 1-32 letters"),
         ({"OFNAV_SIM_CAMERA_RENDER": "gpu"}, "sim.camera_render) = 'gpu': must be 'thread' (a render"),
+        ({"OFNAV_SIM_FIFO_PRIORITY": "100"}, "sim.fifo_priority) = 100: must be 0 (the normal scheduler)"),
         ({"OFNAV_LINKEMU_DOWNLINK_LOSS_PCT": "120"}, "must be a percentage in [0, 100]"),
         ({"OFNAV_RATES_CONTROLL": "50"}, "environment OFNAV_RATES_CONTROLL: no such setting"),
         (

@@ -236,6 +236,11 @@ def _camera_render(value: str) -> str | None:
     )
 
 
+def _fifo_priority(value: int) -> str | None:
+    ok = 0 <= value <= 99
+    return None if ok else "must be 0 (the normal scheduler) or a SCHED_FIFO priority in [1, 99]"
+
+
 @dataclass(frozen=True)
 class SimSection:
     """Attributes:
@@ -248,6 +253,10 @@ class SimSection:
         steps: a frame that takes longer than the 2 ms physics period delays the steps and sensor
         samples after it). The frames are the same whichever.
     video_latency_ms: the camera pipeline's latency before a frame leaves the video receiver [ms].
+    fifo_priority: 0, the normal scheduler; 1-99, ask for the real-time scheduler (``SCHED_FIFO``) at
+        this priority for every thread of the simulator (and its render child), so that the other
+        work of the machine cannot make the physics late. It needs the privilege (root or
+        ``CAP_SYS_NICE``); without it the simulator says so in its log and runs as usual.
     """
 
     seed: int = _check(_at_least(0), 1)
@@ -255,6 +264,7 @@ class SimSection:
     camera: bool = True
     camera_render: str = _check(_camera_render, "thread")
     video_latency_ms: float = _check(_non_negative, 40.0)
+    fifo_priority: int = _check(_fifo_priority, 0)
 
 
 @dataclass(frozen=True)
