@@ -163,24 +163,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     config = load_or_fail("sim", args.config)
     process = RealtimeProcess("sim", config)
     ask_for_fifo_scheduling(config.sim.fifo_priority, process.log)  # before the first session's threads
+    off_physics = config.sim.camera_render != "physics"
+    if off_physics:
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     links = config.links
     sender: PublisherThread | None = None
     try:
         wiring = process.open_link("wiring", listen=[links.wiring.listen])
-        video: Bus = process.open_link("video", listen=[links.video.listen])
-        if config.sim.camera_render != "physics":
-            sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+        video: Bus
+        if off_physics:
             # Its own inbox (the sim receives nothing on the video link): the sender thread's frames
             # must not be stamped with the origin of what the runner's thread is handling.
-            video = process.buses["video"] = ZenohBus(
-                process.sessions["video"],
-                Inbox(),
-                process.topics,
-                "video",
-                probes=config.realtime.latency_probes,
+            session = process.open_session("video", listen=[links.video.listen])
+            probes = config.realtime.latency_probes
+            video_bus = process.buses["video"] = ZenohBus(
+                session, Inbox(), process.topics, "video", probes=probes
             )
-            sender = PublisherThread(video, "video-publisher")
-            video = sender
+            video = sender = PublisherThread(video_bus, "video-publisher")
+        else:
+            video = process.open_link("video", listen=[links.video.listen])
         truth: Bus = process.open_link("truth", listen=[links.truth.listen])
         if config.onboard.test_truth_estimator:
             feed = process.open_link("truth_feed", listen=[links.truth_feed.listen])
