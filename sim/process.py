@@ -7,12 +7,19 @@ link (the ground connects), with a downsampled map of the ground every few secon
 scene (display only, :mod:`protocol.ground_map`). With ``onboard.test_truth_estimator`` (TEST ONLY)
 it also offers its truth on the truth-feed link, for the onboard's stand-in estimator.
 
+The camera is rendered off the physics step (``sim.camera_render``): on a render thread (the
+default) or in a child process, and the video frames are handed to Zenoh from a thread of their own
+(:class:`protocol.runtime.publisher_thread.PublisherThread`), so that neither a 1-3 ms render nor a
+77 KB publication delays the 2 ms physics step and the sensor samples after it. With
+``camera_render = "physics"`` both happen on the runner's thread, between physics steps.
+
 Besides the node's own output it logs, as simulator truth: ``motors`` (the armed flag the motor
 controllers obey changed), ``liftoff`` and ``touchdown`` (with the vertical speed at contact).
 """
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -22,14 +29,37 @@ from protocol.mavlink.codec import MavlinkCodec
 from protocol.mavlink.messages import ActuatorWrenchMessage
 from protocol.runtime.bus import Bus, Callback
 from protocol.runtime.config import OfnavConfig
+from protocol.runtime.eventlog import EventLog
 from protocol.runtime.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
-from protocol.runtime.realtime import RunnerHooks
+from protocol.runtime.publisher_thread import PublisherThread
+from protocol.runtime.realtime import Inbox, RunnerHooks
+from protocol.runtime.zenoh_bus import ZenohBus
 from protocol.topics import Link
 from sim.node import SimConfig, SimNode
+
+#: The longest the runner's thread waits for the GIL held by another thread running Python (the render
+#: thread between its OpenCV calls, the video publisher, Zenoh's callbacks) before it is handed over
+#: [s]. Python's default, 5 ms, is more than two physics periods; a handover costs a few microseconds.
+GIL_SWITCH_INTERVAL_S = 0.0005
 
 #: How often the map of the ground is sent on the truth link [s]: a ground station that starts (or
 #: restarts) later has it within seconds, and 256 KB every 5 s is nothing on a local link.
 GROUND_MAP_PERIOD_S = 5.0
+
+
+def ask_for_fifo_scheduling(priority: int, log: EventLog) -> None:
+    """Put the calling thread, and every thread and child it starts from now on, on ``SCHED_FIFO`` at
+    ``priority`` (0: leave the scheduler alone); logs ``scheduler`` with what was granted. Called
+    before any other thread exists: a render or Zenoh thread left on the normal scheduler could be
+    preempted while it holds the GIL, and the physics would wait for it."""
+    if priority == 0:
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as error:
+        log.event("scheduler", policy="normal", asked=f"SCHED_FIFO {priority}", reason=str(error))
+        return
+    log.event("scheduler", policy="SCHED_FIFO", priority=priority)
 
 
 def sim_config_from(config: OfnavConfig) -> SimConfig:
@@ -45,6 +75,8 @@ def sim_config_from(config: OfnavConfig) -> SimConfig:
         camera_rate_hz=r.camera,
         truth_rate_hz=r.truth,
         camera_enabled=s.camera,
+        camera_in_thread=s.camera_render == "thread",
+        camera_in_child_process=s.camera_render == "process",
         video_latency_s=s.video_latency_ms / 1000.0,
         ground=s.ground,
         ground_map_period_s=GROUND_MAP_PERIOD_S,
@@ -130,10 +162,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parse_process_args("sim", argv, "The simulator (vehicle, sensors, camera, world) in real time.")
     config = load_or_fail("sim", args.config)
     process = RealtimeProcess("sim", config)
+    ask_for_fifo_scheduling(config.sim.fifo_priority, process.log)  # before the first session's threads
+    off_physics = config.sim.camera_render != "physics"
+    if off_physics:
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     links = config.links
+    sender: PublisherThread | None = None
     try:
         wiring = process.open_link("wiring", listen=[links.wiring.listen])
-        video = process.open_link("video", listen=[links.video.listen])
+        video: Bus
+        if off_physics:
+            # Its own inbox (the sim receives nothing on the video link): the sender thread's frames
+            # must not be stamped with the origin of what the runner's thread is handling.
+            session = process.open_session("video", listen=[links.video.listen])
+            probes = config.realtime.latency_probes
+            video_bus = process.buses["video"] = ZenohBus(
+                session, Inbox(), process.topics, "video", probes=probes
+            )
+            video = sender = PublisherThread(video_bus, "video-publisher")
+        else:
+            video = process.open_link("video", listen=[links.video.listen])
         truth: Bus = process.open_link("truth", listen=[links.truth.listen])
         if config.onboard.test_truth_estimator:
             feed = process.open_link("truth_feed", listen=[links.truth_feed.listen])
@@ -149,18 +197,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     truth_log = SimTruthLog(node, process)
     process.add_status(truth_log.status)
-    return process.run(
-        node,
-        catch_up=["physics"],
-        hooks=RunnerHooks(after_task=truth_log.after_task),
-        duration_s=args.duration,
-        ready={
-            "camera": config.sim.camera,
-            "truth_feed": "offered to the onboard (TEST ONLY)"
-            if config.onboard.test_truth_estimator
-            else None,
-        },
-    )
+    if sender is not None:
+        process.add_status(lambda: {"video_sender": sender.counts()})
+    if node.render_worker is not None:
+        node.render_worker.wait_ready()  # a child still starting would stall the first frame's release
+    try:
+        return process.run(
+            node,
+            catch_up=["physics"],
+            hooks=RunnerHooks(after_task=truth_log.after_task),
+            duration_s=args.duration,
+            ready={
+                "camera": config.sim.camera,
+                "camera_render": config.sim.camera_render if config.sim.camera else None,
+                "truth_feed": "offered to the onboard (TEST ONLY)"
+                if config.onboard.test_truth_estimator
+                else None,
+            },
+        )
+    finally:
+        node.close()
+        if sender is not None:
+            sender.close()
 
 
 if __name__ == "__main__":
