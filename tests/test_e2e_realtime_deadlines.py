@@ -27,4 +27,5 @@ def test_the_sim_renders_on_a_thread_and_reports_its_lateness_per_task(tmp_path:
         # Every frame rendered went out through the publisher thread, and the ground has them.
         assert status["video_sender"]["dropped"] == 0
         assert status["video_sender"]["queued"] >= status["frames_rendered"] - 2  # two within the latency
-        assert (system.ctl.ground_status().flow.rate_hz or 0.0) > 0
+        flow_rate_hz = system.ctl.ground_status().flow.rate_hz
+        assert flow_rate_hz is not None and flow_rate_hz > 0
