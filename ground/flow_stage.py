@@ -11,7 +11,9 @@ first frame; the first frame at or after a tick closes a pair whose older frame 
 the previous pair. The pairs are contiguous (each frame interval of the video is covered by exactly
 one pair, so the flows integrate to the whole image motion, as the visual odometer needs), and at
 25 Hz they alternate 120 ms and 80 ms (frames 0-3, 3-5, 5-8, ...): 10 Hz exactly on average, each
-message with the exact interval of its own pair. Frames in between are not used. A pair longer than
+message with the exact interval of its own pair. Frames in between are not used, and their pixels
+are never read: the choice looks at each frame's time and sequence only, so a deferred frame (see
+:mod:`protocol.video`) that no pair takes is never rendered. A pair longer than
 ``max_pair_interval_s`` (a video outage) is not measured: the stage restarts from the newer frame.
 
 Counted and skipped, never a crash: frames of the wrong size or type, frames whose time is not after
@@ -191,9 +193,8 @@ class FlowStage:
         """Take one video frame; returns the flow field when the frame closes a pair."""
         s = self.stats
         s.frames_received += 1
-        pixels = frame.pixels
         shape = (self.camera.height_px, self.camera.width_px)
-        if not isinstance(pixels, np.ndarray) or pixels.dtype != np.uint8 or pixels.shape != shape:
+        if not _is_grey_image(frame, shape):
             s.frames_bad += 1
             s.last_error = f"frame {frame.seq}: not a {shape[1]}x{shape[0]} uint8 grey image"
             return None
@@ -205,6 +206,7 @@ class FlowStage:
         s.pairs += 1
         older, newer = pair
         try:
+            # The first read of a deferred frame's pixels (the frames of pairs only) renders it.
             flow_field = self.flow.process(older.pixels, older.time_us, newer.pixels, newer.time_us)
         except (ValueError, cv2.error) as error:
             s.pairs_failed += 1
@@ -226,3 +228,12 @@ class FlowStage:
         for listener in self.field_listeners:
             listener(flow_field)
         return flow_field
+
+
+def _is_grey_image(frame: VideoFrame, shape: tuple[int, int]) -> bool:
+    """``frame`` is an 8-bit grey image of ``shape`` (rows, columns). A deferred frame is one by
+    construction: its header's size is checked, and its pixels are not made."""
+    if not frame.has_pixels:
+        return (frame.height, frame.width) == shape
+    pixels = frame.pixels
+    return isinstance(pixels, np.ndarray) and pixels.dtype == np.uint8 and pixels.shape == shape

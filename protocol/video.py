@@ -3,12 +3,18 @@
 Header (little-endian, 24 bytes): magic ``b"OFVF"``, version (u8), pixel format (u8, 0 = GREY8),
 width (u16), height (u16), reserved (u16), sequence (u32), time (u64, us, the middle of the exposure).
 A 320x240 frame is 76,824 bytes.
+
+Inside one process a frame may travel deferred (:class:`DeferredFramePayload`): the header, with the
+pixels made only when a receiver reads them. A lockstep simulator publishes its camera frames so, and
+the ground, which measures the flow on 10 of the camera's 25 frames a second, renders only those: it
+decides from the header (time, sequence, size) whether a frame closes a pair before it touches the
+pixels.
 """
 
 from __future__ import annotations
 
 import struct
-from dataclasses import dataclass
+from collections.abc import Callable
 
 import numpy as np
 
@@ -23,27 +29,102 @@ class FrameError(ValueError):
     """A payload that is not a valid video frame; the message says why."""
 
 
-@dataclass(frozen=True, eq=False)
 class VideoFrame:
-    """One camera frame.
+    """One camera frame (immutable).
 
     Attributes:
         time_us: time of the middle of the exposure [us].
         seq: frame sequence number (counts every frame the camera produced).
-        pixels: (height, width) uint8 grey image.
+        pixels: (height, width) uint8 grey image. A deferred frame (:meth:`deferred`) makes it on first
+            read and keeps it.
+        width, height: the image size [px], known without making the pixels.
     """
 
-    time_us: int
-    seq: int
-    pixels: np.ndarray
+    __slots__ = ("_make", "_pixels", "_seq", "_size", "_time_us")
+
+    def __init__(self, time_us: int, seq: int, pixels: np.ndarray) -> None:
+        self._time_us = time_us
+        self._seq = seq
+        self._pixels: np.ndarray | None = pixels
+        self._make: Callable[[], np.ndarray] | None = None
+        self._size: tuple[int, int] | None = None
+
+    @classmethod
+    def deferred(
+        cls, time_us: int, seq: int, width: int, height: int, make: Callable[[], np.ndarray]
+    ) -> VideoFrame:
+        """A frame whose pixels ``make()`` returns, called once, when they are first read: a
+        (``height``, ``width``) uint8 image (checked then; ValueError otherwise)."""
+        frame = cls.__new__(cls)
+        frame._time_us, frame._seq = time_us, seq
+        frame._pixels, frame._make, frame._size = None, make, (width, height)
+        return frame
+
+    @property
+    def time_us(self) -> int:
+        return self._time_us
+
+    @property
+    def seq(self) -> int:
+        return self._seq
+
+    @property
+    def pixels(self) -> np.ndarray:
+        if self._pixels is None:
+            assert self._make is not None and self._size is not None
+            pixels = self._make()
+            width, height = self._size
+            if pixels.dtype != np.uint8 or pixels.shape != (height, width):
+                raise ValueError(
+                    f"a deferred {width}x{height} frame made {pixels.dtype} pixels of shape {pixels.shape}"
+                )
+            self._pixels, self._make = pixels, None
+        return self._pixels
+
+    @property
+    def has_pixels(self) -> bool:
+        """The pixels exist already (always, but for a deferred frame nobody has read yet)."""
+        return self._pixels is not None
 
     @property
     def width(self) -> int:
-        return int(self.pixels.shape[1])
+        return self._size[0] if self._size is not None else int(self.pixels.shape[1])
 
     @property
     def height(self) -> int:
-        return int(self.pixels.shape[0])
+        return self._size[1] if self._size is not None else int(self.pixels.shape[0])
+
+    def __repr__(self) -> str:
+        state = "" if self.has_pixels else ", deferred"
+        return f"VideoFrame(time_us={self._time_us}, seq={self._seq}, {self.width}x{self.height}{state})"
+
+
+class DeferredFramePayload(bytes):
+    """A video frame on an in-process bus, its pixels not made yet: the bytes are the frame's header
+    only, and :attr:`frame` is the (deferred) frame itself, which :func:`decode_frame` returns.
+
+    Only a bus that hands every subscriber the very object published may carry it (the lockstep
+    runner's :class:`protocol.runtime.bus.InMemoryBus`); :func:`encode_frame` of :attr:`frame` is its
+    wire form. Every receiver of one payload shares its frame, so the pixels are made at most once.
+    """
+
+    frame: VideoFrame
+
+    def __new__(cls, frame: VideoFrame) -> DeferredFramePayload:
+        payload = super().__new__(cls, _header(frame))
+        payload.frame = frame
+        return payload
+
+    def __bytes__(self) -> bytes:
+        # bytes(payload), the in-memory bus's snapshot of what it queues, keeps this object (and so
+        # the frame): a copy would be the header alone.
+        return self
+
+
+def _header(frame: VideoFrame) -> bytes:
+    return _HEADER.pack(
+        MAGIC, VERSION, FORMAT_GREY8, frame.width, frame.height, 0, frame.seq & 0xFFFFFFFF, frame.time_us
+    )
 
 
 def encode_frame(frame: VideoFrame) -> bytes:
@@ -51,15 +132,17 @@ def encode_frame(frame: VideoFrame) -> bytes:
     pixels = frame.pixels
     if pixels.dtype != np.uint8 or pixels.ndim != 2:
         raise ValueError(f"frames are 2-D uint8 images, got {pixels.dtype} with shape {pixels.shape}")
-    height, width = pixels.shape
-    header = _HEADER.pack(
-        MAGIC, VERSION, FORMAT_GREY8, width, height, 0, frame.seq & 0xFFFFFFFF, frame.time_us
-    )
-    return header + np.ascontiguousarray(pixels).tobytes()
+    return _header(frame) + np.ascontiguousarray(pixels).tobytes()
 
 
 def decode_frame(payload: bytes) -> VideoFrame:
-    """The frame in ``payload``; raises :class:`FrameError` saying what is wrong with it."""
+    """The frame in ``payload``; raises :class:`FrameError` saying what is wrong with it.
+
+    The pixels are a view of ``payload`` (no copy); a :class:`DeferredFramePayload` gives its frame,
+    pixels still to make.
+    """
+    if isinstance(payload, DeferredFramePayload):
+        return payload.frame
     if len(payload) < HEADER_BYTES:
         raise FrameError(
             f"frame payload of {len(payload)} bytes is shorter than the {HEADER_BYTES}-byte header"

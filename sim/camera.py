@@ -245,7 +245,9 @@ class CameraRenderer:
             clean = cv2.multiply(clean, self._gain, dtype=cv2.CV_32F)
         if self.params.noise_sigma_dn > 0:
             draws = rng.integers(0, _NOISE_LEVELS, size=self._noise.size, dtype=np.uint16)
-            np.take(self._noise_table, draws, out=self._noise.reshape(-1))
+            # mode="clip" skips take's bounds check (a third of its time), which no uint16 index of the
+            # 2^16-entry table can fail: the values are those of the default mode.
+            np.take(self._noise_table, draws, out=self._noise.reshape(-1), mode="clip")
             # Adding into an 8-bit result rounds to nearest and saturates at 0 and 255.
             return cv2.add(clean, self._noise, dtype=cv2.CV_8U)
         if clean.dtype == np.uint8:
@@ -305,6 +307,16 @@ class CameraRenderer:
         cv2.warpPerspective(
             src, H, self._size_ss, dst=self._frame_ss, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT
         )
+
+
+def frame_noise_rng(camera_seed: np.random.SeedSequence, seq: int) -> np.random.Generator:
+    """The generator of frame ``seq``'s noise: the ``seq``-th child of ``camera_seed`` (what
+    ``camera_seed.spawn`` would give it), so a frame's noise is the same whichever other frames are
+    rendered, in whatever order (a lockstep flight renders only the frames the ground reads)."""
+    child = np.random.SeedSequence(
+        camera_seed.entropy, spawn_key=(*camera_seed.spawn_key, seq), pool_size=camera_seed.pool_size
+    )
+    return np.random.default_rng(child)
 
 
 def _intrinsics(camera: CameraModel, supersample: int) -> np.ndarray:

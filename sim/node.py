@@ -8,8 +8,9 @@ and a simulated GPS on the truth feed.
 
 from __future__ import annotations
 
+import functools
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,12 +22,12 @@ from protocol.ground_map import MAX_SIDE_TEXELS, GroundMap, encode_ground_map
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
 from protocol.mavlink.messages import ActuatorWrenchMessage, SimTruthMessage
-from protocol.runtime.bus import Bus
+from protocol.runtime.bus import Bus, InMemoryBus
 from protocol.runtime.clock import Clock
 from protocol.runtime.node import PeriodicTask
 from protocol.topics import Link, Topics
-from protocol.video import VideoFrame, encode_frame
-from sim.camera import CameraRenderer, RenderParams
+from protocol.video import DeferredFramePayload, VideoFrame, encode_frame
+from sim.camera import CameraRenderer, RenderParams, frame_noise_rng
 from sim.render_worker import RenderWorker
 from sim.sensors import Barometer, BaroParams, Gps, GpsParams, Imu, ImuParams
 from sim.state import VehicleState
@@ -141,12 +142,15 @@ class SimNode:
         self.imu = Imu(config.imu, imu_rng)
         self.baro = Barometer(config.baro, baro_rng)
         self.gps = Gps(config.gps, gps_rng)
-        self._camera_rng = np.random.default_rng(camera_seed)
+        self._camera_seed = camera_seed
         self.renderer: CameraRenderer | None = None
         self.render_worker: RenderWorker | None = None
         # Frames exposed and not yet out of the video pipeline: (release time, exposure time, sequence,
-        # the image or the render worker's ticket for it).
-        self._frames_in_flight: deque[tuple[int, int, int, np.ndarray | int]] = deque()
+        # the render worker's ticket for the image, or what makes it).
+        self._frames_in_flight: deque[tuple[int, int, int, int | Callable[[], np.ndarray]]] = deque()
+        # An in-memory bus hands its subscribers the very payload published, all in this process (the
+        # lockstep runner): frames go out deferred, rendered only if a receiver reads their pixels.
+        self._defer_frames = isinstance(self._video, InMemoryBus)
         self._video_latency_us = round(config.video_latency_s * 1e6)
         if config.camera_enabled and config.camera_in_child_process:
             self.render_worker = RenderWorker(
@@ -173,7 +177,11 @@ class SimNode:
         #: OFNAV_ACTUATOR_WRENCH messages that decoded but failed the message's checks (dropped).
         self.actuators_invalid = 0
         self.last_invalid = ""
+        #: Frames the camera exposed (each gets the next sequence number).
         self.frames_rendered = 0
+        #: Images actually made (rendered, or the covered camera's): with deferred frames, only those
+        #: a receiver read.
+        self.images_made = 0
         #: The lens is covered (a fault): the frames are the sensor's dark level and read noise.
         self.camera_covered = False
         self._wiring.subscribe(topics.actuators, self._on_actuators)
@@ -315,25 +323,39 @@ class SimNode:
 
     def _publish_frame(self, now_us: int) -> None:
         """Expose a frame now (the middle of the exposure; motion blur spreads poses over it); it leaves
-        the video receiver ``video_latency_s`` later."""
+        the video receiver ``video_latency_s`` later. The pose and motion are taken now; the image is
+        made when the frame leaves (or, deferred, when a receiver reads it): its noise is drawn per
+        frame (:func:`sim.camera.frame_noise_rng`), so when it is made does not change it."""
         st = self.state
+        seq = self.frames_rendered
         pose = (st.R_WB.copy(), st.position_W.copy(), st.velocity_W.copy(), st.omega_B.copy())
+        image: int | Callable[[], np.ndarray]
         if self.camera_covered:
-            image: np.ndarray | int = self._covered_frame()
+            image = functools.partial(self._covered_frame, seq)
         elif self.render_worker is not None:
             image = self.render_worker.submit(*pose)
         else:
-            assert self.renderer is not None
-            image = self.renderer.render_moving(*pose, self._camera_rng)
-        self._frames_in_flight.append((now_us + self._video_latency_us, now_us, self.frames_rendered, image))
+            image = functools.partial(self._rendered_frame, seq, pose)
+        self._frames_in_flight.append((now_us + self._video_latency_us, now_us, seq, image))
         self.frames_rendered += 1
         self._release_frames(now_us)
 
-    def _covered_frame(self) -> np.ndarray:
-        """A frame of the covered camera: uniform dark level plus the read noise, 8-bit."""
+    def _rendered_frame(
+        self, seq: int, motion: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    ) -> np.ndarray:
+        """Frame ``seq``'s image, from the pose and motion (R_WB, p_W, v_W, omega_B) of its exposure."""
+        assert self.renderer is not None
+        self.images_made += 1
+        return self.renderer.render_moving(*motion, frame_noise_rng(self._camera_seed, seq))
+
+    def _covered_frame(self, seq: int) -> np.ndarray:
+        """Frame ``seq`` of the covered camera: uniform dark level plus the read noise, 8-bit."""
         c = self.config.camera
         shape = (c.height_px, c.width_px)
-        noise = self.config.render.noise_sigma_dn * self._camera_rng.standard_normal(shape)
+        self.images_made += 1
+        noise = self.config.render.noise_sigma_dn * frame_noise_rng(self._camera_seed, seq).standard_normal(
+            shape
+        )
         return np.clip(np.rint(COVERED_DARK_DN + noise), 0, 255).astype(np.uint8)
 
     def _release_frames(self, now_us: int) -> None:
@@ -341,9 +363,17 @@ class SimNode:
             _, exposure_us, seq, image = self._frames_in_flight.popleft()
             if isinstance(image, int):
                 assert self.render_worker is not None
-                image = self.render_worker.result(image)
-            if self._video is not None:
-                self._video.publish(self.topics.video, encode_frame(VideoFrame(exposure_us, seq, image)))
+                # Collected even with no video link to send it on: that frees the worker's slot.
+                frame = VideoFrame(exposure_us, seq, self.render_worker.result(image))
+            else:
+                c = self.config.camera
+                frame = VideoFrame.deferred(exposure_us, seq, c.width_px, c.height_px, image)
+            if self._video is None:
+                continue
+            if self._defer_frames and not frame.has_pixels:
+                self._video.publish(self.topics.video, DeferredFramePayload(frame))
+            else:
+                self._video.publish(self.topics.video, encode_frame(frame))
 
     def close(self) -> None:
         """Stop the camera's child process, if there is one (frames still in flight are dropped)."""
