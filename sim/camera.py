@@ -8,11 +8,24 @@ down 0) is texel (c, r) of pyramid level L (see :mod:`sim.world`), and the camer
     M_L = [[0, -s_L, n_0 - c_n], [s_L, 0, e_0 - c_e], [0, 0, h]],   s_L = metres_per_texel * 2^L,
 
 with c_W = (c_n, c_e, -h) the centre of projection, (n_0, e_0) the ground's ``origin_ne_m`` and K_ss
-the intrinsics of the supersampled image. The product is the 3x3 homography from texels to pixels,
-handed to ``cv2.warpPerspective``. The image is rendered ``supersample`` times larger, then
-area-averaged down to 320x240 (the pixels' own integration, which is the anti-aliasing); the pyramid
-level is chosen so its texel matches a supersampled pixel's ground footprint, so a view from high up
-averages the texture instead of aliasing it. Read noise and 8-bit quantisation come last.
+the intrinsics of the rendered image (the camera's own, or supersampled; "_ss" in the code). The
+product is the 3x3 homography from texels to pixels, handed to ``cv2.warpPerspective``. A pixel
+integrates the light of its ground footprint (the anti-aliasing), in one of two ways
+(``RenderParams.anti_aliasing``):
+
+- ``"mip"`` (the default): one warp at the camera's own resolution from a prefiltered level. The level
+  L is the one whose texel best matches half a pixel's footprint, and it is blurred beforehand by the
+  3-tap kernel [a, 1 - 2a, a] along rows and columns, a = 0.15 s^2 (s: half a pixel's footprint in
+  level-L texels, 0.7 to 1.4 above level 0), which stands for the pixel's integration. The blurred
+  levels are made on first use and kept (one per level and a, a on a grid of 1/64).
+- ``"supersample"``: the image is rendered ``supersample`` times larger from the level whose texel
+  best matches a supersampled pixel's footprint, then area-averaged down to 320x240.
+
+Either way a view from high up averages the texture instead of aliasing it. The two agree to about
+the read noise (``bench/camera_render.py``: 1.7 DN RMS on the grass from 1.5 m, read noise 2 DN); a
+of 0.15 s^2 is fitted to that bench (the variance of the 2x2 mean of the supersampled render,
+s^2 / 8, undershoots: a single sample cannot attenuate what lies beyond its own Nyquist frequency as
+the four do). Read noise and 8-bit quantisation come last.
 
 Pixels whose ray does not meet the ground (above the horizon) get the constant ``sky_dn``.
 """
@@ -36,6 +49,15 @@ _MIN_RAY_DOWN = 5e-4
 #: Source patches larger than this (texels per side) are not cut out; the warp reads the whole level.
 _MAX_PATCH_SIDE = 4096
 
+#: The ways of anti-aliasing (``RenderParams.anti_aliasing``).
+ANTI_ALIASING = ("mip", "supersample")
+
+#: The "mip" prefilter's weight a = _MIP_BLUR_PER_S2 * s^2 (module docstring), at most _MIP_BLUR_MAX
+#: (the centre tap keeps 0.4), rounded to a multiple of 1 / _MIP_BLUR_STEPS.
+_MIP_BLUR_PER_S2 = 0.15
+_MIP_BLUR_MAX = 0.3
+_MIP_BLUR_STEPS = 64
+
 #: Inverse-CDF table for Gaussian read noise from 16-bit uniform draws (see ``CameraRenderer``).
 _NOISE_LEVELS = 1 << 16
 
@@ -45,8 +67,11 @@ class RenderParams:
     """How the camera image is formed.
 
     Attributes:
-        supersample: render at this many times the resolution, then area-average (2: each pixel
-            averages 2x2 samples, enough to remove the staircase and aliasing of point sampling).
+        anti_aliasing: "mip" (one warp from a prefiltered pyramid level, the default) or
+            "supersample" (render larger and area-average); see the module docstring.
+        supersample: with "supersample", render at this many times the resolution, then area-average
+            (2: each pixel averages 2x2 samples, enough to remove the staircase and aliasing of point
+            sampling).
         noise_sigma_dn: standard deviation of the additive Gaussian read noise [DN of 255]; 2 DN is
             typical of a small analogue board camera digitised by a frame grabber.
         exposure_s: exposure (shutter) time [s], over which motion blur is spread; 8 ms (1/125 s) is a
@@ -58,6 +83,7 @@ class RenderParams:
         sky_dn: grey level of pixels that see no ground [DN].
     """
 
+    anti_aliasing: str = "mip"
     supersample: int = 2
     noise_sigma_dn: float = 2.0
     exposure_s: float = 0.008
@@ -66,6 +92,8 @@ class RenderParams:
     sky_dn: float = 200.0
 
     def __post_init__(self) -> None:
+        if self.anti_aliasing not in ANTI_ALIASING:
+            raise ValueError(f"anti_aliasing must be one of {ANTI_ALIASING}, got {self.anti_aliasing!r}")
         if not (isinstance(self.supersample, int | np.integer) and 1 <= self.supersample <= 8):
             raise ValueError(f"supersample must be an integer in [1, 8], got {self.supersample!r}")
         if not (np.isfinite(self.noise_sigma_dn) and self.noise_sigma_dn >= 0):
@@ -100,13 +128,16 @@ class CameraRenderer:
         self.camera = camera
         self.ground = ground
         self.params = params if params is not None else RenderParams()
-        ss = self.params.supersample
+        self._mip = _BlurredLevels(ground.pyramid) if self.params.anti_aliasing == "mip" else None
+        # The image rendered: the camera's own ("mip") or ``supersample`` times larger.
+        ss = 1 if self._mip is not None else self.params.supersample
+        self._ss = ss
         self._size = (camera.width_px, camera.height_px)
         self._size_ss = (camera.width_px * ss, camera.height_px * ss)
         self._K_ss = _intrinsics(camera, ss)
         self._K_ss_inv = np.linalg.inv(self._K_ss)
         w_ss, h_ss = self._size_ss
-        # Homogeneous outer corners and centre of the supersampled image.
+        # Homogeneous outer corners and centre of the rendered image.
         self._corners_ss = np.array(
             [
                 [-0.5, -0.5, 1.0],
@@ -176,16 +207,31 @@ class CameraRenderer:
         homography: np.ndarray = K @ (R_WC.T @ M)
         return homography
 
-    def _pyramid_level(self, height_m: float, down_at_reference: float) -> int:
-        """The pyramid level whose texel best matches the ground footprint of a supersampled pixel.
+    def _footprint_texels(self, height_m: float, down_at_reference: float) -> float:
+        """The ground footprint of a rendered pixel (supersampled or not) in level-0 texels.
 
         A pixel whose ray (scaled to Z_C = 1) has world-down component d sees, from height h, a patch
         of ground of area h^2 / (f^2 d^3) (solid angle cos^3(off-axis) / f^2, stretched by
         range^2 / cos(incidence)), so its linear size is h / (f d^1.5). Measured at the image centre.
         """
         footprint_m = height_m / (self._K_ss[0, 0] * down_at_reference**1.5)
-        texels = footprint_m / self.ground.metres_per_texel
+        return float(footprint_m / self.ground.metres_per_texel)
+
+    def _pyramid_level(self, texels: float) -> int:
+        """The pyramid level whose texel best matches a footprint of ``texels`` level-0 texels."""
         return int(np.clip(np.round(np.log2(texels)), 0, len(self.ground.pyramid) - 1))
+
+    def _source(self, height_m: float, down_at_reference: float) -> tuple[int, np.ndarray]:
+        """(level, texels): what the warp reads, the pyramid level or (mip) its blurred copy."""
+        texels = self._footprint_texels(height_m, down_at_reference)
+        if self._mip is None:
+            level = self._pyramid_level(texels)
+            return level, self.ground.pyramid[level]
+        # Half a pixel: the supersampled pixel the blur stands for.
+        level = self._pyramid_level(texels / 2.0)
+        s = texels / 2.0 / 2.0**level
+        steps = round(min(_MIP_BLUR_PER_S2 * s * s, _MIP_BLUR_MAX) * _MIP_BLUR_STEPS)
+        return level, self._mip.level(level, steps)
 
     # ------------------------------------------------------------------------------------------------
     # Rendering
@@ -261,7 +307,7 @@ class CameraRenderer:
         R_WC, c_W = self.camera_pose_W(R_WB, p_W)
         frame_ss = self._frame_ss
         sky_dn = round(self.params.sky_dn)
-        # World-down component of the ray through supersampled pixel (u, v), scaled to Z_C = 1:
+        # World-down component of the ray through rendered pixel (u, v), scaled to Z_C = 1:
         # down . (u, v, 1). It is linear in (u, v), so if every corner misses the ground, all pixels do.
         down = R_WC[2] @ self._K_ss_inv
         corner_down = self._corners_ss @ down
@@ -271,27 +317,26 @@ class CameraRenderer:
             sees_sky = bool(np.any(corner_down <= _MIN_RAY_DOWN))
             centre_down = float(self._centre_ss @ down)
             reference_down = centre_down if centre_down > _MIN_RAY_DOWN else float(corner_down.max())
-            level = self._pyramid_level(-c_W[2], reference_down)
-            self._warp(self._homography(self._K_ss, R_WC, c_W, level), level, sees_sky)
+            level, src = self._source(-c_W[2], reference_down)
+            self._warp(self._homography(self._K_ss, R_WC, c_W, level), src, sees_sky)
             if sees_sky:
                 sky = (
                     down[0] * self._u_ss[None, :] + down[1] * self._v_ss[:, None] + down[2]
                 ) <= _MIN_RAY_DOWN
                 frame_ss[sky] = sky_dn
-        if self.params.supersample == 1:
+        if self._ss == 1:
             return frame_ss
         return cv2.resize(frame_ss, self._size, dst=self._frame, interpolation=cv2.INTER_AREA)
 
-    def _warp(self, H: np.ndarray, level: int, sees_sky: bool) -> None:
-        """Warp pyramid ``level`` with homography ``H`` (its texels to supersampled pixels) into the
-        supersampled frame buffer.
+    def _warp(self, H: np.ndarray, src: np.ndarray, sees_sky: bool) -> None:
+        """Warp ``src`` (a pyramid level, or its blurred copy) with homography ``H`` (its texels to
+        rendered pixels) into the rendered frame buffer.
 
         The warp reads only the texels under the image. When the footprint lies inside the level the
         level is read in place; when it crosses the texture's edge the footprint's patch is cut out
         mirror-wrapped, because OpenCV's border handling is several times slower than reading inside
         the source. With the horizon in view the footprint is unbounded and OpenCV mirrors the border.
         """
-        src = self.ground.pyramid[level]
         if not sees_sky:
             q = self._corners_ss @ np.linalg.inv(H).T
             footprint = q[:, :2] / q[:, 2:3]
@@ -307,6 +352,28 @@ class CameraRenderer:
         cv2.warpPerspective(
             src, H, self._size_ss, dst=self._frame_ss, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT
         )
+
+
+class _BlurredLevels:
+    """The levels of a pyramid blurred by the 3-tap kernel [a, 1 - 2a, a] along rows and columns
+    (a = steps / _MIP_BLUR_STEPS), mirrored at the edges as the texture is: made on first use and kept
+    (a flight at one height uses one or two; a level-0 copy of a 20 m field is 16 MB)."""
+
+    def __init__(self, pyramid: tuple[np.ndarray, ...]) -> None:
+        self._pyramid = pyramid
+        self._made: dict[tuple[int, int], np.ndarray] = {}
+
+    def level(self, level: int, steps: int) -> np.ndarray:
+        if steps == 0:
+            return self._pyramid[level]
+        image = self._made.get((level, steps))
+        if image is None:
+            a = steps / _MIP_BLUR_STEPS
+            kernel = np.array([a, 1.0 - 2.0 * a, a], dtype=np.float32)
+            image = cv2.sepFilter2D(self._pyramid[level], -1, kernel, kernel, borderType=cv2.BORDER_REFLECT)
+            image.flags.writeable = False
+            self._made[(level, steps)] = image
+        return image
 
 
 def frame_noise_rng(camera_seed: np.random.SeedSequence, seq: int) -> np.random.Generator:

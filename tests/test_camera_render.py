@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import cv2
@@ -10,7 +11,7 @@ import pytest
 
 from protocol.camera import CameraModel
 from protocol.conventions import rotation_from_euler_321
-from sim.camera import CameraRenderer, RenderParams
+from sim.camera import ANTI_ALIASING, CameraRenderer, RenderParams
 from sim.world import GROUND_NAMES, GroundTexture, centred_origin_ne_m, checkerboard, make_ground
 
 CLEAN = RenderParams(noise_sigma_dn=0.0)
@@ -154,10 +155,13 @@ def test_translation_by_ten_pixels_of_ground_shifts_the_image_by_ten_pixels(
 # Anti-aliasing
 
 
-def test_fine_checkerboard_from_high_up_renders_uniform_grey_where_point_sampling_aliases() -> None:
+@pytest.mark.parametrize("anti_aliasing", ANTI_ALIASING)
+def test_fine_checkerboard_from_high_up_renders_uniform_grey_where_point_sampling_aliases(
+    anti_aliasing: str,
+) -> None:
     board = checkerboard(square_m=0.015, size_m=5.0, metres_per_texel=0.005)
     camera = CameraModel()
-    renderer = CameraRenderer(camera, board, CLEAN)
+    renderer = CameraRenderer(camera, board, replace(CLEAN, anti_aliasing=anti_aliasing))
     # From 31 m a pixel spans 0.1 m of ground: about 7 squares across.
     R_WB, p_W = R_WB_from(0.03, -0.02, 0.3), np.array([0.4, 0.7, -31.3])
     image = renderer.render(R_WB, p_W, np.random.default_rng(0))
@@ -170,13 +174,35 @@ def test_fine_checkerboard_from_high_up_renders_uniform_grey_where_point_samplin
     assert naive.std() > 50.0
 
 
-def test_checkerboard_the_camera_resolves_keeps_its_contrast_from_high_up() -> None:
+@pytest.mark.parametrize("anti_aliasing", ANTI_ALIASING)
+def test_checkerboard_the_camera_resolves_keeps_its_contrast_from_high_up(anti_aliasing: str) -> None:
     board = checkerboard(square_m=0.5, size_m=40.0, metres_per_texel=0.02)
-    renderer = CameraRenderer(CameraModel(), board, CLEAN)
+    renderer = CameraRenderer(CameraModel(), board, replace(CLEAN, anti_aliasing=anti_aliasing))
     image = renderer.render(
         R_WB_from(0.03, -0.02, 0.3), np.array([0.4, 0.7, -31.3]), np.random.default_rng(0)
     )
     assert image.std() > 100.0  # squares 5 px across: mostly clean black and white
+
+
+@pytest.mark.parametrize(("height_m", "max_rms_dn"), [(0.5, 1.0), (1.5, 2.0), (2.0, 2.3), (5.0, 2.0)])
+def test_mip_images_match_the_supersampled_ones_within_the_read_noise(
+    grass: GroundTexture, height_m: float, max_rms_dn: float
+) -> None:
+    """One warp from a blurred pyramid level draws what rendering 2x larger and averaging draws, to
+    about the 2 DN read noise (two exposures of one view differ by 2.8 DN RMS); bench/camera_render.py
+    has the whole table."""
+    mip = CameraRenderer(CameraModel(), grass, replace(CLEAN, anti_aliasing="mip"))
+    supersampled = CameraRenderer(CameraModel(), grass, replace(CLEAN, anti_aliasing="supersample"))
+    rng = np.random.default_rng(0)
+    squares = []
+    for k in range(3):
+        R_WB, p_W = (
+            R_WB_from(0.05 * np.sin(k), 0.04 * np.cos(k), 0.7 * k),
+            np.array([0.3 * k, -0.2 * k, -height_m]),
+        )
+        difference = mip.render(R_WB, p_W, rng).astype(float) - supersampled.render(R_WB, p_W, rng)
+        squares.append(np.mean(difference**2))
+    assert np.sqrt(np.mean(squares)) < max_rms_dn
 
 
 # --------------------------------------------------------------------------------------------------
@@ -202,9 +228,10 @@ def test_noise_is_drawn_from_the_given_generator() -> None:
     assert not np.array_equal(a, c)
 
 
-def test_motion_blur_smears_along_the_motion() -> None:
+@pytest.mark.parametrize("anti_aliasing", ANTI_ALIASING)
+def test_motion_blur_smears_along_the_motion(anti_aliasing: str) -> None:
     camera = CameraModel()
-    params = RenderParams(noise_sigma_dn=0.0, blur_samples=8, exposure_s=0.008)
+    params = RenderParams(noise_sigma_dn=0.0, blur_samples=8, exposure_s=0.008, anti_aliasing=anti_aliasing)
     renderer = CameraRenderer(camera, dot_ground(np.zeros(2)), params)
     rng = np.random.default_rng(0)
     p_W, v_W = np.array([0.0, 0.0, -HOVER_HEIGHT_M]), np.array([5.0, 0.0, 0.0])  # 5 m/s north
@@ -331,7 +358,14 @@ def test_camera_at_or_below_the_ground_raises(down_m: float) -> None:
 
 
 @pytest.mark.parametrize(
-    "kwargs", [{"supersample": 0}, {"noise_sigma_dn": -1.0}, {"blur_samples": 0}, {"vignetting": 1.0}]
+    "kwargs",
+    [
+        {"supersample": 0},
+        {"noise_sigma_dn": -1.0},
+        {"blur_samples": 0},
+        {"vignetting": 1.0},
+        {"anti_aliasing": "trilinear"},
+    ],
 )
 def test_bad_render_params_raise(kwargs: dict[str, Any]) -> None:
     with pytest.raises(ValueError, match=next(iter(kwargs))):
