@@ -281,6 +281,8 @@ class GroundNode:
             self.ground_maps_malformed += 1
 
     def _on_video(self, payload: bytes) -> None:
+        # Only the header is read here: a deferred frame (lockstep) is rendered when something reads
+        # its pixels, the flow stage for the frames of its pairs, or a listener.
         try:
             frame = decode_frame(payload)
         except FrameError:

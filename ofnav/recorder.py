@@ -212,7 +212,12 @@ class FlightRecorder:
             self._record(kind, message, time_us / 1e6, self.topics.link_of(topic))
 
     def _tap_frames(self, time_us: int, topic: str, payload: bytes) -> None:
-        """A video frame or a ground map: for the frames file (the ground's flow fields pick the frames)."""
+        """A video frame or a ground map: for the frames file (the ground's flow fields pick the frames).
+
+        A lockstep frame is deferred (:class:`protocol.video.DeferredFramePayload`): the file holds it
+        unrendered and reads the pixels only of the frames it writes, the frames of the flow fields,
+        which the ground has rendered already (and, when no field names one for a while, the frame it
+        keeps alone, rendered then)."""
         if self.frames is None:
             return
         if topic == self.topics.ground_map:
