@@ -205,9 +205,11 @@ class FlowStage:
             return None
         s.pairs += 1
         older, newer = pair
+        # The first read of a deferred frame's pixels (the frames of pairs only) renders it; outside the
+        # try: a failed render is the simulator's error, not a pair the flow failed on.
+        older_pixels, newer_pixels = older.pixels, newer.pixels
         try:
-            # The first read of a deferred frame's pixels (the frames of pairs only) renders it.
-            flow_field = self.flow.process(older.pixels, older.time_us, newer.pixels, newer.time_us)
+            flow_field = self.flow.process(older_pixels, older.time_us, newer_pixels, newer.time_us)
         except (ValueError, cv2.error) as error:
             s.pairs_failed += 1
             s.last_error = f"pair {older.seq}-{newer.seq}: {error}"

@@ -125,3 +125,13 @@ def test_lockstep_frames_are_rendered_when_read_and_equal_the_frames_sent_whole(
         np.testing.assert_array_equal(frame.pixels, decode_frame(whole[k]).pixels)
     assert lazy.images_made == 4
     assert decode_frame(deferred[4]).pixels.mean() < 20  # covered: the dark level
+
+
+def test_a_failed_render_is_raised_not_counted_as_a_failed_pair() -> None:
+    def below_ground() -> np.ndarray:
+        raise ValueError("the camera's centre of projection is not above the ground")
+
+    stage = FlowStage()
+    stage.on_frame(VideoFrame.deferred(0, 0, 320, 240, lambda: grey(100)))
+    with pytest.raises(ValueError, match="not above the ground"):
+        stage.on_frame(VideoFrame.deferred(120_000, 3, 320, 240, below_ground))
