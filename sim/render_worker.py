@@ -3,9 +3,9 @@
 Rendering a frame is the single largest cost of a lockstep flight (about 1 ms, 25 times per simulated
 second). In a child process it overlaps with the rest of the loop: the simulator submits the pose at
 the frame's exposure time and collects the image when the frame leaves the video pipeline, 40 ms of
-simulated time later. The child builds the same ground and draws from the same seeded generator as an
-in-process renderer, and renders in submission order, so a flight's frames are identical either way
-(``tests/test_render_worker.py``).
+simulated time later. The child builds the same ground as an in-process renderer and draws each
+frame's noise from the frame's own generator (:func:`sim.camera.frame_noise_rng`), so a flight's
+frames are identical either way (``tests/test_render_worker.py``).
 
 The child is a fresh interpreter (``python -m sim.render_worker``), not a fork (the parent may run
 threads: OpenCV's pool, Zenoh) and not multiprocessing's spawn (which re-imports the caller's main
@@ -38,10 +38,12 @@ from pathlib import Path
 import numpy as np
 
 from protocol.camera import CameraModel
-from sim.camera import CameraRenderer, RenderParams
+from sim.camera import CameraRenderer, RenderParams, frame_noise_rng
 from sim.world import make_ground
 
 _ROOT = Path(__file__).resolve().parent.parent
+#: A frame's sequence number, pose and motion (R_WB, p_W, v_W, omega_B).
+_Pose = tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -60,10 +62,16 @@ class RenderJob:
         """(slots, height, width) of the shared frame ring."""
         return (self.slots, self.camera.height_px, self.camera.width_px)
 
-    def build(self) -> tuple[CameraRenderer, np.random.Generator]:
-        """The renderer and its noise generator, as an in-process renderer would have them."""
+    def build(self) -> CameraRenderer:
+        """The renderer, as an in-process one would have it."""
         ground = make_ground(self.ground_name, np.random.default_rng(self.ground_seed))
-        return CameraRenderer(self.camera, ground, self.render), np.random.default_rng(self.camera_seed)
+        return CameraRenderer(self.camera, ground, self.render)
+
+    def draw(self, renderer: CameraRenderer, pose: _Pose) -> np.ndarray:
+        """Frame ``seq``'s image from its pose and motion, with its own noise
+        (:func:`sim.camera.frame_noise_rng`), as an in-process renderer makes it."""
+        seq, R_WB, p_W, v_W, omega_B = pose
+        return renderer.render_moving(R_WB, p_W, v_W, omega_B, frame_noise_rng(self.camera_seed, int(seq)))
 
 
 def _describe(error: Exception) -> str:
@@ -78,12 +86,12 @@ def _serve(conn: Connection, frames_fd: int) -> None:
     os.close(frames_fd)
     try:
         frames = np.ndarray(job.frames_shape, dtype=np.uint8, buffer=shared)
-        renderer, rng = job.build()
+        renderer = job.build()
         conn.send(("ready", None))
         while (request := conn.recv()) is not None:
-            ticket, R_WB, p_W, v_W, omega_B = request
+            ticket, seq, R_WB, p_W, v_W, omega_B = request
             try:
-                frames[ticket % job.slots] = renderer.render_moving(R_WB, p_W, v_W, omega_B, rng)
+                frames[ticket % job.slots] = job.draw(renderer, (seq, R_WB, p_W, v_W, omega_B))
                 conn.send((ticket, None))
             except Exception as error:  # reported to the parent, which raises it
                 conn.send((ticket, _describe(error)))
@@ -101,7 +109,7 @@ class _OrderedRenderer:
     Args:
         camera, ground_name, ground_seed, render, camera_seed: as for an in-process renderer
             (``CameraRenderer(camera, make_ground(ground_name, default_rng(ground_seed)), render)``
-            drawing its noise from ``default_rng(camera_seed)``).
+            drawing frame ``seq``'s noise from ``frame_noise_rng(camera_seed, seq)``).
         slots: frames that may be in flight at once.
     """
 
@@ -165,10 +173,12 @@ class RenderWorker(_OrderedRenderer):
         # Whatever happens to the owner, the child is stopped and the mapping released.
         self._close = weakref.finalize(self, _shut_down, self._process, self._conn, self._shared)
 
-    def submit(self, R_WB: np.ndarray, p_W: np.ndarray, v_W: np.ndarray, omega_B: np.ndarray) -> int:
-        """Queue the frame of this pose and motion; returns its ticket for :meth:`result`."""
+    def submit(
+        self, seq: int, R_WB: np.ndarray, p_W: np.ndarray, v_W: np.ndarray, omega_B: np.ndarray
+    ) -> int:
+        """Queue frame ``seq`` of this pose and motion; returns its ticket for :meth:`result`."""
         ticket = self._take_ticket()
-        self._conn.send((ticket, R_WB, p_W, v_W, omega_B))
+        self._conn.send((ticket, seq, R_WB, p_W, v_W, omega_B))
         return ticket
 
     def result(self, ticket: int) -> np.ndarray:
@@ -206,22 +216,22 @@ class RenderWorker(_OrderedRenderer):
         self._close()
 
 
-#: What the render thread is asked: a frame's ticket and pose and motion, or None to stop.
-_Request = tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None
+#: What the render thread is asked: a frame's ticket, sequence number, pose and motion, or None to stop.
+_Request = tuple[int, _Pose] | None
 
 
 class RenderThread(_OrderedRenderer):
     """Renders camera frames on a thread of this process, in the order they are submitted.
 
     The same interface and the same frames as :class:`RenderWorker` (the renderer is built from the
-    same inputs and draws its noise from the same seeded generator, frame after frame), without a
+    same inputs and draws each frame's noise from the same seeded generator), without a
     second interpreter; it overlaps with the caller while OpenCV and numpy hold no GIL.
 
     Args: as :class:`RenderWorker`.
     """
 
     def _start(self, job: RenderJob) -> None:
-        renderer, rng = job.build()
+        renderer = job.build()
         self._requests: queue.SimpleQueue[_Request] = queue.SimpleQueue()
         self._done = threading.Condition()
         # Rendered frames (or the error text of a failed render) by ticket, until taken.
@@ -229,7 +239,7 @@ class RenderThread(_OrderedRenderer):
         self._closed = False
         self._thread = threading.Thread(
             target=_render_loop,
-            args=(renderer, rng, self._requests, self._done, self._results),
+            args=(job, renderer, self._requests, self._done, self._results),
             name="camera-render",
             daemon=True,  # never keeps the process alive; close() stops it in order
         )
@@ -240,12 +250,14 @@ class RenderThread(_OrderedRenderer):
     def wait_ready(self) -> None:
         """Ready from the start (the constructor builds the renderer); as :meth:`RenderWorker.wait_ready`."""
 
-    def submit(self, R_WB: np.ndarray, p_W: np.ndarray, v_W: np.ndarray, omega_B: np.ndarray) -> int:
-        """Queue the frame of this pose and motion; returns its ticket for :meth:`result`."""
+    def submit(
+        self, seq: int, R_WB: np.ndarray, p_W: np.ndarray, v_W: np.ndarray, omega_B: np.ndarray
+    ) -> int:
+        """Queue frame ``seq`` of this pose and motion; returns its ticket for :meth:`result`."""
         if self._closed:
             raise RuntimeError("the camera render thread is closed")
         ticket = self._take_ticket()
-        self._requests.put((ticket, R_WB, p_W, v_W, omega_B))
+        self._requests.put((ticket, (seq, R_WB, p_W, v_W, omega_B)))
         return ticket
 
     def result(self, ticket: int) -> np.ndarray:
@@ -271,18 +283,18 @@ class RenderThread(_OrderedRenderer):
 
 
 def _render_loop(
+    job: RenderJob,
     renderer: CameraRenderer,
-    rng: np.random.Generator,
     requests: queue.SimpleQueue[_Request],
     done: threading.Condition,
     results: dict[int, np.ndarray | str],
 ) -> None:
     """The render thread: each request's frame (a new array each time) or its error, by ticket."""
     while (request := requests.get()) is not None:
-        ticket, R_WB, p_W, v_W, omega_B = request
+        ticket, pose = request
         outcome: np.ndarray | str
         try:
-            outcome = renderer.render_moving(R_WB, p_W, v_W, omega_B, rng)
+            outcome = job.draw(renderer, pose)
         except Exception as error:  # reported to the caller of result(), which raises it
             outcome = _describe(error)
         with done:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from protocol.camera import CameraModel
-from sim.camera import CameraRenderer, RenderParams
+from sim.camera import CameraRenderer, RenderParams, frame_noise_rng
 from sim.render_worker import RenderThread, RenderWorker
 from sim.world import make_ground
 
@@ -30,13 +30,13 @@ def poses(n: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
 def test_worker_frames_equal_in_process_frames(renderer: type[RenderWorker | RenderThread]) -> None:
     camera, params = CameraModel(), RenderParams(blur_samples=2)
     local = CameraRenderer(camera, make_ground("grass", np.random.default_rng(SEEDS[0])), params)
-    rng = np.random.default_rng(SEEDS[1])
     worker = renderer(camera, "grass", SEEDS[0], params, SEEDS[1], slots=2)
     try:
         tickets, expected = [], []
-        for pose in poses(6):
-            tickets.append(worker.submit(*pose))
-            expected.append(local.render_moving(*pose, rng))
+        # Frames 3, 4, 7, ... : each frame's noise is its own, whichever frames come before it.
+        for seq, pose in zip((3, 4, 7, 8, 9, 12), poses(6), strict=True):
+            tickets.append(worker.submit(seq, *pose))
+            expected.append(local.render_moving(*pose, frame_noise_rng(SEEDS[1], seq)))
             if len(tickets) == 2:  # two in flight, as in a flight with a one-frame video latency
                 np.testing.assert_array_equal(worker.result(tickets.pop(0)), expected.pop(0))
         for ticket, image in zip(tickets, expected, strict=True):
@@ -50,14 +50,14 @@ def test_worker_reports_a_failed_render_and_keeps_order(renderer: type[RenderWor
     worker = renderer(CameraModel(), "grass", SEEDS[0], RenderParams(), SEEDS[1])
     try:
         below_ground = (np.eye(3), np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3))
-        ticket = worker.submit(*below_ground)
+        ticket = worker.submit(0, *below_ground)
         with pytest.raises(RuntimeError, match=r"camera (worker|render) failed: ValueError"):
             worker.result(ticket)
         with pytest.raises(ValueError, match="in order"):
             worker.result(ticket + 5)
         with pytest.raises(RuntimeError, match="in flight"):
-            for pose in poses(5):
-                worker.submit(*pose)
+            for seq, pose in enumerate(poses(5), start=1):
+                worker.submit(seq, *pose)
     finally:
         worker.close()
     if isinstance(worker, RenderWorker):
@@ -65,4 +65,4 @@ def test_worker_reports_a_failed_render_and_keeps_order(renderer: type[RenderWor
     else:
         assert not worker._thread.is_alive()  # the thread is gone
         with pytest.raises(RuntimeError, match="closed"):
-            worker.submit(*poses(1)[0])
+            worker.submit(9, *poses(1)[0])
