@@ -16,7 +16,7 @@ import numpy as np
 
 from protocol.camera import CameraModel
 from protocol.conventions import period_us
-from protocol.geometry.rotations import quat_wxyz_from_matrix
+from protocol.geometry.rotations import quat_wxyz_from_rows
 from protocol.ground_map import MAX_SIDE_TEXELS, GroundMap, encode_ground_map
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
@@ -29,7 +29,7 @@ from protocol.video import VideoFrame, encode_frame
 from sim.camera import CameraRenderer, RenderParams
 from sim.render_worker import RenderWorker
 from sim.sensors import Barometer, BaroParams, Gps, GpsParams, Imu, ImuParams
-from sim.state import VehicleState
+from sim.state import ATTITUDE, POSITION, RATES, ROTOR_SPEEDS, VELOCITY, WIND, VehicleState
 from sim.vehicle import MotorMixer, Quadrotor, QuadrotorParams, resting_state
 from sim.wind import WindModel, WindParams
 from sim.world import GroundTexture, make_ground
@@ -38,6 +38,7 @@ SIM_SYSTEM_ID = 1
 SIM_COMPONENT_ID = 200  # a peripheral id: the sensors and motor controllers, not the autopilot
 
 _HIGHRES_IMU_ACCEL_GYRO_MAG = 0x1FF
+_ROTORS_STOPPED = (0.0, 0.0, 0.0, 0.0)
 #: What a covered camera sees: the sensor's dark level [DN], with its read noise on top.
 COVERED_DARK_DN = 6.0
 
@@ -166,9 +167,12 @@ class SimNode:
         self.codec = MavlinkCodec(SIM_SYSTEM_ID, SIM_COMPONENT_ID)
         self._physics_dt_us = period_us(config.physics_rate_hz)
         self._wind_period_us = period_us(config.wind_rate_hz)
-        self._wind_W = self.wind.wind_W
+        # The physics step takes its inputs as floats (see sim.vehicle.Quadrotor.step).
+        self._wind_W = tuple(self.wind.wind_W.tolist())
         self._last_wind_us = self._next_wind_us = clock.now_us()
-        self._rotor_cmd = np.zeros(4)
+        self._rotor_cmd: tuple[float, ...] = _ROTORS_STOPPED
+        self._actuator_timeout_us = config.actuator_timeout_s * 1e6
+        self._camera_offset_B_m = tuple(config.camera.t_B_m.tolist())
         self._last_actuator_us: int | None = None
         #: OFNAV_ACTUATOR_WRENCH messages that decoded but failed the message's checks (dropped).
         self.actuators_invalid = 0
@@ -210,16 +214,17 @@ class SimNode:
             self.actuators_invalid += 1
             self.last_invalid = str(error)
             return
-        self._rotor_cmd = self.mixer.speeds_from_wrench(wrench.thrust_n, wrench.torque_frd_nm, wrench.armed)
+        self._rotor_cmd = self.mixer.speeds_from_wrench_floats(
+            wrench.thrust_n, wrench.torque_frd_nm, wrench.armed
+        )
         self._last_actuator_us = self.clock.now_us()
 
     def _step_physics(self, now_us: int) -> None:
         self._release_frames(now_us)
-        timeout_us = self.config.actuator_timeout_s * 1e6
-        if self._last_actuator_us is None or now_us - self._last_actuator_us > timeout_us:
-            self._rotor_cmd = np.zeros(4)
+        if self._last_actuator_us is None or now_us - self._last_actuator_us > self._actuator_timeout_us:
+            self._rotor_cmd = _ROTORS_STOPPED
         if now_us >= self._next_wind_us:
-            self._wind_W = self.wind.step((now_us - self._last_wind_us) / 1e6)
+            self._wind_W = self.wind.step_floats((now_us - self._last_wind_us) / 1e6)
             self._last_wind_us = now_us
             self._next_wind_us = now_us + self._wind_period_us
         self.vehicle.step(self._physics_dt_us, self._rotor_cmd, self._wind_W)
@@ -230,7 +235,8 @@ class SimNode:
 
     def _publish_imu(self, now_us: int) -> None:
         s = self.imu.sample(self.state, now_us)
-        a, g, m = s.accel_B_mps2, s.gyro_B_radps, s.mag_B_gauss
+        # Python floats: numpy scalars are slower to pack and to check.
+        a, g, m = s.accel_B_mps2.tolist(), s.gyro_B_radps.tolist(), s.mag_B_gauss.tolist()
         self._publish(
             self._wiring,
             self.topics.sensors,
@@ -293,18 +299,22 @@ class SimNode:
         )
 
     def _publish_truth(self, now_us: int) -> None:
+        # From the state's floats: arrays read from the state would have to be read back by the next
+        # physics step (sim.state.VehicleState.floats).
         st = self.state
-        q = quat_wxyz_from_matrix(st.R_WB)
-        camera_height = -(st.position_W + st.R_WB @ self.config.camera.t_B_m)[2]
+        x = st.floats()
+        _, _, down_m = x[POSITION]
+        _, _, _, _, _, _, r20, r21, r22 = x[ATTITUDE]
+        t_x, t_y, t_z = self._camera_offset_B_m
         truth = SimTruthMessage(
             time_us=now_us,
-            position_ned_m=st.position_W,
-            velocity_ned_mps=st.velocity_W,
-            q_wxyz=q,
-            rates_frd_radps=st.omega_B,
-            wind_ned_mps=st.wind_W,
-            rotor_speed_radps=st.rotor_speed_radps,
-            camera_height_m=float(camera_height),
+            position_ned_m=np.array(x[POSITION]),
+            velocity_ned_mps=np.array(x[VELOCITY]),
+            q_wxyz=np.array(quat_wxyz_from_rows(x[ATTITUDE])),
+            rates_frd_radps=np.array(x[RATES]),
+            wind_ned_mps=np.array(x[WIND]),
+            rotor_speed_radps=np.array(x[ROTOR_SPEEDS]),
+            camera_height_m=-(down_m + (r20 * t_x + r21 * t_y + r22 * t_z)),
             on_ground=bool(st.on_ground),
         )
         self._publish(self._truth, self.topics.truth, truth.to_message())

@@ -22,14 +22,16 @@ the model's previous sample, so any schedule with increasing times is handled co
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from protocol.conventions import GRAVITY_MPS2, US_PER_S
 from protocol.geometry import atmosphere
-from protocol.geometry.geodesy import SIMULATED_SITE, GeodeticOrigin, geodetic_from_ned
-from sim.state import VehicleState
+from protocol.geometry.geodesy import SIMULATED_SITE, GeodeticOrigin, geodetic_of_point
+from sim.gauss_markov import GaussMarkovProcess
+from sim.state import ATTITUDE, POSITION, RATES, SPECIFIC_FORCE, VELOCITY, VehicleState
 
 #: sqrt(-2 ln 0.05): the radius, in per-axis standard deviations, holding 95 % of a circular 2-D Gaussian.
 _RADIUS_95_PER_SIGMA_2D = math.sqrt(-2.0 * math.log(0.05))
@@ -43,41 +45,6 @@ def discrete_white_noise_std(noise_density: float, sample_rate_hz: float) -> flo
     _require_non_negative("noise_density", noise_density)
     _require_positive("sample_rate_hz", sample_rate_hz)
     return noise_density * math.sqrt(sample_rate_hz / 2.0)
-
-
-class GaussMarkovProcess:
-    """A vector first-order Gauss-Markov (Ornstein-Uhlenbeck) process with stationary std ``sigma``.
-
-    ``x(t + dt) = phi x(t) + sigma sqrt(1 - phi^2) N(0, 1)`` with ``phi = exp(-dt / tau)``: the exact
-    discretisation, so the statistics do not depend on the step sizes. The autocorrelation at lag ``t``
-    is ``exp(-t / tau)``. The process starts in its stationary distribution.
-    """
-
-    def __init__(
-        self, sigma: float | np.ndarray, correlation_time_s: float, rng: np.random.Generator, size: int
-    ) -> None:
-        """``sigma``: stationary std, a scalar or (size,) [unit]; ``correlation_time_s``: tau [s]."""
-        self._sigma = np.broadcast_to(np.asarray(sigma, dtype=float), (size,)).copy()
-        if np.any(self._sigma < 0) or not np.all(np.isfinite(self._sigma)):
-            raise ValueError(f"sigma must be finite and non-negative, got {sigma}")
-        _require_positive("correlation_time_s", correlation_time_s)
-        self._tau_s = float(correlation_time_s)
-        self._rng = rng
-        self._value = self._sigma * rng.standard_normal(size)
-
-    @property
-    def value(self) -> np.ndarray:
-        """The current value, (size,) (a copy)."""
-        return self._value.copy()
-
-    def advance(self, dt_s: float) -> np.ndarray:
-        """Move the process on by ``dt_s`` >= 0 seconds and return the new value (a copy)."""
-        if dt_s < 0:
-            raise ValueError(f"dt_s must be non-negative, got {dt_s}")
-        phi = math.exp(-dt_s / self._tau_s)
-        innovation_std = self._sigma * math.sqrt(-math.expm1(-2.0 * dt_s / self._tau_s))
-        self._value = phi * self._value + innovation_std * self._rng.standard_normal(self._value.shape)
-        return self._value.copy()
 
 
 # --------------------------------------------------------------------------------------------- IMU
@@ -235,6 +202,9 @@ class Imu:
     gyro = omega_B + gyro bias + noise; accel = specific_force_B + accel bias + noise;
     mag = R_WB^T B_W + hard iron + noise. The biases start at their turn-on values (drawn at
     construction) and random-walk by the time since the previous sample.
+
+    Written out on floats, with the sample's 15 normal draws taken in one call: at 50 Hz numpy's
+    per-call cost on 3-vectors (about 1 us a call) was most of the sample's time.
     """
 
     def __init__(self, params: ImuParams, rng: np.random.Generator) -> None:
@@ -242,24 +212,27 @@ class Imu:
         self._rng = rng
         self._clock = _SampleClock()
         self._field_W_gauss = params.magnetometer.earth_field.field_W_gauss()
-        self._gyro_bias_radps = params.gyro_turn_on_bias_sigma_radps * rng.standard_normal(3)
-        self._accel_bias_mps2 = params.accel_turn_on_bias_sigma_mps2 * rng.standard_normal(3)
-        self._hard_iron_gauss = params.magnetometer.hard_iron_sigma_gauss * rng.standard_normal(3)
+        self._field_W = tuple(self._field_W_gauss.tolist())
+        self._gyro_bias = tuple((params.gyro_turn_on_bias_sigma_radps * rng.standard_normal(3)).tolist())
+        self._accel_bias = tuple((params.accel_turn_on_bias_sigma_mps2 * rng.standard_normal(3)).tolist())
+        self._hard_iron = tuple((params.magnetometer.hard_iron_sigma_gauss * rng.standard_normal(3)).tolist())
+        self._gyro_noise_std = params.gyro_noise_std_radps
+        self._accel_noise_std = params.accel_noise_std_mps2
 
     @property
     def gyro_bias_radps(self) -> np.ndarray:
         """True gyro bias at the latest sample, (3,) body FRD [rad/s] (a copy)."""
-        return self._gyro_bias_radps.copy()
+        return np.array(self._gyro_bias)
 
     @property
     def accel_bias_mps2(self) -> np.ndarray:
         """True accelerometer bias at the latest sample, (3,) body FRD [m/s^2] (a copy)."""
-        return self._accel_bias_mps2.copy()
+        return np.array(self._accel_bias)
 
     @property
     def hard_iron_gauss(self) -> np.ndarray:
         """True hard-iron offset, (3,) body FRD [gauss] (a copy)."""
-        return self._hard_iron_gauss.copy()
+        return np.array(self._hard_iron)
 
     @property
     def field_W_gauss(self) -> np.ndarray:
@@ -269,22 +242,54 @@ class Imu:
     def sample(self, state: VehicleState, time_us: int) -> ImuSample:
         """Read the sensors at ``time_us`` (not earlier than the previous sample) from the true ``state``."""
         p = self.params
-        dt_s = self._clock.advance(time_us)
-        rng = self._rng
-        sqrt_dt = math.sqrt(dt_s)
-        self._gyro_bias_radps = self._gyro_bias_radps + (
-            p.gyro_bias_random_walk_radps_per_rts * sqrt_dt * rng.standard_normal(3)
+        sqrt_dt = math.sqrt(self._clock.advance(time_us))
+        # The draws in their order: gyro bias walk, accel bias walk, gyro, accel and magnetometer noise.
+        n = self._rng.standard_normal(15).tolist()
+        x = state.floats()
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = x[ATTITUDE]
+
+        gyro_walk = p.gyro_bias_random_walk_radps_per_rts * sqrt_dt
+        self._gyro_bias, gyro = _triad_reading(
+            x[RATES], self._gyro_bias, gyro_walk, n[0:3], self._gyro_noise_std, n[6:9]
         )
-        self._accel_bias_mps2 = self._accel_bias_mps2 + (
-            p.accel_bias_random_walk_mps2_per_rts * sqrt_dt * rng.standard_normal(3)
+        accel_walk = p.accel_bias_random_walk_mps2_per_rts * sqrt_dt
+        self._accel_bias, accel = _triad_reading(
+            x[SPECIFIC_FORCE], self._accel_bias, accel_walk, n[3:6], self._accel_noise_std, n[9:12]
         )
-        gyro = np.asarray(state.omega_B, dtype=float) + self._gyro_bias_radps
-        gyro = gyro + p.gyro_noise_std_radps * rng.standard_normal(3)
-        accel = np.asarray(state.specific_force_B, dtype=float) + self._accel_bias_mps2
-        accel = accel + p.accel_noise_std_mps2 * rng.standard_normal(3)
-        field_B = np.asarray(state.R_WB, dtype=float).T @ self._field_W_gauss
-        mag = field_B + self._hard_iron_gauss + p.magnetometer.noise_gauss * rng.standard_normal(3)
-        return ImuSample(time_us=int(time_us), accel_B_mps2=accel, gyro_B_radps=gyro, mag_B_gauss=mag)
+
+        # R_WB^T B_W, then the hard iron and the noise.
+        e0, e1, e2 = self._field_W
+        h0, h1, h2 = self._hard_iron
+        std = p.magnetometer.noise_gauss
+        mag = (
+            r00 * e0 + r10 * e1 + r20 * e2 + h0 + std * n[12],
+            r01 * e0 + r11 * e1 + r21 * e2 + h1 + std * n[13],
+            r02 * e0 + r12 * e1 + r22 * e2 + h2 + std * n[14],
+        )
+        return ImuSample(
+            time_us=int(time_us),
+            accel_B_mps2=np.array(accel),
+            gyro_B_radps=np.array(gyro),
+            mag_B_gauss=np.array(mag),
+        )
+
+
+def _triad_reading(
+    truth: Sequence[float],
+    bias: tuple[float, ...],
+    walk_std: float,
+    walk_draws: Sequence[float],
+    noise_std: float,
+    noise_draws: Sequence[float],
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """(bias', reading) of a three-axis inertial sensor: bias' = bias + walk_std N(0, 1), reading =
+    truth + bias' + noise_std N(0, 1), each (3,) as floats, with the given N(0, 1) draws."""
+    b0, b1, b2 = bias
+    n0, n1, n2 = walk_draws
+    b0, b1, b2 = b0 + walk_std * n0, b1 + walk_std * n1, b2 + walk_std * n2
+    t0, t1, t2 = truth
+    m0, m1, m2 = noise_draws
+    return (b0, b1, b2), (t0 + b0 + noise_std * m0, t1 + b1 + noise_std * m1, t2 + b2 + noise_std * m2)
 
 
 # --------------------------------------------------------------------------------------- barometer
@@ -366,15 +371,20 @@ class Barometer:
         return float(self._drift.value[0])
 
     def sample(self, state: VehicleState, time_us: int) -> BaroSample:
-        """Read the sensor at ``time_us`` (not earlier than the previous sample) from the true ``state``."""
+        """Read the sensor at ``time_us`` (not earlier than the previous sample) from the true ``state``.
+
+        On floats, with the three normal draws (drift, pressure, temperature) taken in one call: at
+        50 Hz numpy's per-call cost was most of the sample's time."""
         p = self.params
         dt_s = self._clock.advance(time_us)
-        drift_m = float(self._drift.advance(dt_s)[0])
-        altitude_msl_m = p.ground_altitude_msl_m - float(state.position_W[2])
+        n_drift, n_pressure, n_temperature = self._rng.standard_normal(3).tolist()
+        (drift_m,) = self._drift.advance_with(dt_s, (n_drift,))
+        _, _, down_m = state.floats()[POSITION]
+        altitude_msl_m = p.ground_altitude_msl_m - down_m
         pressure = float(atmosphere.pressure_hpa(altitude_msl_m + drift_m))
-        pressure += p.pressure_noise_hpa * float(self._rng.standard_normal())
+        pressure += p.pressure_noise_hpa * n_pressure
         temperature_c = float(atmosphere.temperature_k(altitude_msl_m)) - 273.15
-        temperature_c += p.temperature_noise_c * float(self._rng.standard_normal())
+        temperature_c += p.temperature_noise_c * n_temperature
         return BaroSample(time_us=int(time_us), pressure_hpa=pressure, temperature_c=temperature_c)
 
 
@@ -484,37 +494,42 @@ class Gps:
         self._clock = _SampleClock()
         h_white = params.horizontal_white_noise_m
         v_white = params.vertical_white_noise_m
-        self._white_sigma_m = np.array([h_white, h_white, v_white])
+        white_sigma_m = np.array([h_white, h_white, v_white])
+        self._white_sigma_m = tuple(white_sigma_m.tolist())
         correlated_sigma_m = np.sqrt(
-            np.array([params.horizontal_sigma_m] * 2 + [params.vertical_sigma_m]) ** 2
-            - self._white_sigma_m**2
+            np.array([params.horizontal_sigma_m] * 2 + [params.vertical_sigma_m]) ** 2 - white_sigma_m**2
         )
         self._correlated = GaussMarkovProcess(correlated_sigma_m, params.correlation_time_s, rng, size=3)
-        self._last_error_ned_m = self._correlated.value
+        self._last_error_ned_m = tuple(self._correlated.value.tolist())
 
     @property
     def position_error_ned_m(self) -> np.ndarray:
         """True position error of the latest fix (correlated and white parts), (3,) NED [m] (a copy)."""
-        return self._last_error_ned_m.copy()
+        return np.array(self._last_error_ned_m)
 
     def sample(self, state: VehicleState, time_us: int) -> GpsSample:
-        """The fix at ``time_us`` (not earlier than the previous fix) for the true ``state``."""
+        """The fix at ``time_us`` (not earlier than the previous fix) for the true ``state``.
+
+        On floats, with the nine normal draws (correlated error, white error, velocity) taken in one
+        call, as the other sensors."""
         p = self.params
         dt_s = self._clock.advance(time_us)
-        error_ned_m = self._correlated.advance(dt_s) + self._white_sigma_m * self._rng.standard_normal(3)
-        self._last_error_ned_m = error_ned_m
-        lat_deg, lon_deg, alt_msl_m = geodetic_from_ned(
-            p.origin, np.asarray(state.position_W, dtype=float) + error_ned_m
-        )
-        velocity = np.asarray(
-            state.velocity_W, dtype=float
-        ) + p.velocity_noise_mps * self._rng.standard_normal(3)
+        n = self._rng.standard_normal(9).tolist()
+        c0, c1, c2 = self._correlated.advance_with(dt_s, n[0:3])
+        s0, s1, s2 = self._white_sigma_m
+        e0, e1, e2 = c0 + s0 * n[3], c1 + s1 * n[4], c2 + s2 * n[5]
+        self._last_error_ned_m = (e0, e1, e2)
+        x = state.floats()
+        north_m, east_m, down_m = x[POSITION]
+        lat_deg, lon_deg, alt_msl_m = geodetic_of_point(p.origin, north_m + e0, east_m + e1, down_m + e2)
+        v0, v1, v2 = x[VELOCITY]
+        std = p.velocity_noise_mps
         return GpsSample(
             time_us=int(time_us),
             lat_deg=lat_deg,
             lon_deg=lon_deg,
             alt_msl_m=alt_msl_m,
-            velocity_ned_mps=velocity,
+            velocity_ned_mps=np.array((v0 + std * n[6], v1 + std * n[7], v2 + std * n[8])),
             fix_type=3,
             satellites=p.satellites,
             eph_m=p.horizontal_sigma_m,

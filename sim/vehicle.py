@@ -26,7 +26,7 @@ import numpy as np
 
 from protocol.conventions import GRAVITY_MPS2
 from protocol.geometry.rotations import orthonormalised
-from sim.state import VehicleState
+from sim.state import ATTITUDE, POSITION, RATES, ROTOR_SPEEDS, VELOCITY, VehicleState
 
 #: How often the attitude matrix is re-orthonormalised [steps]. The exponential-map update keeps
 #: R_WB orthonormal to rounding error each step; this only stops the rounding from accumulating.
@@ -219,11 +219,20 @@ class MotorMixer:
         Disarmed: all zero. Armed: every speed in [rotor_speed_min_radps, rotor_speed_max_radps],
         saturated as described in the class docstring.
         """
+        return np.array(self.speeds_from_wrench_floats(thrust_n, torque_B_nm, armed))
+
+    def speeds_from_wrench_floats(
+        self, thrust_n: float, torque_B_nm: np.ndarray | tuple[float, float, float], armed: bool
+    ) -> tuple[float, float, float, float]:
+        """:meth:`speeds_from_wrench` as four floats, for the physics step, which works on floats (and
+        on floats itself: numpy's per-call cost on four values would be most of the work)."""
         if not armed:
-            return np.zeros(4)
-        tau_x, tau_y, tau_z = (float(t) for t in torque_B_nm)
+            return (0.0, 0.0, 0.0, 0.0)
+        tau_x, tau_y, tau_z = _as_floats(torque_B_nm)
         thrust_n = float(thrust_n)
-        if not all(math.isfinite(v) for v in (thrust_n, tau_x, tau_y, tau_z)):
+        if not (
+            math.isfinite(thrust_n) and math.isfinite(tau_x) and math.isfinite(tau_y) and math.isfinite(tau_z)
+        ):
             raise ValueError(f"thrust_n and torque_B_nm must be finite, got {thrust_n}, {torque_B_nm}")
         p = self.params
         u_min, u_max = self._u_min, self._u_max
@@ -261,17 +270,13 @@ class MotorMixer:
 
         front_back_mean = mean_u - yaw_half_diff
         right_left_mean = mean_u + yaw_half_diff
-        u = np.array(
-            [
-                front_back_mean + pitch_half_diff,  # front
-                right_left_mean - roll_half_diff,  # right
-                front_back_mean - pitch_half_diff,  # back
-                right_left_mean + roll_half_diff,  # left
-            ],
-            dtype=np.float64,
-        )
         # The clip only absorbs rounding at the limits.
-        return np.sqrt(np.clip(u, u_min, u_max))
+        return (
+            math.sqrt(min(max(front_back_mean + pitch_half_diff, u_min), u_max)),  # front
+            math.sqrt(min(max(right_left_mean - roll_half_diff, u_min), u_max)),  # right
+            math.sqrt(min(max(front_back_mean - pitch_half_diff, u_min), u_max)),  # back
+            math.sqrt(min(max(right_left_mean + roll_half_diff, u_min), u_max)),  # left
+        )
 
     def wrench_from_speeds(self, rotor_speed_radps: np.ndarray) -> tuple[float, np.ndarray]:
         """(thrust_n along -z_B, torque_B_nm (3,) body FRD) produced by rotor speeds (4,) [rad/s]."""
@@ -303,13 +308,21 @@ def hovering_state(params: QuadrotorParams, position_W: np.ndarray, time_us: int
 
 @dataclass
 class _StepConstants:
-    """Factors of the exact discretisations that depend only on the step length."""
+    """What :meth:`Quadrotor.step` needs that depends only on the parameters and the step length:
+    the factors of the exact discretisations, and products of parameters (each grouped as the
+    step's expressions group it, so that the arithmetic is the same)."""
 
     dt_us: int
     dt_s: float
+    half_dt_s: float
+    inv_dt: float  # 1 / dt [1/s]
     motor_gain: float  # 1 - exp(-dt / tau_motor)
     settle_decay: float  # exp(-dt / tau_settle)
     settle_gain: float  # 1 - settle_decay
+    roll_pitch_gain: float  # l k_f [N m / (rad/s)^2]
+    minus_rotor_drag: float  # -c
+    minus_half_rho_cd_a: float  # -1/2 rho C_d A [kg/m]
+    inv_mass: float  # 1 / m [1/kg]
 
 
 class Quadrotor:
@@ -345,48 +358,72 @@ class Quadrotor:
         if constants is None or constants.dt_us != dt_us:
             if not (isinstance(dt_us, int | np.integer) and dt_us > 0):
                 raise ValueError(f"dt_us must be a positive integer, got {dt_us!r}")
+            p = self.params
             dt_s = dt_us * 1e-6
-            settle_decay = math.exp(-dt_s / self.params.ground_settle_time_constant_s)
+            settle_decay = math.exp(-dt_s / p.ground_settle_time_constant_s)
             constants = _StepConstants(
                 dt_us=dt_us,
                 dt_s=dt_s,
-                motor_gain=-math.expm1(-dt_s / self.params.motor_time_constant_s),
+                half_dt_s=0.5 * dt_s,
+                inv_dt=1.0 / dt_s,
+                motor_gain=-math.expm1(-dt_s / p.motor_time_constant_s),
                 settle_decay=settle_decay,
                 settle_gain=1.0 - settle_decay,
+                roll_pitch_gain=p.arm_m * p.thrust_coeff,
+                minus_rotor_drag=-p.rotor_drag_coeff,
+                minus_half_rho_cd_a=-0.5 * p.air_density_kgpm3 * p.body_drag_area_m2,
+                inv_mass=1.0 / p.mass_kg,
             )
             self._constants = constants
         return constants
 
-    def step(self, dt_us: int, rotor_speed_cmd_radps: np.ndarray, wind_W: np.ndarray) -> None:
+    def step(
+        self,
+        dt_us: int,
+        rotor_speed_cmd_radps: np.ndarray | tuple[float, ...],
+        wind_W: np.ndarray | tuple[float, ...],
+    ) -> None:
         """Advance ``self.state`` by ``dt_us`` [us].
 
         Args:
             dt_us: step length [us], positive.
             rotor_speed_cmd_radps: (4,) rotor speed commands [rad/s] (front, right, back, left), held over
-                the step; clipped to [0, rotor_speed_max_radps] as the speed controllers would.
-            wind_W: (3,) wind velocity at the vehicle, world NED [m/s], held over the step.
+                the step; clipped to [0, rotor_speed_max_radps] as the speed controllers would. An array
+                or a tuple of floats (which saves converting one at every step).
+            wind_W: (3,) wind velocity at the vehicle, world NED [m/s], held over the step; an array or
+                a tuple of floats.
 
         Ground contact (the ground is z = 0; contact while the centre of mass is at or below
         ``gear_height_m`` above it): the centre of mass is held at gear height, downward velocity is
         removed, horizontal velocity is removed by Coulomb friction (impulse up to mu times the normal
         impulse), and the gear levels the airframe and damps its body rates, until the net vertical force
         points up (lift-off). Each new contact is appended to ``touchdowns``.
+
+        Written out on floats: at 500 Hz numpy's per-call cost on 3-vectors and 3x3 matrices (about
+        1 us a call) would be several times the arithmetic. The state is read and written as floats
+        too (:meth:`sim.state.VehicleState.floats`).
         """
-        k = self._step_constants(dt_us)
+        k = self._constants
+        if k is None or k.dt_us != dt_us:
+            k = self._step_constants(dt_us)
         dt = k.dt_s
         p = self.params
         s = self.state
-        mass = p.mass_kg
         jx, jy, jz = p.inertia_kgm2
         gear_z = -p.gear_height_m
 
-        px, py, pz = s.position_W.tolist()
-        vx, vy, vz = s.velocity_W.tolist()
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = s.R_WB.ravel().tolist()
-        wx, wy, wz = s.omega_B.tolist()
-        w0, w1, w2, w3 = s.rotor_speed_radps.tolist()
-        c0, c1, c2, c3 = np.asarray(rotor_speed_cmd_radps, dtype=float).tolist()
-        wind_x, wind_y, wind_z = np.asarray(wind_W, dtype=float).tolist()
+        x = s.floats()
+        px, py, pz = x[POSITION]
+        vx, vy, vz = x[VELOCITY]
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = x[ATTITUDE]
+        wx, wy, wz = x[RATES]
+        w0, w1, w2, w3 = x[ROTOR_SPEEDS]
+        c0, c1, c2, c3 = (
+            rotor_speed_cmd_radps
+            if type(rotor_speed_cmd_radps) is tuple
+            else _as_floats(rotor_speed_cmd_radps)
+        )
+        wind_x, wind_y, wind_z = wind_W if type(wind_W) is tuple else _as_floats(wind_W)
 
         # Motors: exact first-order lag towards the (clipped) command.
         w_max = p.rotor_speed_max_radps
@@ -398,10 +435,9 @@ class Quadrotor:
         u0, u1, u2, u3 = w0 * w0, w1 * w1, w2 * w2, w3 * w3
 
         # Rotor wrench in body FRD.
-        kf = p.thrust_coeff
-        thrust = kf * (u0 + u1 + u2 + u3)
-        tau_x = p.arm_m * kf * (u3 - u1)
-        tau_y = p.arm_m * kf * (u0 - u2)
+        thrust = p.thrust_coeff * (u0 + u1 + u2 + u3)
+        tau_x = k.roll_pitch_gain * (u3 - u1)
+        tau_y = k.roll_pitch_gain * (u0 - u2)
         tau_z = p.torque_coeff * (u1 + u3 - u0 - u2)
 
         # Air-relative velocity, world and body.
@@ -410,17 +446,17 @@ class Quadrotor:
         vb_y = r01 * vrel_x + r11 * vrel_y + r21 * vrel_z
 
         # Body-frame force: thrust along -z_B, rotor drag in the rotor plane.
-        rotor_drag = -p.rotor_drag_coeff * (w0 + w1 + w2 + w3)
+        rotor_drag = k.minus_rotor_drag * (w0 + w1 + w2 + w3)
         fb_x = rotor_drag * vb_x
         fb_y = rotor_drag * vb_y
         fb_z = -thrust
 
         # Quadratic airframe drag, world frame (isotropic).
         airspeed = math.sqrt(vrel_x * vrel_x + vrel_y * vrel_y + vrel_z * vrel_z)
-        body_drag = -0.5 * p.air_density_kgpm3 * p.body_drag_area_m2 * airspeed
+        body_drag = k.minus_half_rho_cd_a * airspeed
 
         # Free-flight acceleration, world NED.
-        inv_mass = 1.0 / mass
+        inv_mass = k.inv_mass
         acc_x = (r00 * fb_x + r01 * fb_y + r02 * fb_z + body_drag * vrel_x) * inv_mass
         acc_y = (r10 * fb_x + r11 * fb_y + r12 * fb_z + body_drag * vrel_y) * inv_mass
         acc_z = (r20 * fb_x + r21 * fb_y + r22 * fb_z + body_drag * vrel_z) * inv_mass + GRAVITY_MPS2
@@ -456,7 +492,7 @@ class Quadrotor:
             # Euler's equations J domega/dt = tau - omega x J omega, by the explicit midpoint rule: plain
             # Euler would grow the gyroscopic nutation by about (rate dt)^2 / 2 per step.
             hx, hy, hz = jx * wx, jy * wy, jz * wz
-            half_dt = 0.5 * dt
+            half_dt = k.half_dt_s
             wx_mid = wx + (tau_x - (wy * hz - wz * hy)) / jx * half_dt
             wy_mid = wy + (tau_y - (wz * hx - wx * hz)) / jy * half_dt
             wz_mid = wz + (tau_z - (wx * hy - wy * hx)) / jz * half_dt
@@ -505,38 +541,38 @@ class Quadrotor:
                 r20 * e02 + r21 * e12 + r22 * e22,
             )
 
-        R_WB = np.array((r00, r01, r02, r10, r11, r12, r20, r21, r22)).reshape(3, 3)
+        R_WB: tuple[float, ...] = (r00, r01, r02, r10, r11, r12, r20, r21, r22)
         if in_contact and (r02 != 0.0 or r12 != 0.0):
             R_WB = _tilted_towards_level(R_WB, k.settle_gain)
         self._steps_since_orthonormalisation += 1
         if self._steps_since_orthonormalisation >= _REORTHONORMALISE_EVERY_STEPS:
-            R_WB = orthonormalised(R_WB)
+            R_WB = tuple(orthonormalised(np.array(R_WB).reshape(3, 3)).ravel().tolist())
             self._steps_since_orthonormalisation = 0
 
         # What the vehicle actually did over the step (includes the ground's reaction).
-        inv_dt = 1.0 / dt
+        inv_dt = k.inv_dt
         acc_x = (vx_new - vx) * inv_dt
         acc_y = (vy_new - vy) * inv_dt
         acc_z = (vz_new - vz) * inv_dt
         sf_x, sf_y, sf_z = acc_x, acc_y, acc_z - GRAVITY_MPS2
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = R_WB.ravel().tolist()
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = R_WB
 
-        s.time_us += dt_us
-        s.position_W = np.array((px_new, py_new, pz_new))
-        s.velocity_W = np.array((vx_new, vy_new, vz_new))
-        s.R_WB = R_WB
-        s.omega_B = np.array((wx_new, wy_new, wz_new))
-        s.acceleration_W = np.array((acc_x, acc_y, acc_z))
-        s.specific_force_B = np.array(
-            (
-                r00 * sf_x + r10 * sf_y + r20 * sf_z,
-                r01 * sf_x + r11 * sf_y + r21 * sf_z,
-                r02 * sf_x + r12 * sf_y + r22 * sf_z,
-            )
+        # One flat tuple in the layout of sim.state.VehicleState.floats.
+        # fmt: off
+        values = (
+            px_new, py_new, pz_new,
+            vx_new, vy_new, vz_new,
+            r00, r01, r02, r10, r11, r12, r20, r21, r22,
+            wx_new, wy_new, wz_new,
+            acc_x, acc_y, acc_z,
+            r00 * sf_x + r10 * sf_y + r20 * sf_z,
+            r01 * sf_x + r11 * sf_y + r21 * sf_z,
+            r02 * sf_x + r12 * sf_y + r22 * sf_z,
+            w0, w1, w2, w3,
+            wind_x, wind_y, wind_z,
         )
-        s.rotor_speed_radps = np.array((w0, w1, w2, w3))
-        s.on_ground = in_contact
-        s.wind_W = np.array((wind_x, wind_y, wind_z))
+        # fmt: on
+        s.set_floats(s.time_us + dt_us, in_contact, values)
 
     def _record_touchdown(
         self, time_us: int, vx: float, vy: float, vz: float, acc_z: float, drop_m: float
@@ -552,12 +588,23 @@ class Quadrotor:
         )
 
 
-def _tilted_towards_level(R_WB: np.ndarray, fraction: float) -> np.ndarray:
-    """R_WB turned by ``fraction`` of its tilt about the horizontal world axis that levels it.
+def _as_floats(vector: np.ndarray | tuple[float, ...]) -> tuple[float, ...] | list[float]:
+    """A vector's entries as Python floats: a tuple as it is, anything else through numpy."""
+    if type(vector) is tuple:
+        return vector
+    values: list[float] = np.asarray(vector, dtype=float).tolist()
+    return values
+
+
+def _tilted_towards_level(R_WB: tuple[float, ...], fraction: float) -> tuple[float, ...]:
+    """R_WB (row-major, 9 floats) turned by ``fraction`` of its tilt about the horizontal world axis that
+    levels it.
 
     The smallest rotation that takes the body z axis to world down leaves the heading unchanged.
+    On floats, as the step that calls it at every step on the ground.
     """
-    b3_x, b3_y, b3_z = R_WB[:, 2].tolist()
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R_WB
+    b3_x, b3_y, b3_z = r02, r12, r22
     # axis = b3 x e3 = (b3_y, -b3_x, 0); |axis| = sin(tilt).
     sin_tilt = math.hypot(b3_x, b3_y)
     if sin_tilt == 0.0:
@@ -565,14 +612,20 @@ def _tilted_towards_level(R_WB: np.ndarray, fraction: float) -> np.ndarray:
     turn = fraction * math.atan2(sin_tilt, b3_z)
     n_x, n_y = b3_y / sin_tilt, -b3_x / sin_tilt
     c, s = math.cos(turn), math.sin(turn)
-    # Rodrigues about the horizontal unit axis (n_x, n_y, 0).
-    turn_W = np.array(
-        [
-            [c + n_x * n_x * (1 - c), n_x * n_y * (1 - c), n_y * s],
-            [n_x * n_y * (1 - c), c + n_y * n_y * (1 - c), -n_x * s],
-            [-n_y * s, n_x * s, c],
-        ]
+    # Rodrigues about the horizontal unit axis (n_x, n_y, 0): T R_WB with
+    # T = [[c + n_x^2 (1 - c), n_x n_y (1 - c), n_y s], [n_x n_y (1 - c), c + n_y^2 (1 - c), -n_x s],
+    #      [-n_y s, n_x s, c]].
+    t00, t01, t02 = c + n_x * n_x * (1 - c), n_x * n_y * (1 - c), n_y * s
+    t10, t11, t12 = n_x * n_y * (1 - c), c + n_y * n_y * (1 - c), -n_x * s
+    t20, t21, t22 = -n_y * s, n_x * s, c
+    return (
+        t00 * r00 + t01 * r10 + t02 * r20,
+        t00 * r01 + t01 * r11 + t02 * r21,
+        t00 * r02 + t01 * r12 + t02 * r22,
+        t10 * r00 + t11 * r10 + t12 * r20,
+        t10 * r01 + t11 * r11 + t12 * r21,
+        t10 * r02 + t11 * r12 + t12 * r22,
+        t20 * r00 + t21 * r10 + t22 * r20,
+        t20 * r01 + t21 * r11 + t22 * r21,
+        t20 * r02 + t21 * r12 + t22 * r22,
     )
-    # Annotated: numpy's stubs type this product as Any.
-    levelled: np.ndarray = turn_W @ R_WB
-    return levelled

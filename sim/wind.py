@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim.gauss_markov import GaussMarkovProcess
+
 
 def _vector3(name: str, value: Sequence[float]) -> tuple[float, float, float]:
     vector = tuple(float(v) for v in value)
@@ -96,19 +98,21 @@ class WindParams:
 class WindModel:
     """Wind at the vehicle over time: steady + turbulence + gusts, world NED [m/s].
 
-    The turbulence is a first-order Gauss-Markov process per axis, dx = -x / tau dt + noise, with
-    stationary standard deviation sigma. It is discretised exactly, x' = phi x + sigma sqrt(1 - phi^2) n
-    with phi = exp(-dt / tau) and n ~ N(0, 1), so its statistics do not depend on the step length. It
-    starts from a draw of its stationary distribution, so it is stationary from t = 0. All randomness
-    comes from ``rng``: the same seed gives the same wind.
+    The turbulence is a first-order Gauss-Markov process per axis
+    (:class:`sim.gauss_markov.GaussMarkovProcess`), dx = -x / tau dt + noise, with stationary standard
+    deviation sigma. It is discretised exactly, x' = phi x + sigma sqrt(1 - phi^2) n with
+    phi = exp(-dt / tau) and n ~ N(0, 1), so its statistics do not depend on the step length. It starts
+    from a draw of its stationary distribution, so it is stationary from t = 0. All randomness comes
+    from ``rng``: the same seed gives the same wind.
     """
 
     def __init__(self, params: WindParams, rng: np.random.Generator) -> None:
         self.params = params
         self._rng = rng
-        self._sigma = np.array(params.turbulence_sigma_mps)
-        self._steady = np.array(params.steady_W_mps)
-        self._turbulence = self._sigma * rng.standard_normal(3)
+        self._process = GaussMarkovProcess(
+            np.array(params.turbulence_sigma_mps), params.turbulence_time_constant_s, rng, size=3
+        )
+        self._turbulence = self._process.value_floats
         self._time_s = 0.0
         self._wind = self._compose()
 
@@ -120,30 +124,32 @@ class WindModel:
     @property
     def wind_W(self) -> np.ndarray:
         """(3,) wind at the current time, world NED [m/s] (a copy)."""
-        return self._wind.copy()
+        return np.array(self._wind)
 
     @property
     def turbulence_W(self) -> np.ndarray:
         """(3,) turbulent part of the wind at the current time, world NED [m/s] (a copy)."""
-        return self._turbulence.copy()
+        return np.array(self._turbulence)
 
     def step(self, dt_s: float) -> np.ndarray:
         """Advance by ``dt_s`` [s] (>= 0) and return the (3,) wind at the new time, world NED [m/s]."""
-        if not (math.isfinite(dt_s) and dt_s >= 0):
-            raise ValueError(f"dt_s must be non-negative and finite, got {dt_s}")
-        phi = math.exp(-dt_s / self.params.turbulence_time_constant_s)
-        innovation_scale = math.sqrt(-math.expm1(-2.0 * dt_s / self.params.turbulence_time_constant_s))
-        self._turbulence = (
-            phi * self._turbulence + innovation_scale * self._sigma * self._rng.standard_normal(3)
-        )
+        return np.array(self.step_floats(dt_s))
+
+    def step_floats(self, dt_s: float) -> tuple[float, float, float]:
+        """:meth:`step` with the wind as three floats (north, east, down) [m/s], for the simulator's
+        physics, which works on floats (the model does too: three components at 50 Hz, where numpy's
+        per-call cost would be most of the work)."""
+        self._turbulence = self._process.advance_with(dt_s, self._rng.standard_normal(3).tolist())
         self._time_s += dt_s
         self._wind = self._compose()
-        return self._wind.copy()
+        return self._wind
 
-    def _compose(self) -> np.ndarray:
-        wind = self._steady + self._turbulence
+    def _compose(self) -> tuple[float, float, float]:
+        (w0, w1, w2), (t0, t1, t2) = self.params.steady_W_mps, self._turbulence
+        w0, w1, w2 = w0 + t0, w1 + t1, w2 + t2
         for gust in self.params.gusts:
             fraction = gust.shape(self._time_s)
             if fraction > 0.0:
-                wind = wind + fraction * np.array(gust.peak_W_mps)
-        return wind
+                g0, g1, g2 = gust.peak_W_mps
+                w0, w1, w2 = w0 + fraction * g0, w1 + fraction * g1, w2 + fraction * g2
+        return w0, w1, w2

@@ -10,6 +10,7 @@ from protocol.geometry.geodesy import (
     WGS84_E2,
     GeodeticOrigin,
     geodetic_from_ned,
+    geodetic_of_point,
     ned_from_geodetic,
 )
 
@@ -146,3 +147,13 @@ def test_bad_inputs_are_rejected() -> None:
         geodetic_from_ned(CHIBA, [1.0, 2.0])
     with pytest.raises(ValueError, match="ned_m"):
         geodetic_from_ned(CHIBA, [1.0, np.nan, 0.0])
+
+
+def test_one_point_as_floats_maps_as_the_vector_path_to_the_bit() -> None:
+    points = np.random.default_rng(8).normal(0.0, 5000.0, (500, 3))
+    lat, lon, alt = geodetic_from_ned(CHIBA, points)
+    for k, (north, east, down) in enumerate(points.tolist()):
+        assert geodetic_of_point(CHIBA, north, east, down) == (lat[k], lon[k], alt[k])
+        assert geodetic_from_ned(CHIBA, points[k]) == (lat[k], lon[k], alt[k])
+    with pytest.raises(ValueError, match="finite"):
+        geodetic_of_point(CHIBA, 0.0, float("nan"), 0.0)

@@ -21,10 +21,10 @@ import pytest
 from protocol.conventions import GRAVITY_MPS2, rotation_from_euler_321
 from protocol.geometry import atmosphere
 from protocol.geometry.geodesy import ned_from_geodetic
+from sim.gauss_markov import GaussMarkovProcess
 from sim.sensors import (
     Barometer,
     BaroParams,
-    GaussMarkovProcess,
     Gps,
     GpsParams,
     Imu,
@@ -97,6 +97,19 @@ def test_gauss_markov_process_is_stationary_with_exponential_correlation_for_any
         assert np.corrcoef(start, process.value)[0, 1] == pytest.approx(
             rho, abs=5 * (1 - rho**2) / math.sqrt(n)
         )
+
+
+def test_gauss_markov_process_given_its_draws_moves_as_when_it_draws_them() -> None:
+    own = GaussMarkovProcess(np.array([0.5, 1.0, 2.0]), 3.0, np.random.default_rng(5), size=3)
+    given = GaussMarkovProcess(np.array([0.5, 1.0, 2.0]), 3.0, np.random.default_rng(5), size=3)
+    draws = np.random.default_rng(5)
+    draws.standard_normal(3)  # the start
+    for dt_s in (0.1, 0.1, 0.0, 2.5):
+        assert tuple(own.advance(dt_s).tolist()) == given.advance_with(
+            dt_s, draws.standard_normal(3).tolist()
+        )
+    with pytest.raises(ValueError, match="dt_s"):
+        given.advance_with(-1.0, (0.0, 0.0, 0.0))
 
 
 # ------------------------------------------------------------------------------------------- IMU

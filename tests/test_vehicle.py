@@ -90,6 +90,16 @@ def test_mixer_round_trip_unsaturated() -> None:
         assert np.linalg.norm(torque_back - torque) <= 1e-6 * np.linalg.norm(torque)
 
 
+def test_mixer_floats_are_the_array_speeds() -> None:
+    rng = np.random.default_rng(9)
+    for _ in range(200):
+        thrust = rng.uniform(0.0, 3.0) * PARAMS.weight_n
+        torque = rng.normal(0.0, 0.2, 3)  # often saturating
+        speeds = MIXER.speeds_from_wrench(thrust, torque, armed=True)
+        assert MIXER.speeds_from_wrench_floats(thrust, tuple(torque.tolist()), True) == tuple(speeds.tolist())
+    assert MIXER.speeds_from_wrench_floats(5.0, (0.0, 0.0, 0.0), False) == (0.0, 0.0, 0.0, 0.0)
+
+
 def test_mixer_torque_signs_follow_frd() -> None:
     hover = MIXER.hover_speeds()
     front, right, back, left = range(4)
@@ -152,6 +162,17 @@ def test_hover_equilibrium() -> None:
     assert not quad.state.on_ground
     np.testing.assert_allclose(quad.state.specific_force_B, [0, 0, -GRAVITY_MPS2], atol=1e-6)
     assert quad.state.time_us == 5_000_000
+
+
+def test_step_takes_tuples_and_arrays_alike() -> None:
+    arrays = Quadrotor(PARAMS, hovering_state(PARAMS, np.array([0.0, 0.0, -3.0])))
+    floats = Quadrotor(PARAMS, hovering_state(PARAMS, np.array([0.0, 0.0, -3.0])))
+    cmd = MIXER.speeds_from_wrench(PARAMS.weight_n, np.array([0.01, -0.02, 0.003]), armed=True)
+    wind = np.array([2.0, -1.0, 0.5])
+    for _ in range(100):
+        arrays.step(DT_US, cmd, wind)
+        floats.step(DT_US, tuple(cmd.tolist()), tuple(wind.tolist()))
+    assert arrays.state.floats() == floats.state.floats()
 
 
 def test_motor_lag_is_first_order() -> None:

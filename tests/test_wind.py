@@ -97,3 +97,12 @@ def test_bad_parameters_raise(make: Callable[[], object]) -> None:
 def test_negative_step_raises() -> None:
     with pytest.raises(ValueError, match="dt_s"):
         WindModel(WindParams(), np.random.default_rng(0)).step(-0.01)
+
+
+def test_floats_are_the_same_wind_as_the_arrays() -> None:
+    params = WindParams(steady_W_mps=(1.0, -2.0, 0.0), gusts=(Gust(0.5, 1.0, (2.0, 1.0, -1.0)),))
+    arrays = WindModel(params, np.random.default_rng(4))
+    floats = WindModel(params, np.random.default_rng(4))
+    for k in range(200):
+        dt_s = 0.02 if k % 7 else 0.05
+        assert tuple(arrays.step(dt_s).tolist()) == floats.step_floats(dt_s)

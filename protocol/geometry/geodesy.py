@@ -25,6 +25,8 @@ exactly invertible (it is linear), so NED -> geodetic -> NED round trips are exa
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,6 +38,8 @@ WGS84_A_M = 6_378_137.0
 WGS84_F = 1.0 / 298.257223563
 #: First eccentricity squared.
 WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
+
+_DEG_PER_RAD = 180.0 / math.pi
 
 #: The origin latitude must stay this far from the poles [deg] (the east scale is 1 / cos(lat)).
 _MAX_ORIGIN_LAT_DEG = 89.0
@@ -78,6 +82,11 @@ class GeodeticOrigin:
 
     def metres_per_radian(self) -> tuple[float, float]:
         """Metres per radian of latitude and of longitude at the origin: (M0 + h0, (N0 + h0) cos lat0)."""
+        return self._metres_per_radian
+
+    @functools.cached_property
+    def _metres_per_radian(self) -> tuple[float, float]:
+        # Worked out once: the simulated GPS converts every fix, and the radii cost more than the map.
         meridian_m, prime_vertical_m = radii_of_curvature_m(self.lat_deg)
         north_m = meridian_m + self.alt_msl_m
         east_m = (prime_vertical_m + self.alt_msl_m) * np.cos(np.radians(self.lat_deg))
@@ -105,14 +114,32 @@ def geodetic_from_ned(origin: GeodeticOrigin, ned_m: npt.ArrayLike) -> tuple[Any
     ned = np.asarray(ned_m, dtype=float)
     if ned.shape[-1:] != (3,) or ned.ndim not in (1, 2):
         raise ValueError(f"ned_m must have shape (3,) or (N, 3), got {ned.shape}")
+    if ned.ndim == 1:
+        north_m, east_m, down_m = ned.tolist()
+        return geodetic_of_point(origin, north_m, east_m, down_m)
     if not np.all(np.isfinite(ned)):
         raise ValueError("ned_m must be finite")
+    return _geodetic(origin, ned[:, 0], ned[:, 1], ned[:, 2])
+
+
+def geodetic_of_point(
+    origin: GeodeticOrigin, north_m: float, east_m: float, down_m: float
+) -> tuple[float, float, float]:
+    """:func:`geodetic_from_ned` of one point given as floats, without numpy's per-call costs (the
+    simulated GPS converts each of its fixes): (lat_deg, lon_deg, alt_msl_m)."""
+    if not (math.isfinite(north_m) and math.isfinite(east_m) and math.isfinite(down_m)):
+        raise ValueError("ned_m must be finite")
+    lat_deg, lon_deg, alt_msl_m = _geodetic(origin, float(north_m), float(east_m), float(down_m))
+    return float(lat_deg), float(lon_deg), float(alt_msl_m)
+
+
+def _geodetic(origin: GeodeticOrigin, north_m: Any, east_m: Any, down_m: Any) -> tuple[Any, Any, Any]:
+    """The map of the module docstring, on floats or on (N,) arrays alike."""
     north_m_per_rad, east_m_per_rad = origin.metres_per_radian()
-    lat_deg = origin.lat_deg + np.degrees(ned[..., 0] / north_m_per_rad)
-    lon_deg = _wrap_longitude_deg(origin.lon_deg + np.degrees(ned[..., 1] / east_m_per_rad))
-    alt_msl_m = origin.alt_msl_m - ned[..., 2]
-    if ned.ndim == 1:
-        return float(lat_deg), float(lon_deg), float(alt_msl_m)
+    # x * (180 / pi): numpy's degrees, written so that floats and arrays take the same arithmetic.
+    lat_deg = origin.lat_deg + north_m / north_m_per_rad * _DEG_PER_RAD
+    lon_deg = _wrap_longitude_deg(origin.lon_deg + east_m / east_m_per_rad * _DEG_PER_RAD)
+    alt_msl_m = origin.alt_msl_m - down_m
     return lat_deg, lon_deg, alt_msl_m
 
 
@@ -147,7 +174,10 @@ def ned_from_geodetic(
     return np.stack([north, east, down], axis=-1)
 
 
-def _wrap_longitude_deg(lon_deg: npt.ArrayLike) -> np.ndarray:
+def _wrap_longitude_deg(lon_deg: Any) -> Any:
+    """A float or an array of longitudes wrapped into [-180, 180) [deg]."""
+    if isinstance(lon_deg, float):
+        return lon_deg if -180.0 <= lon_deg < 180.0 else (lon_deg + 180.0) % 360.0 - 180.0
     lon = np.asarray(lon_deg, dtype=float)
     # Only values outside the range are wrapped, so that in-range longitudes keep every bit.
     return np.where((lon >= -180.0) & (lon < 180.0), lon, (lon + 180.0) % 360.0 - 180.0)

@@ -9,6 +9,7 @@ few operations are written out on floats. ``tests/test_rotations.py`` checks eac
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -67,25 +68,28 @@ def matrix_from_euler_321(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (Shepperd's method)."""
-    m00, m01, m02 = float(R[0, 0]), float(R[0, 1]), float(R[0, 2])
-    m10, m11, m12 = float(R[1, 0]), float(R[1, 1]), float(R[1, 2])
-    m20, m21, m22 = float(R[2, 0]), float(R[2, 1]), float(R[2, 2])
+    return np.array(quat_wxyz_from_rows(np.asarray(R, dtype=float).ravel().tolist()))
+
+
+def quat_wxyz_from_rows(R_rows: Sequence[float]) -> tuple[float, float, float, float]:
+    """:func:`quat_wxyz_from_matrix` of a rotation matrix given as its 9 floats, row after row."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = R_rows
     trace = m00 + m11 + m22
     if trace > 0.0:
         s = 2.0 * math.sqrt(1.0 + trace)
-        q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
+        w, x, y, z = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
     elif m00 > m11 and m00 > m22:
         s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
-        q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
+        w, x, y, z = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
     elif m11 > m22:
         s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
-        q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
+        w, x, y, z = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
     else:
         s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
-        q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
-    out = np.array(q)
-    out /= math.sqrt(float(out @ out))
-    return out if out[0] >= 0 else -out
+        w, x, y, z = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    return (w, x, y, z) if w >= 0 else (-w, -x, -y, -z)
 
 
 def orthonormalised(R: np.ndarray) -> np.ndarray:
