@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.conventions import GRAVITY_W
+from protocol.conventions import GRAVITY_MPS2, GRAVITY_W
 from sim.state import VehicleState
 
 #: Axis indices: north, east, down (position) and the heading.
@@ -84,9 +84,13 @@ class AnalyticTrajectory:
     def kinematics(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(value, rate, acceleration), each (4,): north, east, down [m], heading [rad] and their
         derivatives."""
-        value = np.array([*self.start_ned_m, self.start_yaw_rad], dtype=float)
-        rate = np.zeros(4)
-        accel = np.zeros(4)
+        value, rate, accel = self._kinematics_floats(t_s)
+        return np.array(value), np.array(rate), np.array(accel)
+
+    def _kinematics_floats(self, t_s: float) -> tuple[list[float], list[float], list[float]]:
+        value = [*self.start_ned_m, self.start_yaw_rad]
+        rate = [0.0, 0.0, 0.0, 0.0]
+        accel = [0.0, 0.0, 0.0, 0.0]
         for component in self.components:
             v, dv, ddv = component.value(t_s)
             value[component.axis] += v
@@ -96,30 +100,49 @@ class AnalyticTrajectory:
 
     def attitude(self, t_s: float) -> np.ndarray:
         """R_WB (3, 3) at ``t_s``."""
-        value, _, accel = self.kinematics(t_s)
-        specific_force_W = accel[:3] - GRAVITY_W
-        z_B = -specific_force_W / np.linalg.norm(specific_force_W)
-        heading = np.array([math.cos(value[YAW]), math.sin(value[YAW]), 0.0])
-        y_B = np.cross(z_B, heading)
-        y_B /= np.linalg.norm(y_B)
-        x_B = np.cross(y_B, z_B)
-        return np.column_stack([x_B, y_B, z_B])
+        return np.array(self._attitude_rows(t_s)).reshape(3, 3)
+
+    def _attitude_rows(self, t_s: float) -> tuple[float, ...]:
+        """R_WB at ``t_s`` as 9 floats, row after row. On floats: :meth:`state` takes three of them,
+        and numpy's per-call cost on 3-vectors would be most of the work of a test that flies
+        thousands of states."""
+        value, _, accel = self._kinematics_floats(t_s)
+        # z_B = -f_W / |f_W|, f_W = a_W - g_W the specific force.
+        f_x, f_y, f_z = accel[NORTH] - 0.0, accel[EAST] - 0.0, accel[DOWN] - GRAVITY_MPS2
+        norm = math.sqrt(f_x * f_x + f_y * f_y + f_z * f_z)
+        z_x, z_y, z_z = -f_x / norm, -f_y / norm, -f_z / norm
+        h_x, h_y, h_z = math.cos(value[YAW]), math.sin(value[YAW]), 0.0
+        # y_B = z_B x heading / |z_B x heading|, x_B = y_B x z_B.
+        y_x, y_y, y_z = z_y * h_z - z_z * h_y, z_z * h_x - z_x * h_z, z_x * h_y - z_y * h_x
+        norm = math.sqrt(y_x * y_x + y_y * y_y + y_z * y_z)
+        y_x, y_y, y_z = y_x / norm, y_y / norm, y_z / norm
+        x_x, x_y, x_z = y_y * z_z - y_z * z_y, y_z * z_x - y_x * z_z, y_x * z_y - y_y * z_x
+        return (x_x, y_x, z_x, x_y, y_y, z_y, x_z, y_z, z_z)
 
     def state(self, t_s: float) -> VehicleState:
         """The exact rigid-body state at ``t_s`` (in the air: ``on_ground`` is False)."""
-        value, rate, accel = self.kinematics(t_s)
-        R = self.attitude(t_s)
-        dR = (self.attitude(t_s + _DIFF_S) - self.attitude(t_s - _DIFF_S)) / (2.0 * _DIFF_S)
+        value, rate, accel = self._kinematics_floats(t_s)
+        rows = self._attitude_rows(t_s)
+        R = np.array(rows).reshape(3, 3)
+        later, earlier = self._attitude_rows(t_s + _DIFF_S), self._attitude_rows(t_s - _DIFF_S)
+        two_h = 2.0 * _DIFF_S
+        dR = np.array([(a - b) / two_h for a, b in zip(later, earlier, strict=True)]).reshape(3, 3)
         W = R.T @ dR  # [omega_B]x
         omega_B = np.array([W[2, 1] - W[1, 2], W[0, 2] - W[2, 0], W[1, 0] - W[0, 1]]) / 2.0
-        specific_force_W = accel[:3] - GRAVITY_W
-        return VehicleState(
-            time_us=round(t_s * 1e6),
-            position_W=value[:3].copy(),
-            velocity_W=rate[:3].copy(),
-            R_WB=R,
-            omega_B=omega_B,
-            acceleration_W=accel[:3].copy(),
-            specific_force_B=R.T @ specific_force_W,
-            on_ground=False,
+        specific_force_W = np.array(accel[:3]) - GRAVITY_W
+        state = VehicleState()
+        state.set_floats(
+            round(t_s * 1e6),
+            False,
+            (
+                *value[:3],
+                *rate[:3],
+                *rows,
+                *omega_B.tolist(),
+                *accel[:3],
+                *(R.T @ specific_force_W).tolist(),
+                *(0.0, 0.0, 0.0, 0.0),
+                *(0.0, 0.0, 0.0),
+            ),
         )
+        return state
