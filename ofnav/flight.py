@@ -41,7 +41,8 @@ from onboard.modes.machine import ModeParams
 from onboard.node import OnboardConfig, OnboardNode, flight_vision_params
 from onboard.testing.truth_estimator import TruthEstimator
 from protocol.ground_map import encode_ground_map
-from protocol.mavlink.codec import SIGNING_EPOCH_UNIX_S
+from protocol.mavlink.codec import SIGNING_EPOCH_UNIX_S, MavlinkCodec
+from protocol.mavlink.packet_memo import PacketMemo
 from protocol.mavlink.tlog import SIM_EPOCH_UNIX_US
 from protocol.runtime.arguments import RequestError
 from protocol.runtime.bus import FixedLatency, InMemoryBus
@@ -226,6 +227,11 @@ class Flight:
             self.recorder.record_ground_map(self.clock.now_us(), encode_ground_map(ground_map))
         for bus in self.buses.values():
             bus.tap(self.recorder.tap)
+        #: The packets the flight's codecs encoded: every node is in this process, so a packet one of
+        #: them sends is decoded by the others without pymavlink's decode (protocol.mavlink.packet_memo).
+        self.packets = PacketMemo()
+        for codec in self._codecs():
+            codec.use_memo(self.packets)
         nodes: list[Node] = [self.sim, self.onboard, self.ground]
         vision_estimator = self.onboard.vision
         self.probe = OdometerProbe(vision_estimator) if vision_estimator is not None else None
@@ -238,6 +244,17 @@ class Flight:
             self.runner.at(round(scheduled.at_s * 1e6), functools.partial(self._send, scheduled.command))
         for fault in scenario.faults:
             self.runner.at(round(fault.at_s * 1e6), functools.partial(self._inject, fault.kind))
+
+    def _codecs(self) -> list[MavlinkCodec]:
+        """The MAVLink codecs of the nodes and the recorder."""
+        return [
+            self.sim.codec,
+            self.onboard.radio,
+            self.onboard.wiring,
+            self.ground.radio,
+            self.ground.truth_codec,
+            self.recorder.codec,
+        ]
 
     def _signing_timestamp(self) -> int:
         return (SIM_EPOCH_UNIX_US // 1_000_000 - SIGNING_EPOCH_UNIX_S) * 100_000 + self.clock.now_us() // 10

@@ -9,6 +9,10 @@ it sends and accepts only packets signed with the same key whose timestamp is ne
 of the same stream (link id, system, component). pymavlink records a stream's timestamp before it
 checks the signature, so a forged packet with a far-future timestamp would lock the genuine sender
 out; the codec restores the stream's timestamp when the signature turns out bad.
+
+In lockstep, the codecs of a flight share a :class:`protocol.mavlink.packet_memo.PacketMemo`
+(:meth:`MavlinkCodec.use_memo`): what one of them encodes, another decodes without pymavlink's
+decode, with the same result and the same counts (see :meth:`MavlinkCodec.decode`).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.packet_memo import MemoEntry, PacketMemo
 
 #: Seconds from the Unix epoch to the MAVLink signing epoch (2015-01-01T00:00:00Z).
 SIGNING_EPOCH_UNIX_S = 1420070400
@@ -27,6 +32,9 @@ SIGNING_KEY_BYTES = 32
 
 _V2_HEADER_LEN = 10
 _SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+#: How far behind the receiver's signing timestamp a new signing stream may start (10 us units: one
+#: minute), as pymavlink's ``check_signature`` allows.
+_NEW_STREAM_LAG = 6000 * 1000
 
 
 def wall_signing_timestamp() -> int:
@@ -90,6 +98,13 @@ class MavlinkCodec:
             self._mav.signing.sign_outgoing = True
             self._mav.signing.timestamp = signing_timestamp()
         self.stats = LinkStats()
+        self._memo: PacketMemo | None = None
+
+    def use_memo(self, memo: PacketMemo | None) -> None:
+        """Keep every packet this codec encodes in ``memo``, and take the messages of the packets it
+        decodes from it when they are there (the lockstep wiring gives one memo to every codec of a
+        flight; a codec of a real-time process has none and decodes everything). None: no memo."""
+        self._memo = memo
 
     @property
     def system_id(self) -> int:
@@ -132,25 +147,73 @@ class MavlinkCodec:
     def _pack(self, message: mavlink.MAVLink_message) -> bytes:
         if self.signed:
             self._mav.signing.timestamp = max(self._mav.signing.timestamp, self._signing_timestamp())
-        packet = message.pack(self._mav)
+        packet = bytes(message.pack(self._mav))
         self.stats.sent += 1
-        return bytes(packet)
+        if self._memo is not None:
+            self._memo.add(packet, self._mav.signing.secret_key if self.signed else None)
+        return packet
 
     def decode(self, payload: bytes) -> mavlink.MAVLink_message | None:
-        """The message in ``payload``, or None (counted under its reason) when it cannot be accepted."""
-        buf = bytearray(payload)
-        if len(buf) < _V2_HEADER_LEN + 2 or buf[0] != mavlink.PROTOCOL_MARKER_V2:
-            self._drop("malformed", f"not a MAVLink 2 packet ({len(buf)} bytes)")
+        """The message in ``payload``, or None (counted under its reason) when it cannot be accepted.
+
+        A packet this process encoded (found in the codec's memo, :meth:`use_memo`) is not decoded
+        again: its message is the memo's copy of what a decode gives. The checks that depend on this
+        codec are made all the same, in the same order: unsigned on a signed link, replayed, signed
+        with another key (then it is decoded in full, and refused), a new stream too old; and the
+        signing state (stream timestamps, this codec's own timestamp, pymavlink's counts) moves as
+        a decode moves it.
+        """
+        if len(payload) < _V2_HEADER_LEN + 2 or payload[0] != mavlink.PROTOCOL_MARKER_V2:
+            self._drop("malformed", f"not a MAVLink 2 packet ({len(payload)} bytes)")
             return None
-        is_signed = bool(buf[2] & mavlink.MAVLINK_IFLAG_SIGNED)
+        is_signed = bool(payload[2] & mavlink.MAVLINK_IFLAG_SIGNED)
         if self.signed and not is_signed:
             self._drop("unsigned", "unsigned packet on a signed link")
             return None
         if self.signed and is_signed:
-            verdict = self._check_replay(buf)
+            verdict = self._check_replay(payload)
             if verdict is not None:
                 self._drop("replayed", verdict)
                 return None
+        known = self._memo.get(payload) if self._memo is not None and type(payload) is bytes else None
+        if (
+            known is not None
+            and (not self.signed or known.signing_key == self._mav.signing.secret_key)
+            and known.decoded(payload) is not None
+        ):
+            return self._accept_known(payload, known, is_signed)
+        # From elsewhere, signed with another key, or fields that make no message: pymavlink says.
+        return self._decode_in_full(bytearray(payload))
+
+    def _accept_known(
+        self, packet: bytes, known: MemoEntry, is_signed: bool
+    ) -> mavlink.MAVLink_message | None:
+        """The message of a packet this process encoded, through the steps of pymavlink's decode that
+        depend on this codec (its signature is known good under this codec's key)."""
+        signing = self._mav.signing
+        if is_signed:
+            signing.sig_count += 1
+        if self.signed:
+            # pymavlink's check_signature, but for the hash, which these bytes are known to pass.
+            stream = (packet[-_SIGNATURE_LEN], packet[5], packet[6])
+            stamp = int.from_bytes(packet[-_SIGNATURE_LEN + 1 : -6], "little")
+            last = signing.stream_timestamps.get(stream)
+            stale = stamp <= last if last is not None else stamp + _NEW_STREAM_LAG < signing.timestamp
+            if stale:
+                signing.badsig_count += 1
+                self._drop("bad_signature", "Invalid signature")
+                return None
+            signing.stream_timestamps[stream] = stamp
+            signing.timestamp = max(signing.timestamp, stamp)
+            signing.goodsig_count += 1
+        message = known.received(packet, signed=self.signed)
+        assert message is not None, "decoded above"
+        self.stats.received += 1
+        return message
+
+    def _decode_in_full(self, buf: bytearray) -> mavlink.MAVLink_message | None:
+        """pymavlink's decode of ``buf`` (framed MAVLink 2, past the codec's own checks), its
+        failures counted."""
         stream, previous = self._stream_state(buf) if self.signed else (None, None)
         try:
             message = self._mav.decode(buf)
@@ -176,14 +239,14 @@ class MavlinkCodec:
         self.stats.dropped += 1
         self.stats.last_error = f"{reason}: {text}"
 
-    def _stream_state(self, buf: bytearray) -> tuple[tuple[int, int, int] | None, int | None]:
+    def _stream_state(self, buf: bytes | bytearray) -> tuple[tuple[int, int, int] | None, int | None]:
         if len(buf) < _V2_HEADER_LEN + 2 + _SIGNATURE_LEN:
             return None, None
         # signature block: link id (1 byte), timestamp (6), signature (6)
         stream = (buf[-_SIGNATURE_LEN], buf[5], buf[6])
         return stream, self._mav.signing.stream_timestamps.get(stream)
 
-    def _check_replay(self, buf: bytearray) -> str | None:
+    def _check_replay(self, buf: bytes | bytearray) -> str | None:
         stream, last = self._stream_state(buf)
         if stream is None or last is None:
             return None

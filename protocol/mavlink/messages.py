@@ -167,6 +167,18 @@ def _uint8s(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
     return array
 
 
+#: The attribute of a decoded pymavlink message through which the copies of one packet's message share
+#: their typed views (:func:`share_views`).
+_SHARED_VIEWS = "_ofnav_shared_views"
+
+
+def share_views(message: mavlink.MAVLink_message, views: dict[type, Any]) -> None:
+    """Let ``message`` share the typed views kept in ``views`` with the other copies of the same
+    packet's message: for :mod:`protocol.mavlink.packet_memo` only, which gives such copies only for
+    packets this process encoded, so a message from anywhere else is always read and checked."""
+    setattr(message, _SHARED_VIEWS, views)
+
+
 def _set(view: object, **values: Any) -> None:
     for name, value in values.items():
         object.__setattr__(view, name, value)
@@ -202,7 +214,25 @@ class DialectMessage:
     @classmethod
     def from_message(cls, message: mavlink.MAVLink_message) -> Self:
         """The view of a decoded message of ``wire``; ValueError naming the field that is wrong (or
-        for a message of another kind)."""
+        for a message of another kind).
+
+        The receivers of one packet of this process (:mod:`protocol.mavlink.packet_memo`) share its
+        view: it is made and checked for the first, and handed to the others as it is (views are
+        read-only). Any other message is read and checked each time.
+        """
+        shared: dict[type, DialectMessage] | None = getattr(message, _SHARED_VIEWS, None)
+        if shared is None:
+            return cls._read(message)
+        view = shared.get(cls)
+        if view is None:
+            # A message that fails its checks raises here for each receiver, with the same words.
+            view = shared[cls] = cls._read(message)
+        assert isinstance(view, cls), "the views are kept by their class"
+        return view
+
+    @classmethod
+    def _read(cls, message: mavlink.MAVLink_message) -> Self:
+        """The view of ``message``, read and checked (:meth:`from_message`)."""
         raise NotImplementedError
 
     def to_message(self) -> mavlink.MAVLink_message:
@@ -318,7 +348,7 @@ class FlowFieldMessage(DialectMessage):
         )
 
     @classmethod
-    def from_message(cls, message: mavlink.MAVLink_message) -> FlowFieldMessage:
+    def _read(cls, message: mavlink.MAVLink_message) -> FlowFieldMessage:
         """The view of a decoded OFNAV_FLOW_FIELD; ValueError naming the field that is wrong."""
         m = cls._wire_of(message, mavlink.MAVLink_ofnav_flow_field_message)
         return cls(
@@ -386,7 +416,7 @@ class FlowPredictionMessage(DialectMessage):
         )
 
     @classmethod
-    def from_message(cls, message: mavlink.MAVLink_message) -> FlowPredictionMessage:
+    def _read(cls, message: mavlink.MAVLink_message) -> FlowPredictionMessage:
         """The view of a decoded OFNAV_FLOW_PREDICTION; ValueError naming the field that is wrong."""
         m = cls._wire_of(message, mavlink.MAVLink_ofnav_flow_prediction_message)
         return cls(
@@ -463,7 +493,7 @@ class VisionStateMessage(DialectMessage):
         )
 
     @classmethod
-    def from_message(cls, message: mavlink.MAVLink_message) -> VisionStateMessage:
+    def _read(cls, message: mavlink.MAVLink_message) -> VisionStateMessage:
         """The view of a decoded OFNAV_VISION_STATE; ValueError naming the field that is wrong."""
         m = cls._wire_of(message, mavlink.MAVLink_ofnav_vision_state_message)
         return cls(
@@ -553,7 +583,7 @@ class SimTruthMessage(DialectMessage):
         )
 
     @classmethod
-    def from_message(cls, message: mavlink.MAVLink_message) -> SimTruthMessage:
+    def _read(cls, message: mavlink.MAVLink_message) -> SimTruthMessage:
         """The view of a decoded OFNAV_SIM_TRUTH; ValueError naming the field that is wrong."""
         m = cls._wire_of(message, mavlink.MAVLink_ofnav_sim_truth_message)
         return cls(
@@ -609,7 +639,7 @@ class ActuatorWrenchMessage(DialectMessage):
         )
 
     @classmethod
-    def from_message(cls, message: mavlink.MAVLink_message) -> ActuatorWrenchMessage:
+    def _read(cls, message: mavlink.MAVLink_message) -> ActuatorWrenchMessage:
         """The view of a decoded OFNAV_ACTUATOR_WRENCH; ValueError naming the field that is wrong."""
         m = cls._wire_of(message, mavlink.MAVLink_ofnav_actuator_wrench_message)
         return cls(
