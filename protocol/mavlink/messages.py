@@ -128,8 +128,14 @@ def _floats(name: str, value: Any, shape: tuple[int, ...], allowed: _Allowed, wh
         raise ValueError(f"{name} must have shape {shape}, got {array.shape}")
     if not all(map(allowed.test, array.ravel().tolist())):
         raise ValueError(f"{name} must be {allowed.meaning}{when} (float32), got {array}")
-    array.flags.writeable = False
+    _read_only(array)
     return array
+
+
+def _read_only(array: np.ndarray) -> None:
+    # setflags, not ``flags.writeable = False``: numpy 2 takes about 2 us for the attribute, a third
+    # of that for the call, and the views are made hundreds of times a simulated second.
+    array.setflags(write=False)
 
 
 def _float(name: str, value: Any, allowed: _Allowed, when: str = "") -> float:
@@ -163,7 +169,7 @@ def _uint8s(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
         if array.dtype.kind not in "iu" or array.min() < 0 or array.max() > 255:
             raise ValueError(f"{name} must be integers within [0, 255], got {array}")
         array = array.astype(np.uint8)
-    array.flags.writeable = False
+    _read_only(array)
     return array
 
 

@@ -27,7 +27,9 @@ forgotten is decoded in full, which gives the same message, slower.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from operator import itemgetter
 from typing import Any
 
 from protocol.mavlink import ofnav as mavlink
@@ -40,32 +42,54 @@ _SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 #: longer than any packet waits on a bus.
 DEFAULT_CAPACITY = 4096
 
+# What a constructor argument is made of in the unpacked tuple.
+_SCALAR, _TEXT, _ARRAY = 0, 1, 2
+
 
 @dataclass(frozen=True)
 class PayloadLayout:
-    """How pymavlink's decode lays one message type's unpacked payload out into constructor arguments.
+    """How pymavlink's decode lays one message type's unpacked payload out into constructor arguments,
+    worked out once per type (pymavlink works it out again for every packet).
 
     Attributes:
         wire: the pymavlink class.
-        picks: per constructor argument (declared order): where it starts in the unpacked tuple and
-            how many values it spans (pymavlink's ``sum(lengths[:order])`` and ``lengths[order]``).
-        list_fields: the attributes that hold a list (the arrays that are not strings).
+        fields: per constructor argument (declared order): where it starts in the unpacked tuple
+            (pymavlink's ``sum(lengths[:order])``), how many values it spans (``lengths[order]``) and
+            what it is: a scalar, a string (``char``, unpacked as bytes: its trailing NULs are
+            stripped) or an array (a list).
+        list_fields: the attributes that hold a list (the arrays).
+        pick: for a type of scalars only, the constructor arguments out of the unpacked tuple in one
+            call; None otherwise.
+        prototype: the attributes of a message of the type as its constructor leaves them, for a type
+            whose constructor only stores its arguments (no string to decode); None otherwise.
     """
 
     wire: type[mavlink.MAVLink_message]
-    picks: tuple[tuple[int, int], ...]
+    fields: tuple[tuple[int, int, int], ...]
     list_fields: tuple[str, ...]
+    pick: Callable[[Sequence[Any]], tuple[Any, ...]] | None
+    prototype: dict[str, Any] | None
 
     @classmethod
     def of(cls, wire: type[mavlink.MAVLink_message]) -> PayloadLayout:
         lengths, orders = wire.lengths, wire.orders
-        picks = tuple((sum(lengths[:order]), lengths[order]) for order in orders)
-        lists = tuple(
-            name
-            for name, kind, (_, length) in zip(wire.fieldnames, wire.fieldtypes, picks, strict=True)
-            if length > 1 and kind != "char"
-        )
-        return cls(wire, picks, lists)
+        fields = []
+        for kind, order in zip(wire.fieldtypes, orders, strict=True):
+            length = lengths[order]
+            shape = _TEXT if kind == "char" else _ARRAY if length > 1 else _SCALAR
+            fields.append((sum(lengths[:order]), length, shape))
+        names = wire.fieldnames
+        lists = tuple(name for name, (_, _, shape) in zip(names, fields, strict=True) if shape == _ARRAY)
+        pick = None
+        if all(shape == _SCALAR for _, _, shape in fields):
+            tips = [tip for tip, _, _ in fields]
+            pick = itemgetter(*tips) if len(tips) > 1 else (lambda values: (values[tips[0]],))
+        prototype = None
+        if not any(shape == _TEXT for _, _, shape in fields):
+            zeros = [[0] * length if shape == _ARRAY else 0 for _, length, shape in fields]
+            construct: Callable[..., mavlink.MAVLink_message] = wire  # the subclass's own arguments
+            prototype = dict(vars(construct(*zeros)))
+        return cls(wire, tuple(fields), lists, pick, prototype)
 
 
 def message_id_of(packet: bytes) -> int:
@@ -79,10 +103,12 @@ def decode_payload(packet: bytes, layout: PayloadLayout) -> mavlink.MAVLink_mess
     CRC or signature: for packets a codec of this process packed. None when its fields do not make a
     message (a decode would raise: the full decode says why).
 
-    The steps and their order are ``MAVLink.decode``'s (protocol/mavlink/ofnav.py): zero-pad the
-    payload to the type's size (MAVLink 2 trims trailing zeros), unpack, put the fields in declared
-    order with the arrays as lists, strip the strings' trailing NULs, construct, then set the buffer,
-    the payload slice, the CRC and the header as it does.
+    The steps are ``MAVLink.decode``'s (protocol/mavlink/ofnav.py): zero-pad the payload to the type's
+    size (MAVLink 2 trims trailing zeros), unpack, put the fields in declared order with the arrays
+    as lists, strip the strings' trailing NULs, construct, then set the buffer, the payload slice, the
+    CRC and the header as it does. Written out here, with the layout worked out once per type, because
+    it runs for every packet of a lockstep flight: pymavlink's loop over the fields, its ``sum`` per
+    field and its constructor cost more than the unpacking.
     """
     wire = layout.wire
     end = _payload_end(packet)
@@ -91,23 +117,37 @@ def decode_payload(packet: bytes, layout: PayloadLayout) -> mavlink.MAVLink_mess
     if len(body) < size:
         body += bytes(size - len(body))
     values = wire.unpacker.unpack(body[:size])
-    arguments: list[Any] = []
-    for tip, length in layout.picks:
-        value = values[tip]
-        if length == 1 or isinstance(value, bytes):
-            arguments.append(value.rstrip(b"\x00") if isinstance(value, bytes) else value)
-        else:
-            arguments.append(list(values[tip : tip + length]))
-    try:
-        message = wire(*arguments)
-    except Exception:  # as pymavlink's decode: any failure of the constructor
-        return None
+    arguments: Sequence[Any]
+    if layout.pick is not None:
+        arguments = layout.pick(values)
+    else:
+        arguments = []
+        for tip, length, shape in layout.fields:
+            if shape == _SCALAR:
+                arguments.append(values[tip])
+            elif shape == _TEXT:
+                arguments.append(values[tip].rstrip(b"\x00"))
+            else:
+                arguments.append(list(values[tip : tip + length]))
+    if layout.prototype is not None:
+        # The constructor only stores its arguments: store them over what it sets besides.
+        message = wire.__new__(wire)
+        attributes = message.__dict__
+        attributes.update(layout.prototype)
+        attributes.update(zip(wire.fieldnames, arguments, strict=True))
+    else:
+        try:
+            message = wire(*arguments)
+        except Exception:  # as pymavlink's decode: any failure of the constructor
+            return None
     buffer = bytearray(packet)
     message._msgbuf = buffer
     # pymavlink slices the payload from byte 6 for MAVLink 2 as well: kept as it does.
     message._payload = buffer[6:end]
     message._crc = packet[end] | packet[end + 1] << 8
-    message._header = _header_of(packet)
+    message._header = mavlink.MAVLink_header(
+        message_id_of(packet), packet[2], packet[3], packet[1], packet[4], packet[5], packet[6]
+    )
     return message
 
 
@@ -116,13 +156,6 @@ def _payload_end(packet: bytes) -> int:
     return len(packet) - _CRC_LEN - (_SIGNATURE_LEN if packet[2] & mavlink.MAVLINK_IFLAG_SIGNED else 0)
 
 
-def _header_of(packet: bytes) -> mavlink.MAVLink_header:
-    return mavlink.MAVLink_header(
-        message_id_of(packet), packet[2], packet[3], packet[1], packet[4], packet[5], packet[6]
-    )
-
-
-@dataclass(eq=False)
 class MemoEntry:
     """One packet a codec of this process encoded.
 
@@ -131,12 +164,15 @@ class MemoEntry:
         layout: its message type's layout.
     """
 
-    signing_key: bytes | None
-    layout: PayloadLayout
-    _decoded: mavlink.MAVLink_message | None = None
-    _decode_failed: bool = False
-    #: The typed views of the packet's message, by view class, shared by every receiver's copy.
-    _views: dict[type, Any] = field(default_factory=dict)
+    __slots__ = ("_decode_failed", "_decoded", "_views", "layout", "signing_key")
+
+    def __init__(self, signing_key: bytes | None, layout: PayloadLayout) -> None:
+        self.signing_key = signing_key
+        self.layout = layout
+        self._decoded: mavlink.MAVLink_message | None = None
+        self._decode_failed = False
+        # The typed views of the packet's message, by view class, shared by every receiver's copy.
+        self._views: dict[type, Any] | None = None
 
     def decoded(self, packet: bytes) -> mavlink.MAVLink_message | None:
         """What a decode of ``packet`` (the bytes this entry is kept under) gives an unsigned link;
@@ -148,23 +184,31 @@ class MemoEntry:
 
     def received(self, packet: bytes, signed: bool) -> mavlink.MAVLink_message | None:
         """A receiver's own copy of the decoded message of ``packet``, marked signed when the receiver
-        checked a signature (``signed``), as pymavlink marks it; None when a decode would fail."""
+        checked a signature (``signed``), as pymavlink marks it; None when a decode would fail.
+
+        Its own lists, header and buffer, as each decode makes new ones: what one receiver does with
+        its message does not reach another's.
+        """
         template = self.decoded(packet)
         if template is None:
             return None
         wire = type(template)
         message = wire.__new__(wire)
-        message.__dict__.update(template.__dict__)
+        attributes = message.__dict__
+        attributes.update(template.__dict__)
         for name in self.layout.list_fields:
-            setattr(message, name, list(getattr(template, name)))
+            attributes[name] = attributes[name][:]
         buffer = bytearray(packet)
-        message._msgbuf = buffer
-        # pymavlink slices the payload from byte 6 for MAVLink 2 as well: kept as it does.
-        message._payload = buffer[6 : _payload_end(packet)]
-        message._header = _header_of(packet)
-        message._signed = signed
+        attributes["_msgbuf"] = buffer
+        attributes["_payload"] = buffer[6 : _payload_end(packet)]
+        header = object.__new__(mavlink.MAVLink_header)
+        header.__dict__.update(template._header.__dict__)
+        attributes["_header"] = header
+        attributes["_signed"] = signed
         if signed:
-            message._link_id = packet[-_SIGNATURE_LEN]
+            attributes["_link_id"] = packet[-_SIGNATURE_LEN]
+        if self._views is None:
+            self._views = {}
         share_views(message, self._views)
         return message
 
