@@ -133,8 +133,8 @@ def _floats(name: str, value: Any, shape: tuple[int, ...], allowed: _Allowed, wh
 
 
 def _read_only(array: np.ndarray) -> None:
-    # setflags, not ``flags.writeable = False``: numpy 2 takes about 2 us for the attribute, a third
-    # of that for the call, and the views are made hundreds of times a simulated second.
+    # setflags, not ``flags.writeable = False``: on numpy 2 the attribute's setter costs about 0.5 us,
+    # the call 0.3 us, and views are made some 200 times a simulated second, 6 arrays in some.
     array.setflags(write=False)
 
 
