@@ -27,6 +27,7 @@ forgotten is decoded in full, which gives the same message, slower.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from operator import itemgetter
@@ -224,8 +225,10 @@ class PacketMemo:
         if capacity < 1:
             raise ValueError(f"capacity must be at least 1, got {capacity}")
         self.capacity = capacity
-        # Insertion-ordered: the first key is the oldest packet.
         self._entries: dict[bytes, MemoEntry] = {}
+        # The packets in the order they were kept, the oldest first. A deque, not the dict's own
+        # order: next(iter(dict)) walks over the slots of the keys deleted before it, thousands here.
+        self._order: deque[bytes] = deque()
         # Each message type's layout, made when a packet of the type is first kept.
         self._layouts: dict[int, PayloadLayout] = {}
         #: Lookups that found their packet, and that did not.
@@ -240,8 +243,7 @@ class PacketMemo:
         entries = self._entries
         if packet in entries:
             # The same bytes again (an unsigned message repeated with the same sequence number): the
-            # same decode; kept as the newest.
-            entries[packet] = entries.pop(packet)
+            # same decode, kept already.
             return
         message_id = message_id_of(packet)
         layout = self._layouts.get(message_id)
@@ -251,8 +253,9 @@ class PacketMemo:
                 return  # not a dialect message: left to the full decode
             layout = self._layouts[message_id] = PayloadLayout.of(wire)
         entries[packet] = MemoEntry(signing_key, layout)
-        if len(entries) > self.capacity:
-            del entries[next(iter(entries))]
+        self._order.append(packet)
+        if len(self._order) > self.capacity:
+            del entries[self._order.popleft()]
 
     def get(self, packet: bytes) -> MemoEntry | None:
         """The entry of exactly these bytes, or None."""
