@@ -39,10 +39,11 @@ from protocol.mavlink.messages import share_views
 _V2_HEADER_LEN = 10
 _CRC_LEN = 2
 _SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
-#: Packets kept: about 1.8 s of a lockstep flight's traffic (~290 packets per simulated second), far
-#: longer than a packet waits on a bus. Not more: every message kept is objects the garbage collector
-#: walks through at each full collection.
-DEFAULT_CAPACITY = 512
+#: Packets kept: about 0.4 s of a lockstep flight's traffic (~290 packets per simulated second), longer
+#: than a packet waits on a bus (the radio's latency and jitter are tens of milliseconds). Not more:
+#: every message kept is objects the garbage collector walks through (measured: 4096 cost more CPU
+#: than the decodes saved, 512 saved 1.5 %, 128 saved 4 % of a flight's CPU time).
+DEFAULT_CAPACITY = 128
 
 # What a constructor argument is made of in the unpacked tuple.
 _SCALAR, _TEXT, _ARRAY = 0, 1, 2
