@@ -128,8 +128,14 @@ def _floats(name: str, value: Any, shape: tuple[int, ...], allowed: _Allowed, wh
         raise ValueError(f"{name} must have shape {shape}, got {array.shape}")
     if not all(map(allowed.test, array.ravel().tolist())):
         raise ValueError(f"{name} must be {allowed.meaning}{when} (float32), got {array}")
-    array.flags.writeable = False
+    _read_only(array)
     return array
+
+
+def _read_only(array: np.ndarray) -> None:
+    # setflags, not ``flags.writeable = False``: on numpy 2 the attribute's setter costs about 0.5 us,
+    # the call 0.3 us, and views are made some 200 times a simulated second, 6 arrays in some.
+    array.setflags(write=False)
 
 
 def _float(name: str, value: Any, allowed: _Allowed, when: str = "") -> float:
@@ -163,8 +169,20 @@ def _uint8s(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
         if array.dtype.kind not in "iu" or array.min() < 0 or array.max() > 255:
             raise ValueError(f"{name} must be integers within [0, 255], got {array}")
         array = array.astype(np.uint8)
-    array.flags.writeable = False
+    _read_only(array)
     return array
+
+
+#: The attribute of a decoded pymavlink message through which the copies of one packet's message share
+#: their typed views (:func:`share_views`).
+_SHARED_VIEWS = "_ofnav_shared_views"
+
+
+def share_views(message: mavlink.MAVLink_message, views: dict[type, Any]) -> None:
+    """Let ``message`` share the typed views kept in ``views`` with the other copies of the same
+    packet's message: for :mod:`protocol.mavlink.packet_memo` only, which gives such copies only for
+    packets this process encoded, so a message from anywhere else is always read and checked."""
+    setattr(message, _SHARED_VIEWS, views)
 
 
 def _set(view: object, **values: Any) -> None:
@@ -202,7 +220,25 @@ class DialectMessage:
     @classmethod
     def from_message(cls, message: mavlink.MAVLink_message) -> Self:
         """The view of a decoded message of ``wire``; ValueError naming the field that is wrong (or
-        for a message of another kind)."""
+        for a message of another kind).
+
+        The receivers of one packet of this process (:mod:`protocol.mavlink.packet_memo`) share its
+        view: it is made and checked for the first, and handed to the others as it is (views are
+        read-only). Any other message is read and checked each time.
+        """
+        shared: dict[type, DialectMessage] | None = getattr(message, _SHARED_VIEWS, None)
+        if shared is None:
+            return cls._read(message)
+        view = shared.get(cls)
+        if view is None:
+            # A message that fails its checks raises here for each receiver, with the same words.
+            view = shared[cls] = cls._read(message)
+        assert isinstance(view, cls), "the views are kept by their class"
+        return view
+
+    @classmethod
+    def _read(cls, message: mavlink.MAVLink_message) -> Self:
+        """The view of ``message``, read and checked (:meth:`from_message`)."""
         raise NotImplementedError
 
     def to_message(self) -> mavlink.MAVLink_message:
@@ -318,7 +354,7 @@ class FlowFieldMessage(DialectMessage):
         )
 
     @classmethod
-    def from_message(cls, message: mavlink.MAVLink_message) -> FlowFieldMessage:
+    def _read(cls, message: mavlink.MAVLink_message) -> FlowFieldMessage:
         """The view of a decoded OFNAV_FLOW_FIELD; ValueError naming the field that is wrong."""
         m = cls._wire_of(message, mavlink.MAVLink_ofnav_flow_field_message)
         return cls(
@@ -386,7 +422,7 @@ class FlowPredictionMessage(DialectMessage):
         )
 
     @classmethod
-    def from_message(cls, message: mavlink.MAVLink_message) -> FlowPredictionMessage:
+    def _read(cls, message: mavlink.MAVLink_message) -> FlowPredictionMessage:
         """The view of a decoded OFNAV_FLOW_PREDICTION; ValueError naming the field that is wrong."""
         m = cls._wire_of(message, mavlink.MAVLink_ofnav_flow_prediction_message)
         return cls(
@@ -463,7 +499,7 @@ class VisionStateMessage(DialectMessage):
         )
 
     @classmethod
-    def from_message(cls, message: mavlink.MAVLink_message) -> VisionStateMessage:
+    def _read(cls, message: mavlink.MAVLink_message) -> VisionStateMessage:
         """The view of a decoded OFNAV_VISION_STATE; ValueError naming the field that is wrong."""
         m = cls._wire_of(message, mavlink.MAVLink_ofnav_vision_state_message)
         return cls(
@@ -553,7 +589,7 @@ class SimTruthMessage(DialectMessage):
         )
 
     @classmethod
-    def from_message(cls, message: mavlink.MAVLink_message) -> SimTruthMessage:
+    def _read(cls, message: mavlink.MAVLink_message) -> SimTruthMessage:
         """The view of a decoded OFNAV_SIM_TRUTH; ValueError naming the field that is wrong."""
         m = cls._wire_of(message, mavlink.MAVLink_ofnav_sim_truth_message)
         return cls(
@@ -609,7 +645,7 @@ class ActuatorWrenchMessage(DialectMessage):
         )
 
     @classmethod
-    def from_message(cls, message: mavlink.MAVLink_message) -> ActuatorWrenchMessage:
+    def _read(cls, message: mavlink.MAVLink_message) -> ActuatorWrenchMessage:
         """The view of a decoded OFNAV_ACTUATOR_WRENCH; ValueError naming the field that is wrong."""
         m = cls._wire_of(message, mavlink.MAVLink_ofnav_actuator_wrench_message)
         return cls(
