@@ -40,7 +40,11 @@ def test_run_writes_metrics_log_and_plots(run_dir: Path) -> None:
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert metrics["estimator"] == "vision"
-    assert metrics["real_time_factor"] > 1.0 and metrics["wall_time_s"] > 0
+    # The speed itself is bench/sim_speed.py's: here, that the figure is the duration over the wall time.
+    assert metrics["wall_time_s"] > 0
+    assert metrics["real_time_factor"] == pytest.approx(
+        metrics["duration_s"] / metrics["wall_time_s"], rel=0.01
+    )
     assert metrics["frames_rendered"] == 25 * 25 + 1  # at 0, 40 ms, ..., 25 s inclusive
     assert metrics["takeoff"]["overshoot_m"] is not None
     assert metrics["gps_vs_truth"]["horizontal_rmse_m"] < 2.5
