@@ -342,7 +342,7 @@ class OnboardNode:
             accel = np.array([message.xacc, message.yacc, message.zacc])
             mag = np.array([message.xmag, message.ymag, message.zmag])
             self.ahrs.update(message.time_usec, gyro, accel, mag)
-            accel_up = -float(self.ahrs.world_acceleration_mps2(accel)[2])
+            accel_up = self.ahrs.climb_acceleration_mps2(accel)
             self.baro.predict(message.time_usec, accel_up)
             if self.vision is not None and self.ahrs.initialised:
                 self.vision.on_imu(
@@ -394,7 +394,7 @@ class OnboardNode:
     def estimate(self, now_us: int) -> StateEstimate:
         """The main estimate: attitude from the AHRS, translation from the estimator."""
         estimate = StateEstimate(
-            time_us=now_us, R_WB=self.ahrs.R_WB_matrix, rates_frd_radps=self.ahrs.rates_frd_radps.copy()
+            time_us=now_us, R_WB=self.ahrs.R_WB_matrix, rates_frd_radps=self.ahrs.rates_frd_radps
         )
         self.estimator.fill(estimate, self.sensor_time_us(now_us))
         return estimate

@@ -35,10 +35,8 @@ import numpy as np
 
 from onboard.estimation.estimate import StateEstimate
 from onboard.modes.commands import finite_float, finite_vector
-from protocol.conventions import GRAVITY_MPS2, GRAVITY_W
-from protocol.geometry.rotations import cross3, euler_321_from_matrix, matrix_from_euler_321, wrap_pi
-
-_E3 = np.array([0.0, 0.0, 1.0])
+from protocol.conventions import GRAVITY_MPS2
+from protocol.geometry.rotations import euler_321_from_matrix, matrix_from_euler_321, wrap_pi
 
 
 @dataclass(frozen=True, eq=False)
@@ -298,16 +296,30 @@ class ControllerTelemetry:
     vertical_saturated: bool
 
 
-def _vee(skew: np.ndarray) -> np.ndarray:
-    """The vector of a 3x3 skew-symmetric matrix."""
-    return np.array([skew[2, 1], skew[0, 2], skew[1, 0]])
+Vector3 = tuple[float, float, float]
+#: A 3x3 matrix as its rows.
+Rows3 = tuple[Vector3, Vector3, Vector3]
 
 
-def _clip_norm(vector: np.ndarray, limit: float) -> tuple[np.ndarray, bool]:
-    norm = float(np.linalg.norm(vector))
+# The loops below are written out on floats, the matrices as tuples of rows: at 50 Hz on 2- and
+# 3-vectors and 3x3 matrices, numpy's per-call overhead (about 1 us, several for np.linalg.norm and
+# np.clip) is many times their arithmetic. Arrays are made once, for the wrench and the telemetry.
+
+
+def _clip_norm2(x: float, y: float, limit: float) -> tuple[float, float, bool]:
+    """(x, y) scaled down to the length ``limit`` if longer, and whether it was."""
+    norm = math.sqrt(x * x + y * y)
     if norm <= limit:
-        return vector, False
-    return vector * (limit / norm), True
+        return x, y, False
+    scale = limit / norm
+    return x * scale, y * scale, True
+
+
+def _cross(a: Vector3, b: Vector3) -> Vector3:
+    """a x b."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)
 
 
 class FlightController:
@@ -320,10 +332,15 @@ class FlightController:
 
     def __init__(self, params: ControllerParams | None = None) -> None:
         self.retune(params or ControllerParams())
-        self.telemetry: ControllerTelemetry | None = None
+        # What the last flying update computed (R_d, a_d, v_sp, e_R, integrals, yaw, saturations), made
+        # into a ControllerTelemetry when it is read.
+        self._telemetry_values: tuple[Rows3, Vector3, Vector3, Vector3, Vector3, float, bool, bool] | None = (
+            None
+        )
+        self._telemetry: ControllerTelemetry | None = None
         # Working values of the update in progress, gathered into the telemetry at its end.
-        self._accel_d = np.full(3, np.nan)
-        self._velocity_sp = np.full(3, np.nan)
+        self._accel_d: Vector3 = (math.nan, math.nan, math.nan)
+        self._velocity_sp: Vector3 = (math.nan, math.nan, math.nan)
         self._climb_sp = math.nan
         self._yaw_rate_ref = 0.0
         self._horizontal_saturated = False
@@ -334,16 +351,39 @@ class FlightController:
         """Fly with new gains and limits from the next update on. The integrators and the held heading
         are kept, so that a gain changed in flight (a parameter) does not jolt the vehicle."""
         self.params = params
-        self._J = np.array(params.inertia_kgm2, dtype=float)
-        self._k_R = params.attitude_gain
-        self._k_W = params.rate_gain
-        self._max_torque = np.array(params.max_torque_frd_nm, dtype=float)
+        j0, j1, j2 = (float(v) for v in params.inertia_kgm2)
+        self._J = (j0, j1, j2)
+        k0, k1, k2 = params.attitude_gain.tolist()
+        self._k_R = (k0, k1, k2)
+        w0, w1, w2 = params.rate_gain.tolist()
+        self._k_W = (w0, w1, w2)
+        t0, t1, t2 = (float(v) for v in params.max_torque_frd_nm)
+        self._max_torque = (t0, t1, t2)
+        self._tan_max_tilt = math.tan(params.max_tilt_rad)
+        self._cos_max_tilt = math.cos(params.max_tilt_rad)
 
     def reset(self) -> None:
         """Forget the integrators and the held heading (on arming and on mode changes)."""
-        self._integral_ne = np.zeros(2)
+        self._integral_ne = (0.0, 0.0)
         self._integral_up = 0.0
         self._yaw_setpoint_rad: float | None = None
+
+    @property
+    def telemetry(self) -> ControllerTelemetry | None:
+        """What the last flying update computed (None before the first)."""
+        if self._telemetry is None and self._telemetry_values is not None:
+            R_d, accel_d, velocity_sp, e_R, integral, yaw, horizontal, vertical = self._telemetry_values
+            self._telemetry = ControllerTelemetry(
+                desired_R_WB=np.array(R_d),
+                desired_accel_ned_mps2=np.array(accel_d),
+                velocity_setpoint_ned_mps=np.array(velocity_sp),
+                attitude_error_rad=np.array(e_R),
+                integral_ned_mps2=np.array(integral),
+                yaw_setpoint_rad=yaw,
+                horizontal_saturated=horizontal,
+                vertical_saturated=vertical,
+            )
+        return self._telemetry
 
     @property
     def integral_ned_mps2(self) -> np.ndarray:
@@ -375,7 +415,8 @@ class FlightController:
         if isinstance(command, MotorsIdle):
             return Wrench(self.params.min_thrust_n, np.zeros(3), motors_on=True)
 
-        R_WB = estimate.R_WB
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = estimate.R_WB.tolist()
+        R_WB: Rows3 = ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22))
         if self._yaw_setpoint_rad is None:
             self._yaw_setpoint_rad = euler_321_from_matrix(estimate.R_WB)[2]
         if isinstance(command, TranslationSetpoint):
@@ -385,56 +426,62 @@ class FlightController:
         else:
             raise TypeError(f"unknown control command {command!r}")
 
-        torque, e_R = self._attitude_loop(R_WB, estimate.rates_frd_radps, R_d, self._yaw_rate_ref)
+        w0, w1, w2 = estimate.rates_frd_radps.tolist()
+        torque, e_R = self._attitude_loop(R_WB, (w0, w1, w2), R_d, self._yaw_rate_ref)
         thrust_n = min(max(float(thrust_n), self.params.min_thrust_n), self.params.max_thrust_n)
-        self.telemetry = ControllerTelemetry(
-            desired_R_WB=R_d,
-            desired_accel_ned_mps2=self._accel_d,
-            velocity_setpoint_ned_mps=self._velocity_sp,
-            attitude_error_rad=e_R,
-            integral_ned_mps2=self.integral_ned_mps2,
-            yaw_setpoint_rad=self._yaw_setpoint_rad,
-            horizontal_saturated=self._horizontal_saturated,
-            vertical_saturated=self._vertical_saturated,
+        self._telemetry = None
+        self._telemetry_values = (
+            R_d,
+            self._accel_d,
+            self._velocity_sp,
+            e_R,
+            (self._integral_ne[0], self._integral_ne[1], -self._integral_up),
+            self._yaw_setpoint_rad,
+            self._horizontal_saturated,
+            self._vertical_saturated,
         )
-        return Wrench(thrust_n, torque, motors_on=True)
+        return Wrench(thrust_n, np.array(torque), motors_on=True)
 
     # --- outer loop -------------------------------------------------------------------------------
 
     def _translation(
-        self, estimate: StateEstimate, sp: TranslationSetpoint, R_WB: np.ndarray, dt_s: float
-    ) -> tuple[np.ndarray, float]:
+        self, estimate: StateEstimate, sp: TranslationSetpoint, R_WB: Rows3, dt_s: float
+    ) -> tuple[Rows3, float]:
         p = self.params
-        accel_up = self._vertical_accel(
-            estimate, sp.height_m, sp.climb_rate_mps, -sp.accel_ff_ned_mps2[2], dt_s
-        )
+        ff0, ff1, ff2 = sp.accel_ff_ned_mps2.tolist()
+        accel_up = self._vertical_accel(estimate, sp.height_m, sp.climb_rate_mps, -ff2, dt_s)
 
         # Horizontal: position P (when both sides have a position) feeding a velocity PI.
-        velocity_sp = np.array(sp.velocity_ne_mps, dtype=float)
+        vs0, vs1 = sp.velocity_ne_mps.tolist()
         if sp.position_ne_m is not None and estimate.has_position:
-            velocity_sp = velocity_sp + p.position_bandwidth_radps * (
-                sp.position_ne_m - estimate.position_ne_m
+            p0, p1 = sp.position_ne_m.tolist()
+            e0, e1 = estimate.position_ne_m.tolist()
+            k_p = p.position_bandwidth_radps
+            vs0, vs1, _ = _clip_norm2(
+                vs0 + k_p * (p0 - e0), vs1 + k_p * (p1 - e1), p.max_horizontal_speed_mps
             )
-            velocity_sp, _ = _clip_norm(velocity_sp, p.max_horizontal_speed_mps)
         # Largest horizontal acceleration that keeps the thrust axis within max tilt at this vertical
         # acceleration: tan(tilt) = |a_h| / (g + a_up).
-        accel_limit = min(p.max_horizontal_accel_mps2, (GRAVITY_MPS2 + accel_up) * math.tan(p.max_tilt_rad))
-        accel_ne = np.array(sp.accel_ff_ned_mps2[:2], dtype=float)
+        accel_limit = min(p.max_horizontal_accel_mps2, (GRAVITY_MPS2 + accel_up) * self._tan_max_tilt)
+        i0, i1 = self._integral_ne
         if estimate.has_velocity:
-            error_ne = velocity_sp - estimate.velocity_ned_mps[:2]
-            unsaturated = p.velocity_bandwidth_radps * error_ne + self._integral_ne + accel_ne
-            accel_ne, saturated = _clip_norm(unsaturated, accel_limit)
+            v0, v1, _ = estimate.velocity_ned_mps.tolist()
+            e0, e1 = vs0 - v0, vs1 - v1
+            k_v = p.velocity_bandwidth_radps
+            u0, u1 = k_v * e0 + i0 + ff0, k_v * e1 + i1 + ff1
+            a0, a1, saturated = _clip_norm2(u0, u1, accel_limit)
             # Anti-windup: integrate only while that does not push further into the limit.
-            if not saturated or float(np.dot(error_ne, unsaturated)) < 0:
-                self._integral_ne, _ = _clip_norm(
-                    self._integral_ne + p.velocity_integral_gain * error_ne * dt_s,
-                    p.max_horizontal_integral_mps2,
+            if not saturated or e0 * u0 + e1 * u1 < 0:
+                k_i = p.velocity_integral_gain
+                i0, i1, _ = _clip_norm2(
+                    i0 + k_i * e0 * dt_s, i1 + k_i * e1 * dt_s, p.max_horizontal_integral_mps2
                 )
+                self._integral_ne = (i0, i1)
         else:
             # No velocity: keep the learned wind compensation, fly no horizontal feedback.
-            accel_ne, saturated = _clip_norm(accel_ne + self._integral_ne, accel_limit)
+            a0, a1, saturated = _clip_norm2(ff0 + i0, ff1 + i1, accel_limit)
         self._horizontal_saturated = saturated
-        self._velocity_sp = np.array([velocity_sp[0], velocity_sp[1], -self._climb_sp])
+        self._velocity_sp = (vs0, vs1, -self._climb_sp)
 
         if sp.yaw_rad is not None:
             self._yaw_setpoint_rad = sp.yaw_rad
@@ -443,10 +490,13 @@ class FlightController:
             self._yaw_setpoint_rad = wrap_pi(self._yaw_setpoint_rad + sp.yaw_rate_radps * dt_s)
         self._yaw_rate_ref = sp.yaw_rate_radps
 
-        self._accel_d = np.array([accel_ne[0], accel_ne[1], -accel_up])
-        force_W = p.mass_kg * (self._accel_d - GRAVITY_W)  # F_W = m (a_d - g_W)
+        self._accel_d = (a0, a1, -accel_up)
+        # F_W = m (a_d - g_W)
+        m = p.mass_kg
+        force_W = (m * (a0 - 0.0), m * (a1 - 0.0), m * (-accel_up - GRAVITY_MPS2))
         R_d = self._attitude_from_force(force_W, self._yaw_setpoint_rad)
-        thrust_n = -float(force_W @ (R_WB @ _E3))  # T = -F_W . (R_WB e3)
+        # T = -F_W . (R_WB e3)
+        thrust_n = -(force_W[0] * R_WB[0][2] + force_W[1] * R_WB[1][2] + force_W[2] * R_WB[2][2])
         return R_d, thrust_n
 
     def _vertical_accel(
@@ -466,69 +516,93 @@ class FlightController:
         self._climb_sp = climb_sp
         if not math.isfinite(estimate.climb_rate_mps):
             self._vertical_saturated = False
-            return float(
-                np.clip(accel_ff_up_mps2 + self._integral_up, -p.max_down_accel_mps2, p.max_up_accel_mps2)
-            )
+            return min(max(accel_ff_up_mps2 + self._integral_up, -p.max_down_accel_mps2), p.max_up_accel_mps2)
         error = climb_sp - estimate.climb_rate_mps
         unsaturated = p.climb_bandwidth_radps * error + self._integral_up + accel_ff_up_mps2
         accel_up = min(max(unsaturated, -p.max_down_accel_mps2), p.max_up_accel_mps2)
         self._vertical_saturated = accel_up != unsaturated
         if not self._vertical_saturated or error * unsaturated < 0:
-            self._integral_up = float(
-                np.clip(
-                    self._integral_up + p.climb_integral_gain * error * dt_s,
-                    -p.max_vertical_integral_mps2,
-                    p.max_vertical_integral_mps2,
-                )
+            limit = p.max_vertical_integral_mps2
+            self._integral_up = min(
+                max(self._integral_up + p.climb_integral_gain * error * dt_s, -limit), limit
             )
         return accel_up
 
     @staticmethod
-    def _attitude_from_force(force_W: np.ndarray, yaw_rad: float) -> np.ndarray:
+    def _attitude_from_force(force_W: Vector3, yaw_rad: float) -> Rows3:
         """R_d whose body z points against ``force_W`` and whose x axis heads ``yaw_rad`` (Lee 2010)."""
-        b3_d = -force_W / np.linalg.norm(force_W)
-        b1_c = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-        b2_d = cross3(b3_d, b1_c)
-        b2_d /= np.linalg.norm(b2_d)  # never zero: the tilt limit keeps b3_d far from horizontal
-        b1_d = cross3(b2_d, b3_d)
-        return np.column_stack([b1_d, b2_d, b3_d])
+        f0, f1, f2 = force_W
+        norm = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+        b3_d = (-f0 / norm, -f1 / norm, -f2 / norm)
+        b1_c = (math.cos(yaw_rad), math.sin(yaw_rad), 0.0)
+        c0, c1, c2 = _cross(b3_d, b1_c)
+        norm = math.sqrt(
+            c0 * c0 + c1 * c1 + c2 * c2
+        )  # never zero: the tilt limit keeps b3_d far from horizontal
+        b2_d = (c0 / norm, c1 / norm, c2 / norm)
+        b1_d = _cross(b2_d, b3_d)
+        # The columns b1_d, b2_d, b3_d.
+        return (
+            (b1_d[0], b2_d[0], b3_d[0]),
+            (b1_d[1], b2_d[1], b3_d[1]),
+            (b1_d[2], b2_d[2], b3_d[2]),
+        )
 
     def _attitude_setpoint(
-        self, estimate: StateEstimate, sp: AttitudeSetpoint, R_WB: np.ndarray, dt_s: float
-    ) -> tuple[np.ndarray, float]:
+        self, estimate: StateEstimate, sp: AttitudeSetpoint, R_WB: Rows3, dt_s: float
+    ) -> tuple[Rows3, float]:
         p = self.params
         assert self._yaw_setpoint_rad is not None, "update() holds a heading before the loops run"
         self._yaw_setpoint_rad = wrap_pi(self._yaw_setpoint_rad + sp.yaw_rate_radps * dt_s)
         self._yaw_rate_ref = sp.yaw_rate_radps
-        R_d = matrix_from_euler_321(sp.roll_rad, sp.pitch_rad, self._yaw_setpoint_rad)
+        (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = matrix_from_euler_321(
+            sp.roll_rad, sp.pitch_rad, self._yaw_setpoint_rad
+        ).tolist()
+        R_d: Rows3 = ((d00, d01, d02), (d10, d11, d12), (d20, d21, d22))
         self._horizontal_saturated = False
         if sp.thrust_n is not None:
             self._climb_sp = math.nan
             self._vertical_saturated = False
-            self._accel_d = np.full(3, np.nan)
+            self._accel_d = (math.nan, math.nan, math.nan)
             thrust_n = sp.thrust_n
         else:
             assert sp.climb_rate_mps is not None, "an AttitudeSetpoint has a thrust or a climb rate"
             accel_up = self._vertical_accel(estimate, None, sp.climb_rate_mps, 0.0, dt_s)
-            self._accel_d = np.array([np.nan, np.nan, -accel_up])
+            self._accel_d = (math.nan, math.nan, -accel_up)
             # Tilt compensation: the vertical component of the thrust must give m (g + a_up); the
             # cosine is floored at the max tilt so that an upset does not ask for full thrust.
-            cos_tilt = max(float(R_WB[2, 2]), math.cos(p.max_tilt_rad))
+            cos_tilt = max(R_WB[2][2], self._cos_max_tilt)
             thrust_n = p.mass_kg * (GRAVITY_MPS2 + accel_up) / cos_tilt
-        self._velocity_sp = np.array([np.nan, np.nan, -self._climb_sp])
+        self._velocity_sp = (math.nan, math.nan, -self._climb_sp)
         return R_d, thrust_n
 
     # --- inner loop -------------------------------------------------------------------------------
 
     def _attitude_loop(
-        self, R_WB: np.ndarray, omega_B: np.ndarray, R_d: np.ndarray, yaw_rate_ref_radps: float
-    ) -> tuple[np.ndarray, np.ndarray]:
+        self, R_WB: Rows3, omega_B: Vector3, R_d: Rows3, yaw_rate_ref_radps: float
+    ) -> tuple[Vector3, Vector3]:
         """Geometric attitude control on SO(3) (Lee 2010); returns (torque FRD [N m], e_R)."""
-        e_R = 0.5 * _vee(R_d.T @ R_WB - R_WB.T @ R_d)  # e_R = 1/2 vee(R_d^T R - R^T R_d)
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R_WB
+        (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = R_d
+        # M = R_d^T R (its entries M_ij = sum_k R_d[k][i] R[k][j]); R^T R_d is its transpose.
+        m01 = d00 * r01 + d10 * r11 + d20 * r21
+        m02 = d00 * r02 + d10 * r12 + d20 * r22
+        m10 = d01 * r00 + d11 * r10 + d21 * r20
+        m12 = d01 * r02 + d11 * r12 + d21 * r22
+        m20 = d02 * r00 + d12 * r10 + d22 * r20
+        m21 = d02 * r01 + d12 * r11 + d22 * r21
+        m22 = d02 * r02 + d12 * r12 + d22 * r22
+        # e_R = 1/2 vee(R_d^T R - R^T R_d), vee(S) = (S[2][1], S[0][2], S[1][0])
+        e_R = (0.5 * (m21 - m12), 0.5 * (m02 - m20), 0.5 * (m10 - m01))
         # omega_d: the commanded yaw rate about the desired body z; the rate of the thrust direction
         # itself is left out (it would need the derivative of the outer loop's output).
-        omega_d = np.array([0.0, 0.0, yaw_rate_ref_radps])
-        e_W = omega_B - R_WB.T @ R_d @ omega_d  # e_W = omega - R^T R_d omega_d
-        J_omega = self._J * omega_B
-        torque = self._J * (-self._k_R * e_R - self._k_W * e_W) + cross3(omega_B, J_omega)
-        return np.clip(torque, -self._max_torque, self._max_torque), e_R
+        # e_W = omega - R^T R_d omega_d, with omega_d = (0, 0, yaw rate): R^T R_d's last column, M's last row.
+        w0, w1, w2 = omega_B
+        e_W = (w0 - m20 * yaw_rate_ref_radps, w1 - m21 * yaw_rate_ref_radps, w2 - m22 * yaw_rate_ref_radps)
+        J, k_R, k_W = self._J, self._k_R, self._k_W
+        gyroscopic = _cross(omega_B, (J[0] * w0, J[1] * w1, J[2] * w2))  # omega x J omega
+        # tau = J (-k_R e_R - k_W e_W) + omega x J omega, clipped to the torque limits
+        torque = [J[i] * (-k_R[i] * e_R[i] - k_W[i] * e_W[i]) + gyroscopic[i] for i in range(3)]
+        limit = self._max_torque
+        t0, t1, t2 = (min(max(torque[i], -limit[i]), limit[i]) for i in range(3))
+        return (t0, t1, t2), e_R

@@ -240,22 +240,34 @@ def _as_vector3(value: npt.ArrayLike, name: str) -> np.ndarray:
     return vector
 
 
-def _inverse_2x2(S: np.ndarray) -> npt.NDArray[np.float64]:
-    (a, b), (c, d) = S
-    return np.array([[d, -b], [-c, a]], dtype=np.float64) / float(a * d - b * c)
+def _finite3(v: np.ndarray) -> bool:
+    # math.isfinite per element: numpy.all(numpy.isfinite(v)) costs 4 us on a 3-vector, at 50 Hz.
+    v0, v1, v2 = v.tolist()
+    return math.isfinite(v0) and math.isfinite(v1) and math.isfinite(v2)
 
 
 _I6 = np.eye(6)
 _I6.flags.writeable = False
-_DIAGONAL = np.diag_indices(6)
+#: The accelerometer's measurement matrix: its innovation (world x, y of the measured down) is the
+#: tilt error (-dtheta_y, dtheta_x).
+_H_ACCEL = np.zeros((2, 6))
+_H_ACCEL[0, 1] = -1.0
+_H_ACCEL[1, 0] = 1.0
+_H_ACCEL.flags.writeable = False
+#: The magnetometer's: its innovation (the heading error) is -dtheta_z.
+_H_MAG = np.zeros((1, 6))
+_H_MAG[0, 2] = -1.0
+_H_MAG.flags.writeable = False
 #: The error state before an update: zero, the nominal state carries the estimate.
 _ZERO_ERROR = np.zeros(6)
 _ZERO_ERROR.flags.writeable = False
 
 
-def _norm3(v: np.ndarray) -> float:
-    # numpy.linalg.norm costs several microseconds on a 3-vector; this runs 100 times a second.
-    return math.sqrt(float(v @ v))
+def _symmetrised(P: np.ndarray) -> np.ndarray:
+    """0.5 (P + P^T), in P's own memory (P is a new array of the caller's)."""
+    P += P.T.copy()  # the copy: adding a transposed view of itself would make numpy buffer it (3 us)
+    P *= 0.5
+    return P
 
 
 class Ahrs:
@@ -281,6 +293,12 @@ class Ahrs:
         self._initialised = False
         self._last_time_us: int | None = None
         self._rates_radps = np.zeros(3)
+        # The transition matrix of the propagation, kept: only its upper right block changes (a view).
+        self._Phi = np.eye(6)
+        self._Phi_attitude_bias = self._Phi[0:3, 3:6]
+        # The process noise of the latest step length (the same at every regular sample).
+        self._q_dt_s = math.nan
+        self._Q = np.zeros((6, 6))
         self._accel_gate = GiveWayGate(self.params.accel_nis_gate, self.params.accel_reject_timeout_s)
         self._mag_gate = GiveWayGate(self.params.mag_nis_gate, self.params.mag_reject_timeout_s)
         self.last_accel: UpdateInfo | None = None
@@ -375,7 +393,7 @@ class Ahrs:
         """
         time_us = int(time_us)
         gyro = _as_vector3(gyro_B_radps, "gyro_B_radps")
-        if not np.all(np.isfinite(gyro)):
+        if not _finite3(gyro):
             raise ValueError(f"gyro_B_radps must be finite, got {gyro}")
         accel = _as_vector3(accel_B_mps2, "accel_B_mps2")
         mag = None if mag_B_gauss is None else _as_vector3(mag_B_gauss, "mag_B_gauss")
@@ -402,16 +420,20 @@ class Ahrs:
     def _propagate(self, gyro_B_radps: np.ndarray, dt_s: float) -> None:
         p = self.params
         omega_B = gyro_B_radps - self._bias_radps
-        self._set_attitude(self._R_WB_matrix @ exp_so3(omega_B * dt_s))
-        Phi = _I6.copy()
-        Phi[0:3, 3:6] = -self._R_WB_matrix * dt_s
-        attitude_var = (p.gyro_noise_std_radps * dt_s) ** 2
-        if dt_s > p.max_gap_s:
-            attitude_var += (p.gap_rate_sigma_radps * dt_s) ** 2
-        bias_var = p.gyro_bias_random_walk_radps_per_rts**2 * dt_s
-        P = Phi @ self._P @ Phi.T
-        P[_DIAGONAL] += (attitude_var, attitude_var, attitude_var, bias_var, bias_var, bias_var)
-        self._P = 0.5 * (P + P.T)
+        self._set_attitude(np.dot(self._R_WB_matrix, exp_so3(omega_B * dt_s)))
+        # Phi = [[I, -R_WB dt], [0, I]], written into a kept buffer: only its upper right block changes.
+        np.multiply(self._R_WB_matrix, -dt_s, out=self._Phi_attitude_bias)
+        Phi = self._Phi
+        if dt_s != self._q_dt_s:
+            attitude_var = (p.gyro_noise_std_radps * dt_s) ** 2
+            if dt_s > p.max_gap_s:
+                attitude_var += (p.gap_rate_sigma_radps * dt_s) ** 2
+            bias_var = p.gyro_bias_random_walk_radps_per_rts**2 * dt_s
+            self._q_dt_s = dt_s
+            self._Q = np.diag((attitude_var, attitude_var, attitude_var, bias_var, bias_var, bias_var))
+        P = np.dot(np.dot(Phi, self._P), Phi.T)
+        P += self._Q
+        self._P = _symmetrised(P)
 
     def _set_attitude(self, R_WB: np.ndarray) -> None:
         self._R_WB_matrix = R_WB
@@ -419,7 +441,7 @@ class Ahrs:
         self._R_WB_rotation: Rotation | None = None
 
     def _apply_correction(self, dx: np.ndarray) -> None:
-        R = exp_so3(dx[0:3]) @ self._R_WB_matrix
+        R = np.dot(exp_so3(dx[0:3]), self._R_WB_matrix)
         self._updates_since_orthonormalisation += 1
         if self._updates_since_orthonormalisation >= _ORTHONORMALISE_EVERY:
             R = orthonormalised(R)
@@ -428,72 +450,97 @@ class Ahrs:
         self._bias_radps = self._bias_radps + dx[3:6]
 
     def _correct_with_accel(self, accel_B: np.ndarray, time_us: int) -> None:
+        # Written out on floats where the operands are 2- and 3-vectors and 2x2 matrices: numpy's
+        # per-call overhead (about 1 us) is more than their arithmetic, and this runs at 50 Hz. The
+        # measurement matrix H picks and signs two entries of the error state, so H P H^T and P H^T
+        # are entries and columns of P, exactly as the matrix products give them.
         p = self.params
-        norm = _norm3(accel_B)
+        a0, a1, a2 = accel_B.tolist()
+        norm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
         if not math.isfinite(norm) or norm == 0.0:
             return
         norm_error = abs(norm - GRAVITY_MPS2)
         if norm_error > p.accel_skip_norm_error_mps2:
             self.accel_skipped_norm += 1
             return
-        down_W = self._R_WB_matrix @ (-accel_B / norm)
-        horizontal = float(math.hypot(down_W[0], down_W[1]))
+        # The measured down direction in the world: R_WB (-a_B / |a_B|).
+        m0, m1, m2 = -a0 / norm, -a1 / norm, -a2 / norm
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._R_WB_matrix.tolist()
+        d0 = r00 * m0 + r01 * m1 + r02 * m2
+        d1 = r10 * m0 + r11 * m1 + r12 * m2
+        d2 = r20 * m0 + r21 * m1 + r22 * m2
+        horizontal = math.hypot(d0, d1)
         # Horizontal components rescaled to the tilt angle: the innovation stays the rotation vector of
         # the tilt error however large it is.
-        scale = math.atan2(horizontal, down_W[2]) / horizontal if horizontal > 1e-12 else 1.0
-        y = down_W[0:2] * scale
-        H = np.zeros((2, 6))
-        H[0, 1] = -1.0
-        H[1, 0] = 1.0
-        HPHt = H @ self._P @ H.T
+        scale = math.atan2(horizontal, d2) / horizontal if horizontal > 1e-12 else 1.0
+        y0, y1 = d0 * scale, d1 * scale
+        (P00, P01), (P10, P11) = self._P[0:2, 0:2].tolist()
+        # S_normal = H P H^T + I normal_var, with H = _H_ACCEL.
         normal_var = (p.accel_noise_std_mps2**2 + p.accel_unmodelled_sigma_mps2**2) / GRAVITY_MPS2**2
-        S_normal = HPHt + np.eye(2) * normal_var
-        nis = float(y @ _inverse_2x2(S_normal) @ y)
+        s00, s01, s10, s11 = P11 + normal_var, -P10, -P01, P00 + normal_var
+        det = s00 * s11 - s01 * s10
+        # nis = y^T S_normal^-1 y
+        i00, i01, i10, i11 = s11 / det, -s01 / det, -s10 / det, s00 / det
+        nis = (y0 * i00 + y1 * i10) * y0 + (y0 * i01 + y1 * i11) * y1
         verdict = self._accel_gate.check(nis, time_us)
         if verdict is GateVerdict.REJECT:
+            y = np.array((y0, y1))
+            S_normal = np.array(((s00, s01), (s10, s11)))
             self.last_accel = UpdateInfo(time_us, _ZERO_ERROR, self._P, y, S_normal, nis=nis)
             self.accel_rejected_nis += 1
             return
         if verdict is GateVerdict.FORCE:
             # Rejected for too long: the estimate is more likely wrong than the vehicle still manoeuvring.
+            yy = y0 * y0 + y1 * y1
             self._P = self._P.copy()
-            self._P[0:2, 0:2] += np.eye(2) * float(y @ y)
-            HPHt = H @ self._P @ H.T
+            self._P[0:2, 0:2] += np.eye(2) * yy
+            (P00, P01), (P10, P11) = self._P[0:2, 0:2].tolist()
             self.accel_forced += 1
         inflation_var = (
             2.0 * GRAVITY_MPS2 * max(0.0, norm_error - p.accel_norm_deadband_mps2) / GRAVITY_MPS2**2
         )
-        R = np.eye(2) * (normal_var + inflation_var)
-        S = HPHt + R
+        r = normal_var + inflation_var
+        R = np.eye(2) * r
+        # S = H P H^T + R
+        s00, s01, s10, s11 = P11 + r, -P10, -P01, P00 + r
+        S = np.array(((s00, s01), (s10, s11)))
+        S_inverse = np.array(((s11, -s01), (-s10, s00))) / (s00 * s11 - s01 * s10)
         P_prior = self._P
-        K = P_prior @ H.T @ _inverse_2x2(S)
-        self._apply_correction(K @ y)
-        self._P = joseph_update(P_prior, K, H, R)
+        # K = P H^T S^-1, P H^T being the columns -P[:, 1] and P[:, 0].
+        PHt = np.empty((6, 2))
+        np.negative(P_prior[:, 1], out=PHt[:, 0])
+        PHt[:, 1] = P_prior[:, 0]
+        K = np.dot(PHt, S_inverse)
+        y = np.array((y0, y1))
+        self._apply_correction(np.dot(K, y))
+        self._P = joseph_update(P_prior, K, _H_ACCEL, R)
         self.last_accel = UpdateInfo(
             time_us, _ZERO_ERROR, P_prior, y, S, K, nis, accepted=True, forced=verdict is GateVerdict.FORCE
         )
         self.accel_updates += 1
 
     def _correct_with_mag(self, mag_B: np.ndarray, time_us: int) -> None:
+        # On floats where the operands are 3-vectors (_correct_with_accel says why); H picks the
+        # heading entry of the error state, so H P H^T is P[2, 2] and P H^T the column -P[:, 2].
         p = self.params
-        norm = _norm3(mag_B)
+        b0, b1, b2 = mag_B.tolist()
+        norm = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
         if not math.isfinite(norm):
             return
         if abs(norm - p.mag_field_gauss) > p.mag_field_tolerance * p.mag_field_gauss:
             self.mag_rejected += 1
             return
-        mag_W = self._R_WB_matrix @ mag_B
-        if math.hypot(mag_W[0], mag_W[1]) < 0.25 * p.mag_horizontal_gauss:
+        # The measured field in the world: R_WB mag_B (its horizontal components).
+        (r00, r01, r02), (r10, r11, r12), vertical_B = self._R_WB_matrix.tolist()
+        w0 = r00 * b0 + r01 * b1 + r02 * b2
+        w1 = r10 * b0 + r11 * b1 + r12 * b2
+        if math.hypot(w0, w1) < 0.25 * p.mag_horizontal_gauss:
             # The measured field looks nearly vertical: the heading is not observable from it.
             self.mag_rejected += 1
             return
-        y = wrap_pi(math.atan2(mag_W[1], mag_W[0]) - p.mag_declination_rad)
-        H = np.zeros((1, 6))
-        H[0, 2] = -1.0
-        R = np.array(
-            [[(p.mag_noise_gauss / p.mag_horizontal_gauss) ** 2 + p.mag_heading_unmodelled_sigma_rad**2]]
-        )
-        S = float((H @ self._P @ H.T + R)[0, 0])
+        y = wrap_pi(math.atan2(w1, w0) - p.mag_declination_rad)
+        r = (p.mag_noise_gauss / p.mag_horizontal_gauss) ** 2 + p.mag_heading_unmodelled_sigma_rad**2
+        S = float(self._P[2, 2]) + r
         nis = y * y / S
         verdict = self._mag_gate.check(nis, time_us)
         if verdict is GateVerdict.REJECT:
@@ -503,16 +550,19 @@ class Ahrs:
         if verdict is GateVerdict.FORCE:
             self._P = self._P.copy()
             self._P[2, 2] += y * y
-            S = float((H @ self._P @ H.T + R)[0, 0])
+            S = float(self._P[2, 2]) + r
             self.mag_forced += 1
         P_prior = self._P
-        K = P_prior @ H.T / S
+        # K = P H^T / S
+        K = np.empty((6, 1))
+        np.divide(P_prior[:, 2], -S, out=K[:, 0])
         # Heading only: no tilt correction, and only the bias component about the world vertical.
         K[0:2, 0] = 0.0
-        vertical_B = self._R_WB_matrix[2, :]
-        K[3:6, 0] = vertical_B * float(vertical_B @ K[3:6, 0])
+        k3, k4, k5 = K[3:6, 0].tolist()
+        along = vertical_B[0] * k3 + vertical_B[1] * k4 + vertical_B[2] * k5
+        K[3:6, 0] = (vertical_B[0] * along, vertical_B[1] * along, vertical_B[2] * along)
         self._apply_correction(K[:, 0] * y)
-        self._P = joseph_update(P_prior, K, H, R)
+        self._P = joseph_update(P_prior, K, _H_MAG, np.array(((r,),)))
         self.last_mag = UpdateInfo.of_scalar(
             time_us, _ZERO_ERROR, P_prior, y, S, nis, K, forced=verdict is GateVerdict.FORCE
         )
@@ -563,6 +613,15 @@ class Ahrs:
     def euler_321(self) -> np.ndarray:
         """(roll, pitch, yaw) [rad], aerospace 3-2-1 convention."""
         return np.array(euler_321_from_matrix(self._R_WB_matrix))
+
+    def climb_acceleration_mps2(self, accel_B_mps2: np.ndarray) -> float:
+        """The upward (climb) component of :meth:`world_acceleration_mps2`, -a_W[2] [m/s^2], of a
+        specific force sample (3,) [m/s^2] (on floats: the barometric height filter takes it at every
+        IMU sample)."""
+        a0, a1, a2 = accel_B_mps2.tolist()
+        r20, r21, r22 = self._R_WB_matrix[2].tolist()
+        climb: float = -(r20 * a0 + r21 * a1 + r22 * a2 + GRAVITY_MPS2)
+        return climb
 
     def world_acceleration_mps2(self, accel_B_mps2: npt.ArrayLike) -> np.ndarray:
         """Gravity-compensated world acceleration (3,) NED [m/s^2] of a specific force sample, with the

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from onboard.estimation.give_way_gate import GateVerdict, GiveWayGate
-from onboard.estimation.kalman_update import UpdateInfo, joseph_update
+from onboard.estimation.kalman_update import UpdateInfo
 from protocol.conventions import US_PER_S
 from protocol.geometry.atmosphere import height_above_reference_m
 
@@ -190,12 +190,18 @@ class BaroHeightFilter:
         if lag_s > self.params.max_pressure_lag_s:
             self.stale_samples += 1
             return False
+        # The matrix products below are written out on floats: on a 3-state filter at 50 Hz numpy's
+        # per-call overhead (about 1 us) is several times their arithmetic. H = (1, -lag, 0): the
+        # height at the sample's time, h - climb_rate * lag.
         p = self.params
         z_m = height_above_reference_m(pressure_hpa, self._reference_hpa) + self._reference_height_m
-        H = np.array([1.0, -lag_s, 0.0])
         R = p.baro_noise_m**2
-        y = z_m - float(H @ self._x)
-        S = float(H @ self._P @ H) + R
+        x0, x1, x2 = self._x.tolist()
+        y = z_m - (x0 - lag_s * x1)
+        P = self._P.tolist()
+        # a = P H, and S = H P H^T + R
+        a0, a1, a2 = (row[0] - lag_s * row[1] for row in P)
+        S = (a0 - lag_s * a1) + R
         nis = y * y / S
         verdict = self._gate.check(nis, time_us)
         if verdict is GateVerdict.REJECT:
@@ -206,33 +212,58 @@ class BaroHeightFilter:
             # Rejected for too long: the height estimate is more likely wrong than the barometer.
             self._P = self._P.copy()
             self._P[0, 0] += y * y
-            S = float(H @ self._P @ H) + R
+            P = self._P.tolist()
+            a0, a1, a2 = (row[0] - lag_s * row[1] for row in P)
+            S = (a0 - lag_s * a1) + R
             self.outliers_forced += 1
         x_prior, P_prior = self._x, self._P
-        K = P_prior @ H / S
-        self._x = x_prior + K * y
-        # The Joseph form, valid for any gain (onboard.estimation.kalman_update).
-        self._P = joseph_update(P_prior, K, H, R)
+        k = (a0 / S, a1 / S, a2 / S)
+        self._x = np.array((x0 + k[0] * y, x1 + k[1] * y, x2 + k[2] * y))
+        # The Joseph form, valid for any gain (onboard.estimation.kalman_update), for one scalar
+        # measurement: P - k a^T - a k^T + S k k^T.
+        a = (a0, a1, a2)
+        self._P = np.array(
+            [[P[i][j] - k[i] * a[j] - k[j] * a[i] + S * k[i] * k[j] for j in range(3)] for i in range(3)]
+        )
         self.last_update = UpdateInfo.of_scalar(
-            time_us, x_prior, P_prior, y, S, nis, K, forced=verdict is GateVerdict.FORCE
+            time_us, x_prior, P_prior, y, S, nis, np.array(k), forced=verdict is GateVerdict.FORCE
         )
         self.updates += 1
         return True
 
     def _propagate(self, dt_s: float, accel_up_mps2: float) -> None:
+        # On floats (update_pressure says why), with F = [[1, dt, -dt^2/2], [0, 1, -dt], [0, 0, 1]]
+        # and B = (dt^2 / 2, dt, 0): x = F x + B a, P = F P F^T + Q, symmetrised.
         if dt_s == 0.0:
             return
         p = self.params
-        F = np.array([[1.0, dt_s, -0.5 * dt_s**2], [0.0, 1.0, -dt_s], [0.0, 0.0, 1.0]])
-        B = np.array([0.5 * dt_s**2, dt_s, 0.0])
-        self._x = F @ self._x + B * accel_up_mps2
+        half_dt2 = 0.5 * dt_s**2
+        x0, x1, x2 = self._x.tolist()
+        self._x = np.array(
+            (
+                x0 + dt_s * x1 - half_dt2 * x2 + half_dt2 * accel_up_mps2,
+                x1 - dt_s * x2 + dt_s * accel_up_mps2,
+                x2,
+            )
+        )
         # Continuous white acceleration noise integrated over the step, and the bias random walk.
         q_accel = p.accel_noise_density_mps2_per_rthz**2
-        Q = np.zeros((3, 3))
-        Q[0:2, 0:2] = q_accel * np.array([[dt_s**3 / 3.0, dt_s**2 / 2.0], [dt_s**2 / 2.0, dt_s]])
-        Q[2, 2] = p.accel_bias_random_walk_mps2_per_rts**2 * dt_s
-        P = F @ self._P @ F.T + Q
-        self._P = 0.5 * (P + P.T)
+        q00, q01, q11 = q_accel * (dt_s**3 / 3.0), q_accel * (dt_s**2 / 2.0), q_accel * dt_s
+        q22 = p.accel_bias_random_walk_mps2_per_rts**2 * dt_s
+        # M = F P (its rows), then F P F^T = M F^T (its columns are M's rows against F's rows).
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._P.tolist()
+        m0 = (
+            p00 + dt_s * p10 - half_dt2 * p20,
+            p01 + dt_s * p11 - half_dt2 * p21,
+            p02 + dt_s * p12 - half_dt2 * p22,
+        )
+        m1 = (p10 - dt_s * p20, p11 - dt_s * p21, p12 - dt_s * p22)
+        m2 = (p20, p21, p22)
+        rows = [(m[0] + dt_s * m[1] - half_dt2 * m[2], m[1] - dt_s * m[2], m[2]) for m in (m0, m1, m2)]
+        rows[0] = (rows[0][0] + q00, rows[0][1] + q01, rows[0][2])
+        rows[1] = (rows[1][0] + q01, rows[1][1] + q11, rows[1][2])
+        rows[2] = (rows[2][0], rows[2][1], rows[2][2] + q22)
+        self._P = np.array([[0.5 * (rows[i][j] + rows[j][i]) for j in range(3)] for i in range(3)])
 
     # ------------------------------------------------------------------------------------- outputs
 

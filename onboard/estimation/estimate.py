@@ -13,9 +13,28 @@ from typing import Protocol
 
 import numpy as np
 
+# The defaults are copies of these: numpy.full and numpy.eye cost several times numpy.ndarray.copy,
+# and an estimate is made at every control step (50 Hz) and for each telemetry moment.
+_NAN3 = np.full(3, np.nan)
+_NAN2 = np.full(2, np.nan)
+_ZERO3 = np.zeros(3)
+_IDENTITY3 = np.eye(3)
+
 
 def _nan3() -> np.ndarray:
-    return np.full(3, np.nan)
+    return _NAN3.copy()
+
+
+def _nan2() -> np.ndarray:
+    return _NAN2.copy()
+
+
+def _zero3() -> np.ndarray:
+    return _ZERO3.copy()
+
+
+def _identity3() -> np.ndarray:
+    return _IDENTITY3.copy()
 
 
 @dataclass
@@ -36,12 +55,12 @@ class StateEstimate:
     """
 
     time_us: int = 0
-    R_WB: np.ndarray = field(default_factory=lambda: np.eye(3))
-    rates_frd_radps: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    R_WB: np.ndarray = field(default_factory=_identity3)
+    rates_frd_radps: np.ndarray = field(default_factory=_zero3)
     velocity_ned_mps: np.ndarray = field(default_factory=_nan3)
     height_m: float = float("nan")
     climb_rate_mps: float = float("nan")
-    position_ne_m: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    position_ne_m: np.ndarray = field(default_factory=_nan2)
     source: str = "none"
     healthy: bool = False
 

@@ -53,19 +53,34 @@ def joseph_update(
     A scalar measurement takes the same form multiplied out, P - k a^T - a k^T + (h^T P h + r) k k^T
     with a = P h, which needs no n x n products (the barometer updates at 50 Hz).
     """
-    if np.ndim(K) == 1:
-        k = np.asarray(K)
-        a = P @ H
-        s = float(H @ a) + float(R)
-        # (I - k h^T) P (I - k h^T)^T + r k k^T, multiplied out; symmetric by construction.
-        ka = k[:, None] * a
-        return P - ka - ka.T + (s * k)[:, None] * k
+    # np.dot rather than @: the same BLAS products, without matmul's dispatch (about 1 us a call on
+    # these 6x6 to 18x16 matrices, several a step of every filter).
+    if K.ndim == 1:
+        a = np.dot(P, H)
+        return joseph_update_scalar(P, K, a, float(np.dot(H, a)) + float(R))
     # P = (I - KH) P (I - KH)^T + K R K^T: valid for any gain, and numerically stable.
-    I_KH = _identity(P.shape[0]) - K @ H
-    P_new = I_KH @ P @ I_KH.T
-    P_new += K @ np.asarray(R) @ K.T
-    P_new += P_new.T
+    I_KH = _identity(P.shape[0]) - np.dot(K, H)
+    P_new: npt.NDArray[np.float64] = np.dot(np.dot(I_KH, P), I_KH.T)
+    P_new += np.dot(np.dot(K, np.asarray(R)), K.T)
+    # Symmetrised, 0.5 (P + P^T); the copy: numpy buffers an operand that overlaps the output (3 us).
+    P_new += P_new.T.copy()
     P_new *= 0.5
+    return P_new
+
+
+def joseph_update_scalar(
+    P: npt.NDArray[np.float64], k: npt.NDArray[np.float64], a: npt.NDArray[np.float64], s: float
+) -> npt.NDArray[np.float64]:
+    """:func:`joseph_update` of a scalar measurement from the products its filter has already made:
+    the gain k (n,), a = P h (n,) and s = h^T P h + r.
+
+    Returns (n, n), P - k a^T - a k^T + s k k^T: (I - k h^T) P (I - k h^T)^T + r k k^T multiplied out,
+    symmetric by construction.
+    """
+    ka = k[:, None] * a
+    P_new = P - ka
+    P_new -= ka.T
+    P_new += (s * k)[:, None] * k
     return P_new
 
 

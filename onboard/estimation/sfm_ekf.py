@@ -89,7 +89,7 @@ import numpy as np
 from scipy.linalg.lapack import dposv
 
 from onboard.estimation.give_way_gate import GateVerdict, GiveWayGate
-from onboard.estimation.kalman_update import UpdateInfo, joseph_update
+from onboard.estimation.kalman_update import UpdateInfo, joseph_update, joseph_update_scalar
 from protocol.camera import N_REGIONS, CameraModel
 from protocol.conventions import GRAVITY_MPS2, US_PER_S
 
@@ -115,6 +115,13 @@ N_STATE = ACCEL_Z_BIAS + 1
 _I = np.eye(N_STATE)
 _I.flags.writeable = False
 _DIAGONAL = np.diag_indices(N_STATE)
+#: The diagonal of a (16, 16) matrix, and the depths' part of it, in its flattened (reshape(-1)) view:
+#: a strided slice, cheaper than the index arrays of np.diag_indices.
+_DIAGONAL_FLAT = slice(0, N_STATE * N_STATE, N_STATE + 1)
+_DEPTH_DIAGONAL_FLAT = slice(DEPTHS.start * (N_STATE + 1), DEPTHS.stop * (N_STATE + 1), N_STATE + 1)
+#: The columns of the velocity and the tilt error, for A's velocity rows (eq. 16).
+_VELOCITY_AND_TILT = np.array([*range(VELOCITY.start, VELOCITY.stop), TILT_X, TILT_Y])
+_VELOCITY_AND_TILT.flags.writeable = False
 _VELOCITY_DIAGONAL = (np.arange(VELOCITY.start, VELOCITY.stop), np.arange(VELOCITY.start, VELOCITY.stop))
 _ALL_REGIONS = np.arange(N_REGIONS)
 _ALL_REGIONS.flags.writeable = False
@@ -287,10 +294,13 @@ class SfmEkfParams:
             raise ValueError(f"min_ray_down must be at most 1, got {self.min_ray_down}")
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False, slots=True)
 class PropagationModel:
     """The continuous-time model of one IMU sample (module docstring): dX/dt = A X + u plus the
     products of the tilt error with the velocity in eq. 17, which :meth:`SfmEkf.derivative` adds.
+
+    Not frozen (treat it as read-only): one is made at every IMU sample, and a frozen dataclass's
+    __init__, an object.__setattr__ per field, costs five times a plain one's.
 
     Attributes:
         A: (16, 16) the linear part.
@@ -507,8 +517,11 @@ class SfmEkf:
             rates_B_radps: (3,) bias-corrected angular rate, body FRD [rad/s].
             accel_B_mps2: (3,) specific force, body FRD [m/s^2] (about (0, 0, -g) at rest, level).
         """
+        # One per IMU sample (50 Hz): the 3-vector arithmetic is on floats, and A is filled block by
+        # block into a copy of its constant part, in as few numpy calls as the blocks allow (numpy's
+        # per-call overhead, about 1 us, is more than the arithmetic of most of them).
         R_WB = np.asarray(R_WB, dtype=float)
-        n0, n1, n2 = float(R_WB[2, 0]), float(R_WB[2, 1]), float(R_WB[2, 2])
+        (r00, r01, r02), (r10, r11, r12), (n0, n1, n2) = R_WB.tolist()
         w0, w1, w2 = float(rates_B_radps[0]), float(rates_B_radps[1]), float(rates_B_radps[2])
         f0, f1, f2 = float(accel_B_mps2[0]), float(accel_B_mps2[1]), float(accel_B_mps2[2])
         velocity_noise = 0.0
@@ -522,9 +535,6 @@ class SfmEkf:
             f0, f1, f2 = p0, p1, p2
             self.specific_force_spikes += 1
         self._last_specific_force = (f0, f1, f2)
-        r0, r1 = R_WB[0], R_WB[1]
-        r00, r01, r02 = float(r0[0]), float(r0[1]), float(r0[2])
-        r10, r11, r12 = float(r1[0]), float(r1[1]), float(r1[2])
         # The rays against n, omega x n and omega x (the rows 0 and 1 of R_WB) in one product (numpy's
         # cross and outer cost more than the rest of this function).
         columns = np.array(
@@ -534,18 +544,21 @@ class SfmEkf:
                 (n2, w0 * n1 - w1 * n0, w0 * r11 - w1 * r10, -(w0 * r01 - w1 * r00)),
             )
         )
-        products = self.rays_B @ columns
+        products = np.dot(self.rays_B, columns)
         d = np.maximum(products[:, 0], self.params.min_ray_down)
         inv_d = 1.0 / d
         A = self._A0.copy()
-        # -omega x V: the rotating-frame term of eq. 16.
-        A[VELOCITY, VELOCITY] = ((0.0, w2, -w1), (-w2, 0.0, w0), (w1, -w0, 0.0))
-        # The gravity the tilt error leaks in: g (true n - n) = -g R_WB^T (theta x e_down).
-        A[VELOCITY, TILT_X] = (GRAVITY_MPS2 * r10, GRAVITY_MPS2 * r11, GRAVITY_MPS2 * r12)
-        A[VELOCITY, TILT_Y] = (-GRAVITY_MPS2 * r00, -GRAVITY_MPS2 * r01, -GRAVITY_MPS2 * r02)
-        A[DEPTHS, VELOCITY] = inv_d[:, None] * columns[:, 0]
-        A[DEPTHS, VELOCITY] *= -1.0
-        A[DEPTH_INDICES, DEPTH_INDICES] = products[:, 1] * inv_d
+        g = GRAVITY_MPS2
+        # -omega x V, the rotating-frame term of eq. 16, and the gravity the tilt error leaks in:
+        # g (true n - n) = -g R_WB^T (theta x e_down), i.e. theta_x g R_WB[1] - theta_y g R_WB[0].
+        A[VELOCITY, _VELOCITY_AND_TILT] = (
+            (0.0, w2, -w1, g * r10, -g * r00),
+            (-w2, 0.0, w0, g * r11, -g * r01),
+            (w1, -w0, 0.0, g * r12, -g * r02),
+        )
+        # dZ_i/dt = -(n . V) / d_i + Z_i (r_i . (omega x n)) / d_i (eq. 17).
+        np.multiply(inv_d[:, None], (-n0, -n1, -n2), out=A[DEPTHS, VELOCITY])
+        np.multiply(products[:, 1], inv_d, out=A.reshape(-1)[_DEPTH_DIAGONAL_FLAT])
         # The true down is n + theta_x R_WB[1] - theta_y R_WB[0]: its share of the rotational term.
         tilt_rotation = products[:, 2:4] * inv_d[:, None]
         # The horizontal specific force, which the AHRS's accelerometer correction takes for tilt.
@@ -553,7 +566,7 @@ class SfmEkf:
         f_east = r10 * f0 + r11 * f1 + r12 * f2
         tilt_noise = self._q_tilt_rest + self._q_tilt_per_accel * self._specific_force_change(f_north, f_east)
         u = np.zeros(N_STATE)
-        u[VELOCITY] = (f0 + GRAVITY_MPS2 * n0, f1 + GRAVITY_MPS2 * n1, f2 + GRAVITY_MPS2 * n2)
+        u[VELOCITY] = (f0 + g * n0, f1 + g * n1, f2 + g * n2)
         if self._has_lever_arm:
             t0, t1, t2 = self.t_B_m
             w_x_t = (w1 * t2 - w2 * t1, w2 * t0 - w0 * t2, w0 * t1 - w1 * t0)
@@ -585,38 +598,45 @@ class SfmEkf:
         return dn * dn + de * de
 
     @staticmethod
+    def _tilt_terms(state: np.ndarray, model: PropagationModel) -> tuple[float, float, float, float]:
+        """(theta_x, theta_y, north, east): the tilt error and the world-horizontal velocity
+        R_WB V_B, whose products with it are eq. 17's nonlinear terms."""
+        x = state.tolist()
+        v0, v1, v2 = x[VELOCITY]
+        (r00, r01, r02), (r10, r11, r12), _ = model.R_WB.tolist()
+        return x[TILT_X], x[TILT_Y], r00 * v0 + r01 * v1 + r02 * v2, r10 * v0 + r11 * v1 + r12 * v2
+
+    @staticmethod
     def derivative(state: np.ndarray, model: PropagationModel) -> np.ndarray:
         """dX/dt (16,) at ``state`` with ``model``: A X + u plus the tilt error's products in eq. 17,
         the climb rate it gives the horizontal velocity, (theta x e_down) . R_WB V_B / d_i, and its
         share of the rotational term."""
-        dx: np.ndarray = model.A @ state + model.u
-        R = model.R_WB
-        v0, v1, v2 = state[VELOCITY].tolist()
-        theta_x, theta_y = float(state[TILT_X]), float(state[TILT_Y])
-        north = float(R[0, 0]) * v0 + float(R[0, 1]) * v1 + float(R[0, 2]) * v2
-        east = float(R[1, 0]) * v0 + float(R[1, 1]) * v1 + float(R[1, 2]) * v2
-        dx[DEPTHS] += (theta_y * north - theta_x * east) * model.inv_ray_down + state[DEPTHS] * (
-            model.tilt_rotation @ state[TILT]
+        theta_x, theta_y, north, east = SfmEkf._tilt_terms(state, model)
+        dx: np.ndarray = np.dot(model.A, state)
+        dx += model.u
+        dx[DEPTHS] += (theta_y * north - theta_x * east) * model.inv_ray_down + state[DEPTHS] * np.dot(
+            model.tilt_rotation, state[TILT]
         )
         return dx
 
     @staticmethod
     def derivative_and_jacobian(state: np.ndarray, model: PropagationModel) -> tuple[np.ndarray, np.ndarray]:
         """dX/dt (16,) (:meth:`derivative`) and its Jacobian d(dX/dt)/dX (16, 16) at ``state``."""
-        R = model.R_WB
-        v0, v1, v2 = state[VELOCITY].tolist()
-        theta_x, theta_y = float(state[TILT_X]), float(state[TILT_Y])
-        north = float(R[0, 0]) * v0 + float(R[0, 1]) * v1 + float(R[0, 2]) * v2
-        east = float(R[1, 0]) * v0 + float(R[1, 1]) * v1 + float(R[1, 2]) * v2
+        theta_x, theta_y, north, east = SfmEkf._tilt_terms(state, model)
         inv_d = model.inv_ray_down
         Z = state[DEPTHS]
-        tilt_rotation = model.tilt_rotation @ state[TILT]
-        dx = model.A @ state + model.u
+        tilt_rotation = np.dot(model.tilt_rotation, state[TILT])
+        dx = np.dot(model.A, state)
+        dx += model.u
         dx[DEPTHS] += (theta_y * north - theta_x * east) * inv_d + Z * tilt_rotation
         J = model.A.copy()
-        J[DEPTHS, VELOCITY] += inv_d[:, None] * (theta_y * R[0] - theta_x * R[1])
-        J[DEPTHS, TILT] = inv_d[:, None] * np.array((-east, north)) + Z[:, None] * model.tilt_rotation
-        J[DEPTH_INDICES, DEPTH_INDICES] += tilt_rotation
+        (r00, r01, r02), (r10, r11, r12), _ = model.R_WB.tolist()
+        J[DEPTHS, VELOCITY] += np.multiply(
+            inv_d[:, None],
+            (theta_y * r00 - theta_x * r10, theta_y * r01 - theta_x * r11, theta_y * r02 - theta_x * r12),
+        )
+        J[DEPTHS, TILT] = np.multiply(inv_d[:, None], (-east, north)) + Z[:, None] * model.tilt_rotation
+        J.reshape(-1)[_DEPTH_DIAGONAL_FLAT] += tilt_rotation
         return dx, J
 
     def predict(self, time_us: int, model: PropagationModel) -> None:
@@ -631,23 +651,24 @@ class SfmEkf:
         if dt_s == 0.0:
             return
         dx, J = self.derivative_and_jacobian(self._x, model)
-        x = self._x + dx * dt_s
+        dx *= dt_s
+        x = self._x + dx
         depths = x[DEPTHS]
         np.maximum(depths, self.params.min_depth_m, out=depths)
-        F = _I + J * dt_s
-        P = F @ self._P @ F.T
-        q = self._q_diag * dt_s
-        R = model.R_WB
+        # F = I + J dt, in J's memory (a new array of derivative_and_jacobian's).
+        F = J
+        F *= dt_s
+        F.reshape(-1)[_DIAGONAL_FLAT] += 1.0
+        P = np.dot(np.dot(F, self._P), F.T)
         v0, v1, v2 = x[VELOCITY].tolist()
-        ground_speed = math.hypot(
-            float(R[0, 0]) * v0 + float(R[0, 1]) * v1 + float(R[0, 2]) * v2,
-            float(R[1, 0]) * v0 + float(R[1, 1]) * v1 + float(R[1, 2]) * v2,
-        )
+        (r00, r01, r02), (r10, r11, r12), _ = model.R_WB.tolist()
+        ground_speed = math.hypot(r00 * v0 + r01 * v1 + r02 * v2, r10 * v0 + r11 * v1 + r12 * v2)
+        q = self._q_diag * dt_s
         q[DEPTHS] = (self._q_depth_rest + self._q_depth_per_m * ground_speed) * dt_s
         q[TILT] = model.tilt_noise * dt_s
         if model.velocity_noise:
             q[VELOCITY] += model.velocity_noise * dt_s
-        P[_DIAGONAL] += q
+        P.reshape(-1)[_DIAGONAL_FLAT] += q
         self._x = x
         self._P = P
         self._time_us = time_us
@@ -655,7 +676,10 @@ class SfmEkf:
     @classmethod
     def propagate_state(cls, state: np.ndarray, model: PropagationModel, dt_s: float) -> np.ndarray:
         """The state alone moved on by ``dt_s`` with ``model`` (the output predictor; no covariance)."""
-        return state + cls.derivative(state, model) * dt_s
+        dx = cls.derivative(state, model)
+        dx *= dt_s
+        dx += state
+        return dx
 
     # --------------------------------------------------------------------------------- flow update
 
@@ -828,10 +852,11 @@ class SfmEkf:
         H[DEPTHS] = (self.ray_down(R_WB) if ray_down is None else ray_down) * (1.0 / N_REGIONS)
         H[BARO_BIAS] = 1.0
         x, P = self._x, self._P
-        nu = camera_height_m - float(H @ x)
-        PHt = P @ H
+        nu = camera_height_m - float(np.dot(H, x))
+        PHt = np.dot(P, H)
         R = p.baro_noise_m**2
-        S = float(H @ PHt) + R
+        HPHt = float(np.dot(H, PHt))
+        S = HPHt + R
         nis = nu * nu / S
         verdict = self._baro_gate.check(nis, self._time_us)
         if verdict is GateVerdict.REJECT:
@@ -841,15 +866,17 @@ class SfmEkf:
         if verdict is GateVerdict.FORCE:
             P = P.copy()
             P[BARO_BIAS, BARO_BIAS] += nu * nu
-            PHt = P @ H
-            S = float(H @ PHt) + R
+            PHt = np.dot(P, H)
+            HPHt = float(np.dot(H, PHt))
+            S = HPHt + R
             self.baro_forced += 1
         K = PHt / S
-        x_new = x + K * nu
+        x_new = K * nu
+        x_new += x
         np.maximum(x_new[DEPTHS], p.min_depth_m, out=x_new[DEPTHS])
         # New arrays, not in-place changes: the info keeps the prior by reference. The Joseph form for
-        # one scalar measurement (onboard.estimation.kalman_update).
-        self._x, self._P = x_new, joseph_update(P, K, H, R)
+        # one scalar measurement (onboard.estimation.kalman_update), from P H^T and H P H^T + R.
+        self._x, self._P = x_new, joseph_update_scalar(P, K, PHt, HPHt + R)
         info = self.last_baro = UpdateInfo.of_scalar(
             self._time_us, x, P, nu, S, nis, K, forced=verdict is GateVerdict.FORCE
         )
@@ -935,9 +962,32 @@ class SfmEkf:
         return self._x.copy()
 
     @property
+    def state_view(self) -> np.ndarray:
+        """(16,) X by reference, for reading at once (no copy): every step replaces the array, none
+        changes it."""
+        return self._x
+
+    @property
+    def has_lever_arm(self) -> bool:
+        """The camera is off the body origin (``t_B_m`` is not zero)."""
+        return self._has_lever_arm
+
+    @property
     def covariance(self) -> np.ndarray:
         """(16, 16) its covariance (a copy)."""
         return self._P.copy()
+
+    @property
+    def velocity_std_mps(self) -> np.ndarray:
+        """(3,) the std of each component of V_B [m/s] (from the covariance's diagonal)."""
+        P = self._P
+        return np.array(
+            (
+                math.sqrt(max(P.item(VELOCITY_X, VELOCITY_X), 0.0)),
+                math.sqrt(max(P.item(VELOCITY_Y, VELOCITY_Y), 0.0)),
+                math.sqrt(max(P.item(VELOCITY_Z, VELOCITY_Z), 0.0)),
+            )
+        )
 
     @property
     def velocity_B_mps(self) -> np.ndarray:
@@ -962,14 +1012,35 @@ class SfmEkf:
     def velocity_W_mps(state: np.ndarray, R_WB: np.ndarray) -> np.ndarray:
         """(3,) world (NED) velocity of ``state`` with the AHRS attitude R_WB corrected by the
         state's tilt error: Exp(theta) R_WB V_B, to first order in theta."""
-        return SfmEkf.tilt_corrected(np.asarray(R_WB, dtype=float) @ state[VELOCITY], state)
+        # On floats (several times per IMU sample and per control step; a numpy product of a 3x3
+        # matrix and a 3-vector costs more than its arithmetic).
+        x = state.tolist()
+        v0, v1, v2 = x[VELOCITY]
+        theta_x, theta_y = x[TILT_X], x[TILT_Y]
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R_WB, dtype=float).tolist()
+        w0 = r00 * v0 + r01 * v1 + r02 * v2
+        w1 = r10 * v0 + r11 * v1 + r12 * v2
+        w2 = r20 * v0 + r21 * v1 + r22 * v2
+        # v + theta x v with theta = (theta_x, theta_y, 0) (tilt_corrected).
+        return np.array((w0 + theta_y * w2, w1 - theta_x * w2, w2 + theta_x * w1 - theta_y * w0))
 
     def camera_height_m(self, R_WB: np.ndarray, state: np.ndarray | None = None) -> tuple[float, float]:
         """(height, std) [m] of the camera above a flat ground, (1/9) sum Z_i d_i with the attitude
         R_WB, from ``state`` (default the filter's; the std is always the filter's)."""
+        ray_down = self.ray_down(R_WB)
         x = self._x if state is None else state
-        h = self.ray_down(R_WB) / N_REGIONS
-        return float(h @ x[DEPTHS]), math.sqrt(max(float(h @ self._P[DEPTHS, DEPTHS] @ h), 0.0))
+        return self.camera_height_of(ray_down, x), self.camera_height_std_m(ray_down)
+
+    @staticmethod
+    def camera_height_of(ray_down: np.ndarray, state: np.ndarray) -> float:
+        """The camera's height [m] above a flat ground, (1/9) sum Z_i d_i, of ``state`` (16,) with the
+        regions' d_i ``ray_down`` (9,) (:meth:`ray_down`)."""
+        return float(np.dot(ray_down / N_REGIONS, state[DEPTHS]))
+
+    def camera_height_std_m(self, ray_down: np.ndarray) -> float:
+        """The std [m] of :meth:`camera_height_of` with the filter's covariance."""
+        h = ray_down / N_REGIONS
+        return math.sqrt(max(float(np.dot(np.dot(h, self._P[DEPTHS, DEPTHS]), h)), 0.0))
 
     def coasting_s(self, time_us: int) -> float:
         """Time from the latest accepted flow update (or the initialisation) to ``time_us`` [s]; inf
@@ -988,4 +1059,8 @@ class SfmEkf:
             return False
         if not (np.isfinite(self._x).all() and np.isfinite(self._P).all()):
             return False
-        return float(self._P[VELOCITY, VELOCITY].diagonal().max()) <= self.params.max_velocity_sigma_mps**2
+        P = self._P
+        largest = max(
+            P.item(VELOCITY_X, VELOCITY_X), P.item(VELOCITY_Y, VELOCITY_Y), P.item(VELOCITY_Z, VELOCITY_Z)
+        )
+        return largest <= self.params.max_velocity_sigma_mps**2

@@ -59,11 +59,13 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from onboard.estimation.carried_states import CarriedStates
 from onboard.estimation.estimate import StateEstimate
 from onboard.estimation.fusion_kf import FusionKF, FusionKfParams, FusionResult
 from onboard.estimation.odometer import OdometerParams, VisualOdometer
 from onboard.estimation.sfm_ekf import (
     DEPTHS,
+    N_STATE,
     VELOCITY,
     FlowUpdateInfo,
     PropagationModel,
@@ -94,9 +96,12 @@ DEFAULT_REJECT_FLAGS = (
 # ----------------------------------------------------------------------------------------- inputs
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False, slots=True)
 class ImuInput:
     """One IMU sample with the AHRS's view of it.
+
+    Not frozen (treat it as read-only): one is made at every IMU sample, and a frozen dataclass's
+    __init__, an object.__setattr__ per field, costs five times a plain one's.
 
     Attributes:
         time_us: sample time [us].
@@ -183,10 +188,11 @@ class VisionParams:
 # --------------------------------------------------------------------------------------- internals
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False, slots=True)
 class _ImuRecord:
     """An IMU sample in the buffer: it covers (prev_time_us, time_us]; ``rates`` are its body rates
-    as floats (the interval means of the fusion KF's gyro input add them up)."""
+    as floats (the interval means of the fusion KF's gyro input add them up). Not frozen, as
+    :class:`ImuInput`; read-only."""
 
     time_us: int
     prev_time_us: int
@@ -194,25 +200,35 @@ class _ImuRecord:
     rates: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False, slots=True)
 class _Event:
     """A measurement waiting for the horizon: a barometric height or a fused flow field. Events of
-    equal times are applied in the order they came."""
+    equal times are applied in the order they came. Not frozen (one per barometer sample, see
+    :class:`ImuInput`); read-only."""
 
     time_us: int
     baro_height_m: float = math.nan
     fusion: FusionResult | None = None
 
 
-@dataclass
+@dataclass(slots=True)
 class _Output:
-    """The EKF state carried forward to the latest IMU sample."""
+    """The EKF state carried forward to the latest IMU sample (``state`` and ``position_ekf_ne_m`` are
+    views of the output predictor's rows: read at once, never kept), with that sample's attitude,
+    rates and regions' d_i (:class:`onboard.estimation.sfm_ekf.PropagationModel`)."""
 
     time_us: int
     state: np.ndarray
     position_ekf_ne_m: np.ndarray
     R_WB: np.ndarray
     rates_B_radps: np.ndarray
+    ray_down: np.ndarray
+
+
+def _all_finite(values: np.ndarray) -> bool:
+    # math.isfinite per element: numpy.all(numpy.isfinite(v)) costs 4 us on these 3- and 9-element
+    # arrays, three of them at every IMU sample.
+    return all(map(math.isfinite, values.ravel().tolist()))
 
 
 class VisionEstimator:
@@ -244,9 +260,7 @@ class VisionEstimator:
         self._waiting_flows: list[FlowFieldMessage] = []
         self._reference_hpa: float | None = None
         # The output predictor: the EKF state carried to each IMU sample since the horizon.
-        self._out_times: list[int] = []
-        self._out_states: list[np.ndarray] = []
-        self._out_positions: list[np.ndarray] = []
+        self._outputs = CarriedStates(N_STATE)
         self.last_fusion: FusionResult | None = None
         self.last_flow_info: FlowUpdateInfo | None = None
         self.imu_samples = 0
@@ -337,18 +351,14 @@ class VisionEstimator:
             accel.shape != (3,)
             or rates.shape != (3,)
             or R_WB.shape != (3, 3)
-            or not (np.all(np.isfinite(accel)) and np.all(np.isfinite(rates)) and np.all(np.isfinite(R_WB)))
+            or not (_all_finite(accel) and _all_finite(rates) and _all_finite(R_WB))
             or (self._records and time_us <= self._records[-1].time_us)
         ):
             self.imu_rejected += 1
             return False
         prev = self._records[-1].time_us if self._records else time_us - 20_000
-        record = _ImuRecord(
-            time_us,
-            prev,
-            self.ekf.propagation_model(R_WB, rates, accel),
-            (float(rates[0]), float(rates[1]), float(rates[2])),
-        )
+        r0, r1, r2 = rates.tolist()
+        record = _ImuRecord(time_us, prev, self.ekf.propagation_model(R_WB, rates, accel), (r0, r1, r2))
         self._records.append(record)
         self._record_times.append(time_us)
         self.imu_samples += 1
@@ -427,12 +437,12 @@ class VisionEstimator:
             return
         V_W = SfmEkf.velocity_W_mps(output.state, output.R_WB)
         estimate.velocity_ned_mps = V_W
-        estimate.height_m = self._body_height_m(output)[0]
+        estimate.height_m = self._body_height_m(output)
         estimate.climb_rate_mps = float(-V_W[2])
         position = self.odometer.position_ne_m(self.params.position_source, output.position_ekf_ne_m)
         ahead_s = (int(now_us) - output.time_us) / US_PER_S
         if ahead_s > 0.0:
-            position = position + V_W[:2] * ahead_s
+            position += V_W[:2] * ahead_s
         estimate.position_ne_m = position
         estimate.healthy = self.healthy(now_us)
 
@@ -458,8 +468,8 @@ class VisionEstimator:
         output = self._carried_forward()
         if output is None:
             return None
-        P = self.ekf.covariance
-        height, height_std = self._body_height_m(output)
+        height = self._body_height_m(output)
+        height_std = self.ekf.camera_height_std_m(output.ray_down)
         health = VisionHealth.INITIALISED
         coasting_s = self.ekf.coasting_s(now_us)
         if coasting_s <= self.params.fusion_delay_s + 0.2:
@@ -472,7 +482,7 @@ class VisionEstimator:
         return VisionStateMessage(
             time_us=output.time_us,
             velocity_frd_mps=output.state[VELOCITY].copy(),
-            velocity_std_mps=np.sqrt(np.maximum(P[VELOCITY, VELOCITY].diagonal(), 0.0)),
+            velocity_std_mps=self.ekf.velocity_std_mps,
             height_m=height,
             height_std_m=height_std,
             depth_m=output.state[DEPTHS].copy(),
@@ -566,10 +576,11 @@ class VisionEstimator:
             end_us = min(record.time_us, target_us)
             if self._events:
                 end_us = min(end_us, self._events[0].time_us)
-            state_before = ekf.state
+            # The state by reference: predict replaces it, never changes it.
+            state_before = ekf.state_view
             ekf.predict(end_us, record.model)
             # The EKF odometer: the world velocity over the step, trapezoidal.
-            mean_state = 0.5 * (state_before + ekf.state)
+            mean_state = 0.5 * (state_before + ekf.state_view)
             self.odometer.add_velocity(end_us, SfmEkf.velocity_W_mps(mean_state, record.model.R_WB))
 
     def _horizon_target(self, now_us: int) -> int:
@@ -619,16 +630,17 @@ class VisionEstimator:
 
     def _propagate_output(self, record: _ImuRecord) -> None:
         """Carry the latest output on to the new IMU sample (the state alone, linear and cheap)."""
-        if not self._out_times or self._out_times[-1] != record.prev_time_us:
+        outputs = self._outputs
+        if not outputs.times or outputs.times[-1] != record.prev_time_us:
             return
-        x = self._out_states[-1]
+        x = outputs.state(-1)
         dt_s = (record.time_us - record.prev_time_us) / US_PER_S
         x_next = SfmEkf.propagate_state(x, record.model, dt_s)
         np.maximum(x_next[DEPTHS], self.params.ekf.min_depth_m, out=x_next[DEPTHS])
-        step = SfmEkf.velocity_W_mps(0.5 * (x + x_next), record.model.R_WB)[:2] * dt_s
-        self._out_times.append(record.time_us)
-        self._out_states.append(x_next)
-        self._out_positions.append(self._out_positions[-1] + step)
+        step = SfmEkf.velocity_W_mps(0.5 * (x + x_next), record.model.R_WB)[:2]
+        step *= dt_s
+        step += outputs.position(-1)
+        outputs.append(record.time_us, x_next, step)
 
     def _correct_output(self) -> None:
         """Bring the output predictor in line with the EKF at its horizon: the EKF's correction of the
@@ -636,47 +648,48 @@ class VisionEstimator:
         model is linear in the state but for second-order terms over the 0.15 s it spans). Without
         an output at the horizon's time (after an initialisation) it is rebuilt from the EKF."""
         ekf = self.ekf
-        t = self._ekf_time_us()
-        i = bisect.bisect_left(self._out_times, t)
-        if i == len(self._out_times) or self._out_times[i] != t:
+        outputs = self._outputs
+        i = outputs.index(self._ekf_time_us())
+        if i is None:
             self._reseed_output()
             return
-        if i:
-            del self._out_times[:i], self._out_states[:i], self._out_positions[:i]
-        error = ekf.state - self._out_states[0]
-        position_error = self.odometer.position_ekf_ne_m - self._out_positions[0]
-        min_depth = self.params.ekf.min_depth_m
-        for j in range(len(self._out_times)):
-            x = self._out_states[j] + error
-            np.maximum(x[DEPTHS], min_depth, out=x[DEPTHS])
-            self._out_states[j] = x
-            self._out_positions[j] = self._out_positions[j] + position_error
+        outputs.drop_first(i)
+        error = ekf.state_view - outputs.state(0)
+        position_error = self.odometer.position_ekf_ne_m - outputs.position(0)
+        outputs.correct(error, position_error, DEPTHS, self.params.ekf.min_depth_m)
 
     def _reseed_output(self) -> None:
-        ekf = self.ekf
         horizon_us = self._ekf_time_us()
-        self._out_times = [horizon_us]
-        self._out_states = [ekf.state]
-        self._out_positions = [self.odometer.position_ekf_ne_m.copy()]
+        self._outputs.reset(horizon_us, self.ekf.state_view, self.odometer.position_ekf_ne_m)
         start = bisect.bisect_right(self._record_times, horizon_us)
         for record in self._records[start:]:
-            if record.prev_time_us != self._out_times[-1]:
+            if record.prev_time_us != self._outputs.times[-1]:
                 # The first sample after the horizon covers it partly: a shorter first step.
-                record = _ImuRecord(record.time_us, self._out_times[-1], record.model, record.rates)
+                record = _ImuRecord(record.time_us, self._outputs.times[-1], record.model, record.rates)
             self._propagate_output(record)
 
     def _carried_forward(self) -> _Output | None:
         """The latest output of the output predictor."""
-        if not self.ekf.initialised or not self._records or not self._out_times:
+        if not self.ekf.initialised or not self._records or not self._outputs.times:
             return None
         last = self._records[-1].model
+        outputs = self._outputs
         return _Output(
-            self._out_times[-1], self._out_states[-1], self._out_positions[-1], last.R_WB, last.rates_B_radps
+            outputs.times[-1],
+            outputs.state(-1),
+            outputs.position(-1),
+            last.R_WB,
+            last.rates_B_radps,
+            last.ray_down,
         )
 
-    def _body_height_m(self, output: _Output) -> tuple[float, float]:
-        height, std = self.ekf.camera_height_m(output.R_WB, output.state)
-        return height - float(output.R_WB[2] @ self.ekf.t_B_m), std
+    def _body_height_m(self, output: _Output) -> float:
+        """The body origin's height above the flat ground [m] of the output (the camera's, less the
+        lever arm's share)."""
+        height = self.ekf.camera_height_of(output.ray_down, output.state)
+        if self.ekf.has_lever_arm:
+            height -= float(output.R_WB[2] @ self.ekf.t_B_m)
+        return height
 
     def _prune(self, now_us: int) -> None:
         """Drop the IMU samples no longer needed: older than the history and than the horizon."""

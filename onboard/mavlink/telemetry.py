@@ -136,7 +136,7 @@ def local_position_ned(snapshot: VehicleSnapshot) -> mavlink.MAVLink_local_posit
 
 def _cm_per_s(value: float) -> int:
     """A velocity [m/s] in MAVLink's int16 cm/s (0 when unknown, clipped to the field)."""
-    return int(np.clip(round(value * 100.0), -32768, 32767)) if math.isfinite(value) else 0
+    return min(max(round(value * 100.0), -32768), 32767) if math.isfinite(value) else 0
 
 
 def global_position_int(

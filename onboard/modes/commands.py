@@ -45,9 +45,11 @@ def finite_vector(value: npt.ArrayLike, name: str, length: int) -> np.ndarray:
     vector = np.array(value, dtype=float)
     if vector.shape != (length,):
         raise ValueError(f"{name} must have shape ({length},), got {vector.shape}")
-    if not np.all(np.isfinite(vector)):
+    # math.isfinite per element: numpy.all(numpy.isfinite(v)) costs 4 us on a 2- or 3-vector, and the
+    # mode machine makes a setpoint with two or three of them at every control step (50 Hz).
+    if not all(map(math.isfinite, vector.tolist())):
         raise ValueError(f"{name} must be finite, got {vector}")
-    vector.setflags(write=False)
+    vector.flags.writeable = False
     return vector
 
 

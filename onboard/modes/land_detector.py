@@ -99,7 +99,8 @@ class LandDetector:
 
         still = abs(climb_rate_mps) < p.max_climb_rate_mps  # False for NaN
         low_thrust = thrust_cmd_n < p.low_thrust_fraction * hover_thrust_n
-        not_rotating = float(np.linalg.norm(rates_frd_radps)) < p.max_rate_radps
+        w0, w1, w2 = (float(w) for w in rates_frd_radps)
+        not_rotating = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) < p.max_rate_radps
         if descending_commanded and still and low_thrust and not_rotating:
             if self._ground_contact_since_us is None:
                 self._ground_contact_since_us = now_us

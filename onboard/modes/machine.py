@@ -287,6 +287,9 @@ class ModeMachine:
         self._link_failsafe_active = False
         # References of the active mode (which of them are used depends on the mode).
         self._hold_position_ne: np.ndarray | None = None
+        # The latest setpoint of _translation, with what it was made from (the position by identity:
+        # the hold position is replaced, never changed).
+        self._held_setpoint: tuple[np.ndarray | None, float | None, float, TranslationSetpoint] | None = None
         self._height_ref_m = 0.0
         self._takeoff_height_m = 0.0
         self._takeoff_climb_mps = 0.0
@@ -598,7 +601,7 @@ class ModeMachine:
                 height_m = estimate.height_m if estimate.has_height else inputs.baro_height_m
                 fast = math.isfinite(height_m) and height_m > p.land_slow_below_m
                 descent = p.land_fast_descent_mps if fast else p.land_slow_descent_mps
-                return TranslationSetpoint(self._hold_position_ne, np.zeros(2), None, -descent, None)
+                return self._translation(self._hold_position_ne, None, -descent)
             case FlightMode.MANUAL:
                 sticks = self._sticks
                 return AttitudeSetpoint(
@@ -654,11 +657,19 @@ class ModeMachine:
             return None
         return self._translation(self._hold_position_ne, self._height_ref_m, 0.0)
 
-    @staticmethod
     def _translation(
-        position_ne_m: np.ndarray | None, height_m: float, climb_ff_mps: float
+        self, position_ne_m: np.ndarray | None, height_m: float | None, climb_ff_mps: float
     ) -> TranslationSetpoint:
-        return TranslationSetpoint(position_ne_m, np.zeros(2), height_m, climb_ff_mps, None)
+        """A setpoint holding ``position_ne_m`` (or none) and ``height_m`` (or a climb rate), no
+        horizontal velocity, the controller's heading: the same object as the previous step's while
+        these stay (HOVER and LAND hold them for minutes). A setpoint is immutable, and making one,
+        with the checks of its fields, costs more than the rest of a step."""
+        held = self._held_setpoint
+        if held is not None and held[0] is position_ne_m and held[1] == height_m and held[2] == climb_ff_mps:
+            return held[3]
+        setpoint = TranslationSetpoint(position_ne_m, np.zeros(2), height_m, climb_ff_mps, None)
+        self._held_setpoint = (position_ne_m, height_m, climb_ff_mps, setpoint)
+        return setpoint
 
     def _position_control(self, dt_s: float) -> TranslationSetpoint:
         """Move the reference straight to the target at the approach speed, with that velocity as the
