@@ -61,7 +61,7 @@ def child(record_path: Path, out_dir: Path, repeat: int) -> None:
         save(image, fp, *args, **kwargs)
         marks.append((Path(str(fp)).name, time.process_time(), time.perf_counter()))
 
-    Image.Image.save = timed_save  # type: ignore[method-assign, assignment]
+    Image.Image.save = timed_save  # type: ignore[method-assign, assignment]  # timing PIL's save in place
     from ofnav.report.plots import write_plots
 
     with record_path.open("rb") as f:

@@ -12,7 +12,7 @@ from matplotlib.text import Text
 from matplotlib.transforms import Bbox
 from PIL import Image
 
-from ofnav.report.figure_layout import lay_out, new_figure, save_png, stacked_panels
+from ofnav.report.figure_layout import agg_canvas, lay_out, new_figure, save_png, stacked_panels
 
 DPI = 110
 
@@ -33,7 +33,7 @@ def _out_of_view_tick_labels(fig: Figure) -> set[int]:
 
 def _drawn_texts(fig: Figure) -> list[tuple[str, Bbox]]:
     """Every drawn text of the figure but the plots' own annotations, with its extent [px]."""
-    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    renderer = agg_canvas(fig).get_renderer()
     hidden = _out_of_view_tick_labels(fig)
     annotations = {id(t) for ax in fig.axes for t in ax.texts}
     return [
@@ -78,7 +78,7 @@ def test_an_offset_text_gets_room_above_its_panel() -> None:
     axes[1].set_xlabel("time [s]")
     lay_out(fig)
     fig.canvas.draw()
-    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    renderer = agg_canvas(fig).get_renderer()
     assert all(ax.yaxis.offsetText.get_text() for ax in axes)
     top_of_lower_offset = axes[1].yaxis.offsetText.get_window_extent(renderer).y1
     assert top_of_lower_offset <= axes[0].bbox.y0 - 5  # below the upper panel's tick marks
@@ -118,7 +118,7 @@ def test_the_png_is_the_drawn_figure(tmp_path: Path) -> None:
     with Image.open(tmp_path / "f.png") as image:
         assert image.mode == "RGB" and image.size == (4 * DPI, 3 * DPI)
         written = np.asarray(image)
-    drawn = np.asarray(fig.canvas.buffer_rgba())  # type: ignore[attr-defined]
+    drawn = np.asarray(agg_canvas(fig).buffer_rgba())
     assert np.all(drawn[..., 3] == 255)  # opaque: the alpha channel dropped holds nothing
     assert np.array_equal(written, drawn[..., :3])
 

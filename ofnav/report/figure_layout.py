@@ -95,7 +95,7 @@ def lay_out(fig: Figure, margins: Margins = Margins()) -> None:
     text is in its way (then matplotlib still places it).
     """
     axes: list[Axes] = list(fig.axes)
-    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    renderer = agg_canvas(fig).get_renderer()
     room_above_in = [0.0] * len(axes)
     _place(fig, axes, margins, 1.0, room_above_in)  # any left margin: the y axes do not depend on it
     extents = [_measure_y_axis(ax, renderer) for ax in axes]
@@ -156,9 +156,17 @@ def _place(
         top_in = bottom_in
 
 
+def agg_canvas(fig: Figure) -> FigureCanvasAgg:
+    """The Agg canvas ``fig`` is drawn on (:func:`new_figure` makes it so); TypeError on another."""
+    canvas = fig.canvas
+    if not isinstance(canvas, FigureCanvasAgg):
+        raise TypeError(f"a figure on the Agg canvas is needed, got {type(canvas).__name__}")
+    return canvas
+
+
 def save_png(fig: Figure, path: Path) -> None:
     """Draws ``fig`` once and writes it to ``path`` as an RGB PNG."""
-    canvas = fig.canvas
+    canvas = agg_canvas(fig)
     canvas.draw()
-    rgba = np.asarray(canvas.buffer_rgba())  # type: ignore[attr-defined]
+    rgba = np.asarray(canvas.buffer_rgba())
     Image.fromarray(rgba, "RGBA").convert("RGB").save(path, format="png", compress_level=PNG_COMPRESS_LEVEL)
