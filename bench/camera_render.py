@@ -14,7 +14,6 @@ Usage: ``python -m bench.camera_render [--poses N] [--frames N]``
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import sys
 import time
@@ -23,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.side_by_side import write_json
 from protocol.camera import CameraModel
 from protocol.conventions import rotation_from_euler_321
 from sim.camera import CameraRenderer, RenderParams
@@ -137,9 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         "images": rows,
         "timings": timings,
     }
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.json}")
+    write_json(args.json, result)
     return 0
 
 

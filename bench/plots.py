@@ -29,6 +29,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from bench.side_by_side import write_json
+
 TREE = Path(__file__).resolve().parent.parent
 
 #: The write_plots speed-up this work aims at (before / after, CPU time of the warm calls).
@@ -174,9 +176,7 @@ def main(argv: list[str] | None = None) -> int:
         "speedup_cpu": round(speedup, 2),
         **result,
     }
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(report, indent=2) + "\n")
-    print(f"wrote {args.json}")
+    write_json(args.json, report)
     return 0
 
 

@@ -25,7 +25,6 @@ Usage: ``python bench/realtime_deadlines.py [--duration S] [--modes thread,proce
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -34,6 +33,8 @@ import time
 from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
+
+from bench.side_by_side import write_json
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -220,9 +221,7 @@ def main(argv: list[str] | None = None) -> int:
         },
         "modes": results,
     }
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(document, indent=2) + "\n")
-    print(f"wrote {args.json}")
+    write_json(args.json, document)
     return 0
 
 
