@@ -5,7 +5,7 @@ the real-time end-to-end, compose and browser tests) in a checkout of ``--baseli
 alternating, ``--repeat`` times each, and reports the median wall time of each side, the speed-up, the
 tests each side collected and passed, and the tests the baseline has that this tree does not (renamed
 or dropped: a speed-up must not come from testing less). Prints a table and writes JSON (``--json``,
-default out/bench.suite_speed.json).
+default out/bench/suite_speed.json).
 
 Target: at least 3x faster than the baseline.
 Usage: ``python -m bench.suite_speed [--baseline REV] [--repeat N]``
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--baseline", default="issue14-baseline")
     parser.add_argument("--repeat", type=int, default=1, help="runs per side, alternating (median reported)")
     parser.add_argument("--workers", type=int, default=2, help="pytest-xdist workers, as make test uses")
-    parser.add_argument("--json", type=Path, default=Path("out/bench.suite_speed.json"))
+    parser.add_argument("--json", type=Path, default=Path("out/bench/suite_speed.json"))
     args = parser.parse_args(argv)
     old = checkout(args.baseline, Path("out/bench"))
     before_ids, after_ids = collected(old), collected(ROOT)
