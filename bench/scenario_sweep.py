@@ -15,7 +15,8 @@ out/bench/scenario_sweep.json) with every metric of every scenario. The seeds th
 listed for both sides.
 
 Usage: ``python -m bench.scenario_sweep [--baseline REV] [--seeds 1-5] [--jobs 2] [--scenarios a,b]``
-(``--before-from DIR`` reuses a baseline sweep already flown into DIR/<scenario>/ by the same command).
+(``--before-from DIR`` / ``--after-from DIR`` reuse sweeps already flown into DIR/<scenario>/ by the same
+command: the spreads are computed again from each seed's metrics.json).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from pathlib import Path
 
 from bench.side_by_side import ROOT, checkout, environment_of, write_json
 from ofnav.scenarios.spec import shipped_scenarios
+from ofnav.sweep import SeedRun, numeric_leaves, summarise
 
 #: The sections of metrics.json that describe the flight (the rest describe the run: timings, counts).
 FLIGHT_SECTIONS = (
@@ -101,11 +103,27 @@ def fly_sweep(tree: Path, scenario: str, seeds: str, jobs: int, out: Path) -> fl
     return time.monotonic() - start
 
 
+def spreads_of(sweep_dir: Path) -> dict:
+    """A sweep's summary.json, its spreads computed again from each seed's metrics.json with this
+    tree's :func:`ofnav.sweep.numeric_leaves` (so that both sides name the same figures the same way,
+    whichever code wrote them)."""
+    summary = json.loads((sweep_dir / "summary.json").read_text())
+    runs = [
+        SeedRun(seed, str(sweep_dir / f"seed{seed}"), numeric_leaves(json.loads(path.read_text())), "", 0.0)
+        for seed in summary["seeds"]
+        if (path := sweep_dir / f"seed{seed}" / "metrics.json").exists()
+        and str(seed) not in summary["failed"]
+    ]
+    summary["metrics"] = {
+        name: asdict(spread) for name, spread in summarise(summary["scenario"], runs).metrics.items()
+    }
+    return summary
+
+
 def compare(
     scenario: str, before_dir: Path, after_dir: Path, walls: tuple[float, float]
 ) -> ScenarioComparison:
-    before = json.loads((before_dir / "summary.json").read_text())
-    after = json.loads((after_dir / "summary.json").read_text())
+    before, after = spreads_of(before_dir), spreads_of(after_dir)
     rows = []
     for name in sorted(set(before["metrics"]) & set(after["metrics"])):
         if not is_flight_metric(name):
@@ -152,6 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenarios", help="comma-separated (default: every shipped scenario)")
     parser.add_argument("--out", type=Path, default=Path("out/bench/scenario_sweep"))
     parser.add_argument("--before-from", type=Path, help="reuse the baseline sweeps in DIR/<scenario>/")
+    parser.add_argument("--after-from", type=Path, help="reuse this tree's sweeps in DIR/<scenario>/")
     parser.add_argument("--json", type=Path, default=Path("out/bench/scenario_sweep.json"))
     args = parser.parse_args(argv)
     scenarios = args.scenarios.split(",") if args.scenarios else shipped_scenarios()
@@ -167,7 +186,10 @@ def main(argv: list[str] | None = None) -> int:
             before_dir = out / "before" / scenario
             before_wall = fly_sweep(old_tree, scenario, args.seeds, args.jobs, before_dir)
         after_dir = out / "after" / scenario
-        after_wall = fly_sweep(ROOT, scenario, args.seeds, args.jobs, after_dir)
+        if args.after_from:
+            after_dir, after_wall = args.after_from / scenario, float("nan")
+        else:
+            after_wall = fly_sweep(ROOT, scenario, args.seeds, args.jobs, after_dir)
         result = compare(scenario, before_dir, after_dir, (before_wall, after_wall))
         results.append(result)
         print(
