@@ -101,6 +101,7 @@ def time_renderer(frames: int = 300) -> dict:
     ms = np.array(times[10:]) * 1e3
     return {
         "frames": len(ms),
+        "anti_aliasing": config.render.anti_aliasing,
         "median_ms": float(np.median(ms)),
         "p95_ms": float(np.percentile(ms, 95)),
         "mean_ms": float(ms.mean()),
@@ -175,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     print(
         f"camera render alone: median {render['median_ms']:.2f} ms, p95 {render['p95_ms']:.2f} ms per frame "
-        f"({render['frames']} frames, 320x240, supersampled 2x)"
+        f"({render['frames']} frames, 320x240, {render['anti_aliasing']} anti-aliasing)"
     )
     best = max(with_camera["real_time_factor"], with_worker["real_time_factor"])
     verdict = "meets" if best >= TARGET_WITH_CAMERA else "MISSES"

@@ -324,14 +324,15 @@ class Flight:
         metrics = compute_metrics(
             self._run_info(wall_s), record, self.scenario, touchdowns, self.sim.config.camera
         )
+        metrics_json = metrics.to_json()
         files: list[str] = []
         if self.out_dir is not None:
-            (self.out_dir / "metrics.json").write_text(json.dumps(metrics.to_json(), indent=2) + "\n")
+            (self.out_dir / "metrics.json").write_text(json.dumps(metrics_json, indent=2) + "\n")
             plots = (
                 write_plots(record, self.scenario, self.out_dir, self.sim.config.camera) if self.plots else []
             )
             files = ["metrics.json", "flight.tlog", "flight.frames", *plots]
-        checks = evaluate(self.scenario.checks, metrics.to_json())
+        checks = evaluate(self.scenario.checks, metrics_json)
         return FlightResult(metrics, record, self.out_dir, files, list(self.mode_events), checks)
 
     def _run_info(self, wall_s: float) -> RunInfo:

@@ -164,6 +164,7 @@ def first_entered_s(metrics: Mapping[str, JsonValue], mode: str, after_s: float 
 
 def evaluate(checks: Iterable[Check | ModeCheck], metrics: Mapping[str, JsonValue]) -> list[CheckResult]:
     """Every check's verdict on a flight's metrics (``FlightMetrics.to_json()``)."""
+    tree: JsonValue = dict(metrics)
     results = []
     for check in checks:
         if isinstance(check, ModeCheck):
@@ -171,7 +172,7 @@ def evaluate(checks: Iterable[Check | ModeCheck], metrics: Mapping[str, JsonValu
             entered_s = first_entered_s(metrics, check.mode, earliest)
             results.append(CheckResult(check, entered_s, check.passes(entered_s)))
             continue
-        value = metric_at(dict(metrics), check.metric)
+        value = metric_at(tree, check.metric)
         passed = (
             value is not None
             and math.isfinite(value)

@@ -37,6 +37,11 @@ _SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 _NEW_STREAM_LAG = 6000 * 1000
 
 
+def _signing_stamp(buf: bytes | bytearray) -> int:
+    """The timestamp of a signed packet's signature block (link id 1 byte, timestamp 6, signature 6)."""
+    return int.from_bytes(buf[-_SIGNATURE_LEN + 1 : -6], "little")
+
+
 def wall_signing_timestamp() -> int:
     """The MAVLink signing timestamp for now: 10 us units since 2015-01-01 (wall clock)."""
     return int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000)
@@ -195,9 +200,9 @@ class MavlinkCodec:
             signing.sig_count += 1
         if self.signed:
             # pymavlink's check_signature, but for the hash, which these bytes are known to pass.
-            stream = (packet[-_SIGNATURE_LEN], packet[5], packet[6])
-            stamp = int.from_bytes(packet[-_SIGNATURE_LEN + 1 : -6], "little")
-            last = signing.stream_timestamps.get(stream)
+            stream, last = self._stream_state(packet)
+            assert stream is not None, "a signed packet has its signature block"
+            stamp = _signing_stamp(packet)
             stale = stamp <= last if last is not None else stamp + _NEW_STREAM_LAG < signing.timestamp
             if stale:
                 signing.badsig_count += 1
@@ -250,7 +255,7 @@ class MavlinkCodec:
         stream, last = self._stream_state(buf)
         if stream is None or last is None:
             return None
-        stamp = int.from_bytes(buf[-_SIGNATURE_LEN + 1 : -6], "little")
+        stamp = _signing_stamp(buf)
         if stamp <= last:
             return f"signing timestamp {stamp} not newer than {last} for stream {stream}"
         return None
