@@ -41,6 +41,8 @@ from onboard.modes.events import ModeEvent
 from onboard.modes.machine import ModeParams
 from onboard.node import OnboardConfig, OnboardNode, flight_vision_params
 from onboard.testing.truth_estimator import TruthEstimator
+from protocol.faults import Fault as FaultRequest
+from protocol.faults import FaultKind, FaultTarget
 from protocol.ground_map import encode_ground_map
 from protocol.mavlink.codec import SIGNING_EPOCH_UNIX_S, MavlinkCodec
 from protocol.mavlink.packet_memo import PacketMemo
@@ -253,7 +255,7 @@ class Flight:
         for scheduled in scenario.commands:
             self.runner.at(round(scheduled.at_s * 1e6), functools.partial(self._send, scheduled.command))
         for fault in scenario.faults:
-            self.runner.at(round(fault.at_s * 1e6), functools.partial(self._inject, fault.kind))
+            self.runner.at(round(fault.at_s * 1e6), functools.partial(self._inject, fault.request()))
 
     def _codecs(self) -> list[MavlinkCodec]:
         """The MAVLink codecs of the nodes and the recorder."""
@@ -289,16 +291,16 @@ class Flight:
         except RequestError as error:
             self.refused.append((now_us / 1e6, command.DO, str(error)))
 
-    def _inject(self, kind: str, now_us: int) -> None:
-        """The scenario fault ``kind``, at ``now_us`` (a scheduled action; the time is not needed)."""
-        if kind == "radio_cut":
+    def _inject(self, fault: FaultRequest, now_us: int) -> None:
+        """The scenario's ``fault`` at ``now_us``, handed to the part of the system that carries it out."""
+        if fault.kind is FaultKind.RADIO_CUT:
             self.radio_link.apply(LinkRequest.cut())
-        elif kind == "radio_restore":
+        elif fault.kind is FaultKind.RADIO_RESTORE:
             self.radio_link.apply(LinkRequest.restore())
-        elif kind in ("camera_cover", "camera_uncover"):
-            self.sim.camera_covered = kind == "camera_cover"
+        elif fault.target is FaultTarget.SIM:
+            self.sim.inject_fault(fault, now_us)
         else:
-            raise ValueError(f"unknown fault {kind!r}")
+            raise ValueError(f"{fault.kind.value}: not a fault a lockstep flight can inject yet")
 
     def run(
         self, progress: Callable[[float, float], None] | None = None, chunk_s: float = 1.0

@@ -17,6 +17,7 @@ import numpy as np
 
 from protocol.camera import CameraModel
 from protocol.conventions import period_us
+from protocol.faults import Fault, FaultKind
 from protocol.geometry.rotations import quat_wxyz_from_rows
 from protocol.ground_map import MAX_SIDE_TEXELS, GroundMap, encode_ground_map
 from protocol.mavlink import ofnav as mavlink
@@ -28,6 +29,7 @@ from protocol.runtime.node import PeriodicTask
 from protocol.topics import Link, Topics
 from protocol.video import DeferredFramePayload, VideoFrame, encode_frame
 from sim.camera import CameraRenderer, RenderParams, frame_noise_rng
+from sim.faults import SensorFaults
 from sim.render_worker import RenderThread, RenderWorker
 from sim.sensors import Barometer, BaroParams, Gps, GpsParams, Imu, ImuParams
 from sim.state import ATTITUDE, POSITION, RATES, ROTOR_SPEEDS, VELOCITY, WIND, VehicleState
@@ -193,7 +195,19 @@ class SimNode:
         self.images_made = 0
         #: The lens is covered (a fault): the frames are the sensor's dark level and read noise.
         self.camera_covered = False
+        #: The injected sensor and camera faults (:mod:`sim.faults`).
+        self.faults = SensorFaults()
         self._wiring.subscribe(topics.actuators, self._on_actuators)
+
+    def inject_fault(self, fault: Fault, now_us: int) -> None:
+        """Break a sensor or the camera at ``now_us`` (a :class:`protocol.faults.Fault` for the sim)."""
+        if fault.kind in (FaultKind.CAMERA_COVER, FaultKind.CAMERA_UNCOVER):
+            self.camera_covered = fault.kind is FaultKind.CAMERA_COVER
+            self.faults.history.append((now_us, fault))
+            return
+        if fault.kind is FaultKind.CLEAR:
+            self.camera_covered = False
+        self.faults.inject(fault, now_us)
 
     @property
     def state(self) -> VehicleState:

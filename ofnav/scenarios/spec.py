@@ -52,9 +52,12 @@ Layout (every section but ``commands`` is optional)::
     laps = 1                       # default 1
     rate_hz = 10.0                 # how often the ground sends the next point (default 10)
 
-    [[faults]]
+    [[faults]]                     # injected at at_s (protocol.faults: every kind, its unit)
     at_s = 100.0
-    kind = "radio_cut"             # radio_cut | radio_restore | camera_cover | camera_uncover
+    kind = "imu_freeze"            # radio_cut | radio_restore | camera_cover | imu_spike | ...
+    duration_s = 3.0               # optional: how long (absent: until a "clear" fault)
+    magnitude = 50.0               # optional: how hard, in the kind's unit
+    sensor = 0                     # optional: which of the redundant sensors (the IMUs)
     [[phases]]                     # windows the metrics are computed over
     name = "hover"
     kind = "hover"                 # hover | velocity | position | trajectory
@@ -86,6 +89,8 @@ from typing import Any, Literal, TypeVar
 
 from ground.operator.trajectories import Anchor, make_trajectory, path
 from ofnav.scenarios.checks import Check, ModeCheck
+from protocol.faults import Fault as FaultRequest
+from protocol.faults import FaultKind
 from protocol.flight_modes import FlightMode
 from protocol.runtime.arguments import RequestError
 from protocol.runtime.operator_requests import (
@@ -98,7 +103,7 @@ from protocol.runtime.operator_requests import (
 
 ESTIMATORS = ("vision", "truth")
 GROUNDS = ("grass", "outdoor_low_texture", "indoor_floor")
-FAULT_KINDS = ("radio_cut", "radio_restore", "camera_cover", "camera_uncover")
+FAULT_KINDS = tuple(kind.value for kind in FaultKind)
 PHASE_KINDS = ("hover", "velocity", "position", "trajectory")
 #: The odometer flown (the flight software's ``VisionParams.position_source``).
 Odometer = Literal["ekf", "flow"]
@@ -163,8 +168,17 @@ class Command:
 
 @dataclass(frozen=True)
 class Fault:
+    """A fault of the scenario (:mod:`protocol.faults`) and the time it is injected [s]."""
+
     at_s: float
     kind: str
+    duration_s: float | None = None
+    magnitude: float | None = None
+    sensor: int | None = None
+
+    def request(self) -> FaultRequest:
+        """The fault as the system injects it."""
+        return FaultRequest(FaultKind(self.kind), self.duration_s, self.magnitude, self.sensor)
 
 
 @dataclass(frozen=True)
@@ -429,12 +443,21 @@ def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
 
     faults = []
     for r in top.tables("faults"):
-        faults.append(
-            Fault(
-                r.number("at_s", required=True, minimum=0.0),
-                r.string("kind", required=True, choices=FAULT_KINDS),
-            )
+        duration = r.get("duration_s")
+        magnitude = r.get("magnitude")
+        sensor = r.get("sensor")
+        fault = Fault(
+            r.number("at_s", required=True, minimum=0.0),
+            r.string("kind", required=True, choices=FAULT_KINDS),
+            duration_s=None if duration is None else r.number("duration_s", positive=True),
+            magnitude=None if magnitude is None else r.number("magnitude"),
+            sensor=None if sensor is None else r.integer("sensor", 0),
         )
+        try:
+            fault.request()
+        except RequestError as error:
+            raise r.fail(error.key, error.reason) from None
+        faults.append(fault)
         r.finish()
 
     phases = []
