@@ -83,8 +83,8 @@ def fault_outcome(
     detected_s, text = said[0] if said else (None, None)
     modes_after = tuple(change.mode for change in metrics.modes if change.t_s >= injected_s)
     if until_s is None:
-        landing = [c.t_s for c in metrics.modes if c.t_s >= injected_s and "LAND" in c.mode]
-        until_s = landing[0] if landing else math.inf
+        landing_starts = [c.t_s for c in metrics.modes if c.t_s >= injected_s and "LAND" in c.mode]
+        until_s = landing_starts[0] if landing_starts else math.inf
 
     position = record.truth_position
     on_ground = record.truth_on_ground.at(position.t_s).ravel() > 0.5
