@@ -13,6 +13,8 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
+from protocol.runtime.ground_status import CommandFate
+
 #: A STATUSTEXT this soon after a refusal (or a setpoint) is its reason [us]: the vehicle sends the
 #: text right after the acknowledgement, so only the radio's jitter separates them.
 REASON_WINDOW_US = 1_000_000
@@ -64,6 +66,22 @@ class CommandRecord:
         if self.answered_us is None or self.command is None or self.state == UNANSWERED:
             return None
         return (self.answered_us - self.sent_us) / 1000.0
+
+    @property
+    def outcome(self) -> str:
+        """``waiting``, ``accepted``, ``refused``, ``no answer`` or ``sent`` (a setpoint)."""
+        if self.state == WAITING:
+            return "waiting"
+        if self.state == UNANSWERED:
+            return "no answer"
+        if self.state == SETPOINT:
+            return "sent"
+        return "refused" if self.refused else "accepted"
+
+    def fate(self) -> CommandFate:
+        """The record as the ground's status reports it."""
+        result = self.state if self.command is not None and self.state.startswith("MAV_RESULT_") else None
+        return CommandFate(self.number, self.label, self.outcome, self.attempts, result, self.reason)
 
     def describe(self) -> str:
         """The record in words, as the panel shows it."""

@@ -10,7 +10,11 @@ on whatever runner drives it:
 
 - ``command_retry``: the radio is UDP, so a COMMAND_LONG whose COMMAND_ACK does not come within
   ``retry_s`` is sent again, ``retries`` times at most, its ``confirmation`` field counting the
-  attempts (the MAVLink convention); then it is given up (``unanswered``).
+  attempts (the MAVLink convention); then it is given up (``unanswered``). The vehicle answers a copy
+  of a command it already carried out with the first answer, without doing it again
+  (:mod:`onboard.mavlink.repeats`), so a lost acknowledgement never makes a command happen twice. Each
+  command's fate (accepted, refused, no answer, and the times it was sent) is in the command log, in
+  the panel, and in the ground's status (``commands.recent``).
 - ``trajectory``: a trajectory (:mod:`ground.operator.trajectories`) is played by sending the
   reference of the moment every ``Trajectory.period_s``; any other command stops it, and so does the
   vehicle leaving the modes a trajectory flies in (after the first second, for the mode change to come
@@ -82,8 +86,9 @@ class OperatorConfig:
     trajectory_period_s: float = 0.01
 
     def __post_init__(self) -> None:
-        if self.retries < 0:
-            raise ValueError(f"retries must be >= 0, got {self.retries}")
+        if not 0 <= self.retries <= 255:
+            # The copies count in COMMAND_LONG's confirmation, one byte.
+            raise ValueError(f"retries must be in [0, 255], got {self.retries}")
         for name in ("retry_s", "retry_check_period_s", "trajectory_period_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -129,11 +134,15 @@ class CommandUnanswered:
 
 @dataclass(frozen=True)
 class AckReceived:
+    """A COMMAND_ACK; ``attempts``: the times the command had been sent (1: no copy was needed);
+    ``round_trip_ms`` from the first."""
+
     EVENT: ClassVar[str] = "ack"
     label: str
     result: str
     accepted: bool
     round_trip_ms: float
+    attempts: int = 1
 
 
 @dataclass(frozen=True)
@@ -194,6 +203,10 @@ class Operator:
         self._playing: _Playing | None = None
         self.commands_sent = 0
         self.acks_received = 0
+        #: Copies sent again for a missing COMMAND_ACK; commands the vehicle refused; given up.
+        self.retransmissions = 0
+        self.commands_refused = 0
+        self.commands_unanswered = 0
         self.trajectory_references_sent = 0
         self.round_trips_ms: deque[float] = deque(maxlen=_ROUND_TRIPS_KEPT)
 
@@ -270,11 +283,13 @@ class Operator:
                 continue
             if item.attempts > self.config.retries:
                 del self._outstanding[command]
+                self.commands_unanswered += 1
                 self.command_log.unanswered(command, now_us)
                 self._event(CommandUnanswered(item.label, item.attempts))
                 continue
             item.message.confirmation = item.attempts
             item.attempts += 1
+            self.retransmissions += 1
             self.command_log.resent(command)
             item.last_sent_us = now_us
             self._send(item.message)
@@ -282,12 +297,15 @@ class Operator:
 
     def on_ack(self, ack: Acknowledgement) -> None:
         """A COMMAND_ACK for a command this station sent (the ground node's ack listener)."""
-        self._outstanding.pop(ack.command, None)
+        outstanding = self._outstanding.pop(ack.command, None)
+        attempts = outstanding.attempts if outstanding is not None else 1
         self.command_log.acknowledged(ack.command, ack.result_name, ack.received_us)
         self.acks_received += 1
+        if not ack.accepted:
+            self.commands_refused += 1
         round_trip_ms = (ack.received_us - ack.sent_us) / 1000.0
         self.round_trips_ms.append(round_trip_ms)
-        self._event(AckReceived(ack.label, ack.result_name, ack.accepted, round_trip_ms))
+        self._event(AckReceived(ack.label, ack.result_name, ack.accepted, round_trip_ms, attempts))
 
     def on_status_text(self, text: str, now_us: int) -> None:
         """A STATUSTEXT from the vehicle: the reason of a refusal just answered, if there is one."""
@@ -300,6 +318,10 @@ class Operator:
             acks=self.acks_received,
             outstanding=tuple(o.label for o in self._outstanding.values()),
             round_trip_p50_ms=round(float(np.median(trips)), 3) if trips else None,
+            retransmissions=self.retransmissions,
+            refused=self.commands_refused,
+            unanswered=self.commands_unanswered,
+            recent=tuple(r.fate() for r in self.command_log.records if r.command is not None),
         )
 
     # --- trajectories ------------------------------------------------------------------------------

@@ -2,7 +2,9 @@
 
 Both messages are read into one :class:`CommandRequest` (COMMAND_INT's x and y are degrees times 1e7
 in a global frame), then :func:`interpret` says what to do with it, as an :data:`Action`; the node
-carries it out and answers with COMMAND_ACK to the sender (a refusal's reason in a STATUSTEXT).
+carries it out and answers with COMMAND_ACK to the sender (a refusal's reason in a STATUSTEXT). A
+copy a client re-sent for a lost acknowledgement is answered as the first was, and not carried out
+again (:mod:`onboard.mavlink.repeats`).
 
 ==================================================  ===============================================
 command                                             action
@@ -67,6 +69,8 @@ class CommandRequest:
             sent; z as param7).
         frame: COMMAND_INT's frame; None for COMMAND_LONG.
         source_system, source_component: the sender, whom the COMMAND_ACK goes to.
+        confirmation: COMMAND_LONG's copy count (0 the first transmission, 1-255 the re-sent copies:
+            :mod:`onboard.mavlink.repeats`); None for COMMAND_INT, which has none.
     """
 
     command: int
@@ -74,6 +78,7 @@ class CommandRequest:
     frame: int | None
     source_system: int
     source_component: int
+    confirmation: int | None = None
 
     @classmethod
     def from_long(cls, m: mavlink.MAVLink_command_long_message) -> CommandRequest:
@@ -86,7 +91,7 @@ class CommandRequest:
             float(m.param6),
             float(m.param7),
         )
-        return cls(m.command, params, None, m.get_srcSystem(), m.get_srcComponent())
+        return cls(m.command, params, None, m.get_srcSystem(), m.get_srcComponent(), int(m.confirmation))
 
     @classmethod
     def from_int(cls, m: mavlink.MAVLink_command_int_message) -> CommandRequest:

@@ -26,6 +26,10 @@ AUTOPILOT_VERSION, AVAILABLE_MODES                    on request
 
 A mode change sends HEARTBEAT, EXTENDED_SYS_STATE and CURRENT_MODE at once, so that no client waits
 for the next second to see it.
+
+A command re-sent because its COMMAND_ACK was lost (:mod:`onboard.mavlink.repeats`: COMMAND_LONG with
+``confirmation`` > 0, or an identical COMMAND_INT, within 3.5 s of the previous copy) is answered with
+the first copy's result and reason and not carried out again; ``counts.commands_repeated`` counts them.
 """
 
 from __future__ import annotations
@@ -60,6 +64,7 @@ from onboard.mavlink.modes import (
     intent_of_custom_mode,
 )
 from onboard.mavlink.parameters import ParameterService, ParamReply
+from onboard.mavlink.repeats import Answer, RepeatFilter
 from onboard.mavlink.setpoints import Pose, Setpoint, SetpointLimits, global_setpoint, local_setpoint
 from onboard.mavlink.status import SensorHealth, sys_status
 from onboard.mavlink.statustext import StatusTexts
@@ -202,9 +207,12 @@ def default_intervals(settings: ServiceSettings) -> dict[int, int]:
 
 @dataclass
 class ServiceCounts:
-    """What the services did (for the process's status and the tests)."""
+    """What the services did (for the process's status and the tests). ``commands`` counts every
+    COMMAND_LONG and COMMAND_INT received, ``commands_repeated`` those of them that were copies re-sent
+    for a lost acknowledgement (answered again, not carried out: :mod:`onboard.mavlink.repeats`)."""
 
     commands: int = 0
+    commands_repeated: int = 0
     commands_refused: int = 0
     commands_unsupported: int = 0
     setpoints: int = 0
@@ -258,6 +266,7 @@ class MavlinkServices:
         self.mode_report = ModeReport()
         self.extra_services: list[UplinkService] = []
         self.counts = ServiceCounts()
+        self.repeats = RepeatFilter()
         self._texts = StatusTexts()
         self._last_setpoint_limited = False
         # A command of an operator is being carried out (a mode change now is the one asked for).
@@ -393,11 +402,27 @@ class MavlinkServices:
         name = command_name(request.command)
         self.counts.by_command[name] = self.counts.by_command.get(name, 0) + 1
         action = interpret(request, self._context(now_us))
+        answer = self.repeats.repeat_of(request, now_us)
+        if answer is not None:
+            # A copy re-sent for a lost COMMAND_ACK: the first copy's answer, nothing done again (but
+            # what a read asks for, which the lost answer's follow-up may have been lost with).
+            self.counts.commands_repeated += 1
+            outcome = CommandOutcome(answer.result, answer.reason)
+            read = isinstance(action, RequestMessage | GetInterval)
+            self._answer(request, outcome, action if read else NotMine(), now_us)
+            return
         outcome = self._carry_out(action, request, now_us)
         if outcome.result == _M.MAV_RESULT_UNSUPPORTED:
             self.counts.commands_unsupported += 1
         elif outcome.result != _M.MAV_RESULT_ACCEPTED:
             self.counts.commands_refused += 1
+        if outcome.result != _M.MAV_RESULT_TEMPORARILY_REJECTED:
+            # A temporary rejection asks for the command again: a copy of it is carried out.
+            self.repeats.remember(request, Answer(outcome.result, outcome.reason), now_us)
+        self._answer(request, outcome, action, now_us)
+
+    def _answer(self, request: CommandRequest, outcome: CommandOutcome, action: Action, now_us: int) -> None:
+        """COMMAND_ACK to the sender, the reason of a refusal, then what an accepted ``action`` sends."""
         self._send(
             _M.MAVLink_command_ack_message(
                 request.command, outcome.result, 0, 0, request.source_system, request.source_component

@@ -51,14 +51,42 @@ class VideoStatus:
 
 
 @dataclass(frozen=True)
+class CommandFate:
+    """One operator command's fate, as the command log has it.
+
+    Attributes:
+        number: the command log's number (the CommandReply's ``number``).
+        label: what was sent (``take-off``, ``mode MANUAL``, ...).
+        outcome: ``waiting``, ``accepted``, ``refused`` (by the vehicle, ``result`` says how),
+            ``no answer`` (given up after ``attempts``), or ``sent`` (a setpoint: MAVLink does not
+            acknowledge them).
+        attempts: times sent (1 + the retransmissions).
+        result: the COMMAND_ACK's MAV_RESULT name (None before it, and for setpoints).
+        reason: the vehicle's words about a refusal ("" when none).
+    """
+
+    number: int
+    label: str
+    outcome: str
+    attempts: int
+    result: str | None = None
+    reason: str = ""
+
+
+@dataclass(frozen=True)
 class CommandsStatus:
     """The operator's commands: sent, acknowledged, still waiting (their labels), the median round
-    trip of the last thousand [ms]."""
+    trip of the last thousand [ms], the copies sent again for a missing acknowledgement, the commands
+    refused and those given up unanswered, and the latest commands' fates, newest last."""
 
     sent: int = 0
     acks: int = 0
     outstanding: tuple[str, ...] = ()
     round_trip_p50_ms: float | None = None
+    retransmissions: int = 0
+    refused: int = 0
+    unanswered: int = 0
+    recent: tuple[CommandFate, ...] = ()
 
 
 @dataclass(frozen=True)
