@@ -9,7 +9,10 @@ to ``<out>/<name>.stderr``; what a process records goes there too (``--out``: th
 
 No orphans: each child is in its own process group (a Ctrl-C on the terminal reaches the launcher
 only, which stops the children in order) and is sent SIGTERM by the kernel if the launcher dies
-(``PR_SET_PDEATHSIG``); :meth:`Launcher.stop` sends SIGTERM, waits, then SIGKILLs what is left.
+(``PR_SET_PDEATHSIG``); :meth:`Launcher.stop` sends SIGTERM, waits :data:`STOP_TIMEOUT_S`, then
+SIGKILLs what is left, and reports it (:attr:`Launcher.killed`, a ``killed`` event). A process bounds its
+own shutdown below that timeout (:mod:`protocol.runtime.shutdown`), so a kill is a bug: the tests fail
+on one.
 
 A process can be started with a command prefix, e.g. ``ip netns exec <namespace>`` to run the onboard
 in its own network namespace.
@@ -36,6 +39,7 @@ from protocol.runtime.control import ControlClient, gcs_command_key, gcs_status_
 from protocol.runtime.ground_status import GroundStatus
 from protocol.runtime.link_requests import LinkRequest, LinkStatus
 from protocol.runtime.operator_requests import CommandReply, OperatorCommand
+from protocol.runtime.shutdown import SHUTDOWN_BOUND_S
 from protocol.topics import Topics
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -132,6 +136,30 @@ def _tail(path: Path, lines: int = 3) -> str:
 
 EventCallback = Callable[[str, dict[str, Any]], None]
 
+#: How long a process has to end after SIGTERM before it is killed [s]: 2 s beyond a process's own bound
+#: on its shutdown (6 s), so that it ends by itself, even through its watchdog, on a busy machine.
+STOP_TIMEOUT_S = SHUTDOWN_BOUND_S + 2.0
+
+
+@dataclass(frozen=True)
+class StopRecord:
+    """How one process was stopped.
+
+    Attributes:
+        name, pid: the process.
+        signal: what it was asked to stop with (``SIGTERM``, ``SIGINT``).
+        waited_s: from the signal to its end [s] (with the SIGKILL, when one was needed).
+        killed: it did not end within the timeout and was killed (SIGKILL to its process group).
+        returncode: its exit status (negative: the signal that ended it).
+    """
+
+    name: str
+    pid: int
+    signal: str
+    waited_s: float
+    killed: bool
+    returncode: int | None
+
 
 class Launcher:
     """The processes of one run of the system.
@@ -163,6 +191,8 @@ class Launcher:
         self.python = python
         self.children: dict[str, Child] = {}
         self.history: dict[str, list[Child]] = {}
+        #: Every stop of a running process, in order (:meth:`stop_one`).
+        self.stops: list[StopRecord] = []
 
     # --- starting ----------------------------------------------------------------------------------
 
@@ -309,25 +339,58 @@ class Launcher:
 
     # --- stopping ----------------------------------------------------------------------------------
 
-    def stop_one(self, name: str, timeout_s: float = 5.0, sig: signal.Signals = signal.SIGTERM) -> int | None:
-        """Stop process ``name``: ``sig``, then SIGKILL after ``timeout_s``; returns its exit status."""
+    def stop_one(
+        self, name: str, timeout_s: float = STOP_TIMEOUT_S, sig: signal.Signals = signal.SIGTERM
+    ) -> int | None:
+        """Stop process ``name``: ``sig``, then SIGKILL to its process group after ``timeout_s``;
+        returns its exit status. Every stop is kept in :attr:`stops`; one that needed the SIGKILL is
+        also a ``killed`` event of the launcher's (in the child's events and to ``on_event``)."""
         child = self.children.get(name)
         if child is None:
             return None
         child.stopping = True
         if child.alive():
+            asked = time.monotonic()
+            killed = False
             with contextlib.suppress(ProcessLookupError):
                 child.popen.send_signal(sig)
             try:
                 child.popen.wait(timeout_s)
             except subprocess.TimeoutExpired:
+                killed = True
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(child.pid, signal.SIGKILL)
                 child.popen.wait(5.0)
+            record = StopRecord(
+                name, child.pid, sig.name, round(time.monotonic() - asked, 3), killed, child.popen.returncode
+            )
+            self.stops.append(record)
+            if killed:
+                self._launcher_event(child, record)
         self._join_reader(child)
         return child.popen.returncode
 
-    def stop(self, timeout_s: float = 5.0) -> dict[str, int | None]:
+    def _launcher_event(self, child: Child, record: StopRecord) -> None:
+        event = {
+            "event": "killed",
+            "by": "launcher",
+            "proc": record.name,
+            "pid": record.pid,
+            "waited_s": record.waited_s,
+            "signal": record.signal,
+            "mono_ns": time.monotonic_ns(),
+        }
+        with child.lock:
+            child.events.append(event)
+        if self.on_event is not None:
+            self.on_event(child.name, event)
+
+    @property
+    def killed(self) -> list[StopRecord]:
+        """The stops that needed a SIGKILL (a process that did not end within the timeout)."""
+        return [s for s in self.stops if s.killed]
+
+    def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> dict[str, int | None]:
         """Stop every process, the last started first; returns their exit statuses."""
         statuses = {}
         for name in reversed(list(self.children)):

@@ -17,6 +17,7 @@ Keys: ``ofnav/<vehicle>/linkemu/control`` (requests; also accepted as plain puts
 from __future__ import annotations
 
 import json
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -27,7 +28,8 @@ import zenoh
 from protocol.runtime.arguments import RequestError
 from protocol.runtime.config import ZenohSection
 from protocol.runtime.json_dataclass import from_json, to_json
-from protocol.runtime.zenoh_bus import open_session
+from protocol.runtime.shutdown import CLOSE_TIMEOUT_S
+from protocol.runtime.zenoh_bus import close_sessions, open_session
 from protocol.topics import Topics
 
 RequestT = TypeVar("RequestT")
@@ -72,7 +74,9 @@ def encode(body: dict[str, Any]) -> bytes:
 
 
 class ControlServer(Generic[RequestT]):
-    """Answers the requests on one key, running ``handler`` on the owner's thread.
+    """Answers the requests on one key, running ``handler`` on the owner's thread. It closes with its
+    session, which its owner closes (a process's sessions close within a bound:
+    :meth:`protocol.runtime.process.RealtimeProcess.close`).
 
     Args:
         session: the control link's session.
@@ -211,8 +215,18 @@ class ControlClient:
             # No queryable yet (the session is still connecting): ask again.
             time.sleep(0.05)
 
-    def close(self) -> None:
-        self.session.close()  # type: ignore[no-untyped-call]  # zenoh's stubs leave close() untyped
+    def close(self) -> bool:
+        """Close the session within CLOSE_TIMEOUT_S; False, said on stderr, when its close did not return
+        (it is left closing on a daemon thread, which does not hold the program)."""
+        name = f"control client {self.endpoint}"
+        if close_sessions({name: self.session}, CLOSE_TIMEOUT_S):
+            print(
+                f"{name}: close_timeout: the Zenoh session did not close within {CLOSE_TIMEOUT_S:g} s",
+                file=sys.stderr,
+                flush=True,
+            )
+            return False
+        return True
 
     def __enter__(self) -> ControlClient:
         return self

@@ -4,14 +4,22 @@ link, and the runner that drives its node.
 A process's life, as its event log tells it: ``starting``, a ``link_open`` per session, ``ready`` once
 every session is open and the runner starts, ``link`` each time a link's peer comes or goes, ``status``
 every ``realtime.status_period_s`` (CPU time, link states, the runner's counts, the node's figures),
-``stopped`` on SIGINT or SIGTERM with the final counts and the latency summaries. A fatal problem
+``stopped`` on SIGINT or SIGTERM with the final counts and the latency summaries, then ``closed`` with
+the sessions closed and how long that took. A fatal problem
 (a bad configuration, an endpoint that cannot be bound) is a ``failed`` event with the reason, also
 printed on stderr, and exit status 2.
+
+Shutting down is bounded (:mod:`protocol.runtime.shutdown`): the sessions close together within
+``CLOSE_TIMEOUT_S`` (2 s), a session that does not is a ``close_timeout`` event and is left behind, and
+the process then exits with status 3 without waiting for it; from the request to stop, the whole
+shutdown has ``SHUTDOWN_BOUND_S`` (6 s), after which a ``shutdown_timeout`` event says where the main
+thread was and the process ends with status 3. A clean stop exits with 0.
 """
 
 from __future__ import annotations
 
 import argparse
+import atexit
 import contextlib
 import os
 import sys
@@ -35,7 +43,13 @@ from protocol.runtime.realtime import (
     StrictClock,
     install_stop_signals,
 )
-from protocol.runtime.zenoh_bus import LinkWatch, ZenohBus, init_zenoh_logging, open_session
+from protocol.runtime.shutdown import (
+    CLOSE_TIMEOUT_S,
+    EXIT_SHUTDOWN_TIMEOUT,
+    SHUTDOWN_BOUND_S,
+    ShutdownWatchdog,
+)
+from protocol.runtime.zenoh_bus import LinkWatch, ZenohBus, close_sessions, init_zenoh_logging, open_session
 from protocol.topics import Topics
 
 StatusSource = Callable[[], dict[str, Any]]
@@ -82,6 +96,10 @@ class RealtimeProcess:
         self.runner: RealTimeRunner | None = None
         self._status_sources: list[StatusSource] = []
         self._started_wall = time.monotonic()
+        #: Armed when the process is asked to stop (or its run ends): ends it after SHUTDOWN_BOUND_S.
+        self.watchdog = ShutdownWatchdog(SHUTDOWN_BOUND_S, self._shutdown_timed_out)
+        #: False once a session did not close within CLOSE_TIMEOUT_S.
+        self.closed_cleanly = True
         self.log.event("starting", pid=os.getpid(), config=str(config.path) if config.path else None)
 
     # --- links -------------------------------------------------------------------------------------
@@ -188,7 +206,13 @@ class RealtimeProcess:
             late_message_us=round(self.config.realtime.late_message_ms * 1000),
             hooks=hooks,
         )
-        restore = install_stop_signals(self.runner.stop)
+        runner = self.runner
+
+        def stop() -> None:
+            self.watchdog.arm()
+            runner.stop()
+
+        restore = install_stop_signals(stop)
         try:
             self.log.event(
                 "ready",
@@ -199,17 +223,52 @@ class RealtimeProcess:
             )
             self.runner.run(duration_s)
         finally:
+            self.watchdog.arm()
             restore()
             self.log.event("stopped", **self.status(latency=True))
             self.close()
-        return 0
+        return 0 if self.closed_cleanly else EXIT_SHUTDOWN_TIMEOUT
 
     def close(self) -> None:
-        """Close every session (Zenoh keeps a process alive until its sessions are closed)."""
-        for session in self.sessions.values():
-            with contextlib.suppress(zenoh.ZError):
-                session.close()  # type: ignore[no-untyped-call]  # zenoh's stubs leave close() untyped
-        self.sessions.clear()
+        """Close every session (Zenoh keeps a process alive until its sessions are closed), together and
+        within CLOSE_TIMEOUT_S; a session that does not close is a ``close_timeout`` event, and the
+        process then ends with status 3 as soon as its main code is done, not waiting for that session.
+        Closing starts the shutdown's bound (the watchdog)."""
+        self.watchdog.arm()
+        sessions, self.sessions = self.sessions, {}
+        if not sessions:
+            return
+        started = time.monotonic()
+        hung = close_sessions(sessions, CLOSE_TIMEOUT_S)
+        for name in hung:
+            self.log.event("close_timeout", session=name, timeout_s=CLOSE_TIMEOUT_S)
+        self.log.event(
+            "closed",
+            sessions=[n for n in sessions if n not in hung],
+            close_s=round(time.monotonic() - started, 3),
+        )
+        if hung and self.closed_cleanly:
+            self.closed_cleanly = False
+            # After the main code and the threads, before the interpreter tears down the modules (where
+            # the session left behind would be dropped, and could block again).
+            atexit.register(_end_now, EXIT_SHUTDOWN_TIMEOUT)
+
+    def _shutdown_timed_out(self, elapsed_s: float, main_thread: str) -> None:
+        self.log.event(
+            "shutdown_timeout",
+            bound_s=SHUTDOWN_BOUND_S,
+            elapsed_s=round(elapsed_s, 3),
+            main_thread=main_thread,
+            exit_status=EXIT_SHUTDOWN_TIMEOUT,
+        )
+
+
+def _end_now(status: int) -> None:
+    """End the process with ``status`` at once (what is buffered on stdout and stderr written first)."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):
+            stream.flush()
+    os._exit(status)
 
 
 def fail(name: str, reason: str, log: EventLog | None = None) -> NoReturn:

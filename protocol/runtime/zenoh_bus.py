@@ -41,7 +41,7 @@ import json
 import struct
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import zenoh
@@ -49,6 +49,7 @@ import zenoh
 from protocol.runtime.bus import Callback
 from protocol.runtime.config import ZenohSection
 from protocol.runtime.realtime import Delivery, Inbox
+from protocol.runtime.shutdown import close_within
 from protocol.topics import Topics
 
 _PROBE = struct.Struct("<QQB")
@@ -99,6 +100,21 @@ def open_session(
 ) -> zenoh.Session:
     """Open one link's session; raises ``zenoh.ZError`` when a listen endpoint cannot be bound."""
     return zenoh.open(session_config(listen, connect, settings))
+
+
+def close_sessions(sessions: Mapping[str, zenoh.Session], timeout_s: float) -> list[str]:
+    """Close ``sessions`` (name -> session) together, within ``timeout_s`` [s] in all; returns the names
+    of those whose close did not return in time (left closing on a daemon thread:
+    :func:`protocol.runtime.shutdown.close_within`). Zenoh's close waits for its transports, and once
+    never returned."""
+    return close_within({name: _closer(session) for name, session in sessions.items()}, timeout_s)
+
+
+def _closer(session: zenoh.Session) -> Callable[[], None]:
+    def close() -> None:
+        session.close()  # type: ignore[no-untyped-call]  # zenoh's stubs leave close() untyped
+
+    return close
 
 
 @dataclass(frozen=True)
