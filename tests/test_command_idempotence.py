@@ -11,6 +11,7 @@ from dataclasses import replace
 
 import pytest
 
+from ground.operator.command_log import CommandLog
 from ground.operator.operator import OperatorConfig
 from ofnav.flight import Flight
 from onboard.mavlink.commands import CommandRequest
@@ -286,3 +287,19 @@ def test_the_ground_status_tells_each_command_s_fate_in_json() -> None:
 def test_the_retries_fit_in_the_confirmation_byte() -> None:
     with pytest.raises(ValueError, match="retries"):
         OperatorConfig(retries=256)
+
+
+def test_the_panel_says_how_many_times_a_command_was_sent() -> None:
+    log = CommandLog()
+    log.sent("take-off", 0, TAKEOFF)
+    log.resent(TAKEOFF)
+    log.resent(TAKEOFF)
+    log.acknowledged(TAKEOFF, "MAV_RESULT_ACCEPTED", 1_450_000)
+    log.sent("land", 2_000_000, LAND)
+    log.resent(LAND)
+    log.acknowledged(LAND, "MAV_RESULT_DENIED", 2_800_000)
+    log.status_text("land refused: on the ground", 2_810_000)
+    assert [r.describe() for r in log.records] == [
+        "take-off: accepted (1450 ms, sent 3 times)",
+        "land: DENIED: land refused: on the ground (sent 2 times)",
+    ]

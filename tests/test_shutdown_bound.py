@@ -150,8 +150,8 @@ def test_a_process_that_ignores_sigterm_is_killed_and_reported(
 
 @pytest.mark.e2e
 def test_every_process_of_the_system_ends_by_itself_within_the_bound(tmp_path: Path) -> None:
-    system = System(tmp_path, truth_estimator=True).start()
-    statuses = system.stop()
+    with System(tmp_path, truth_estimator=True) as system:
+        statuses = system.stop()  # (leaving the block stops nothing more: all ended)
     assert statuses == {"ground": 0, "onboard": 0, "linkemu": 0, "sim": 0}
     launcher = system.launcher
     assert [r.name for r in launcher.stops] == ["ground", "onboard", "linkemu", "sim"]
@@ -160,5 +160,5 @@ def test_every_process_of_the_system_ends_by_itself_within_the_bound(tmp_path: P
         # The process's own bound, not the launcher's timeout, is what it ended within.
         assert record.waited_s < SHUTDOWN_BOUND_S, record
         child = launcher.children[record.name]
-        assert child.find("stopped"), record.name
+        assert child.find("stopped") and child.find("closed"), record.name
         assert not child.find("close_timeout") and not child.find("shutdown_timeout"), record.name

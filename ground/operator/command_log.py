@@ -92,10 +92,15 @@ class CommandRecord:
             return f"{self.label}: no answer after {self.attempts} tries"
         if self.state == SETPOINT:
             return f"{self.label}: sent" + (f" ({self.repeats} times)" if self.repeats > 1 else "")
+        tries = f", sent {self.attempts} times" if self.attempts > 1 else ""
         if self.state == "MAV_RESULT_ACCEPTED":
-            return f"{self.label}: accepted ({self.round_trip_ms:.0f} ms)"
+            return f"{self.label}: accepted ({self.round_trip_ms:.0f} ms{tries})"
         result = self.state.removeprefix("MAV_RESULT_")
-        return f"{self.label}: {result}" + (f": {self.reason}" if self.reason else "")
+        return (
+            f"{self.label}: {result}"
+            + (f": {self.reason}" if self.reason else "")
+            + (f" ({tries.removeprefix(', ')})" if tries else "")
+        )
 
 
 class CommandLog:
