@@ -223,14 +223,16 @@ def test_a_copy_of_a_request_sends_what_it_asks_for_again() -> None:
 # --- the ground's retries through a lossy radio ----------------------------------------------------
 
 
-def test_through_a_lossy_radio_every_command_takes_effect_once_and_is_acknowledged() -> None:
-    """40 % of the uplink and of the downlink lost (seeded): the ground sends its commands again until
-    acknowledged, the vehicle carries each out once, and the ground reports every one accepted."""
+@pytest.mark.parametrize("loss_pct", [40.0, 50.0])
+def test_through_a_lossy_radio_every_command_takes_effect_once_and_is_acknowledged(loss_pct: float) -> None:
+    """40 or 50 % of the uplink and of the downlink lost (seeded): the ground sends its commands again
+    until acknowledged, the vehicle carries each out once, and the ground reports every one accepted
+    (without the vehicle's memory of its answers, the take-off's copy was refused: already airborne)."""
     flight = Flight(quiet_scenario(30.0), camera_enabled=False)
     operator = flight.ground.operator
-    # More retries than the default: at 40 % each way, one round trip in three gets through.
+    # More retries than the default: at 40-50 % each way, one round trip in three or four gets through.
     operator.config = replace(operator.config, retries=12)
-    flight.radio_link.apply(LinkRequest.loss(40.0))
+    flight.radio_link.apply(LinkRequest.loss(loss_pct))
     plan: list[tuple[float, OperatorCommand]] = [(2.0, Arm()), (3.0, Takeoff(1.0)), (16.0, Land())]
     for at_s, command in plan:
         flight.runner.at(round(at_s * S), functools.partial(flight._send, command))
