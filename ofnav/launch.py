@@ -344,7 +344,8 @@ class Launcher:
     ) -> int | None:
         """Stop process ``name``: ``sig``, then SIGKILL to its process group after ``timeout_s``;
         returns its exit status. Every stop is kept in :attr:`stops`; one that needed the SIGKILL is
-        also a ``killed`` event of the launcher's (in the child's events and to ``on_event``)."""
+        also a ``killed`` event of the launcher's (in the child's events and to ``on_event``) and a line
+        on stderr."""
         child = self.children.get(name)
         if child is None:
             return None
@@ -384,6 +385,12 @@ class Launcher:
             child.events.append(event)
         if self.on_event is not None:
             self.on_event(child.name, event)
+        print(
+            f"launcher: {record.name} (pid {record.pid}) had not ended within the stop timeout after "
+            f"{record.signal}: killed ({record.waited_s:.1f} s in all)",
+            file=sys.stderr,
+            flush=True,
+        )
 
     @property
     def killed(self) -> list[StopRecord]:
