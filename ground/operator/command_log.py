@@ -13,6 +13,8 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 
+from protocol.runtime.ground_status import CommandFate
+
 #: A STATUSTEXT this soon after a refusal (or a setpoint) is its reason [us]: the vehicle sends the
 #: text right after the acknowledgement, so only the radio's jitter separates them.
 REASON_WINDOW_US = 1_000_000
@@ -65,6 +67,22 @@ class CommandRecord:
             return None
         return (self.answered_us - self.sent_us) / 1000.0
 
+    @property
+    def outcome(self) -> str:
+        """``waiting``, ``accepted``, ``refused``, ``no answer`` or ``sent`` (a setpoint)."""
+        if self.state == WAITING:
+            return "waiting"
+        if self.state == UNANSWERED:
+            return "no answer"
+        if self.state == SETPOINT:
+            return "sent"
+        return "refused" if self.refused else "accepted"
+
+    def fate(self) -> CommandFate:
+        """The record as the ground's status reports it."""
+        result = self.state if self.command is not None and self.state.startswith("MAV_RESULT_") else None
+        return CommandFate(self.number, self.label, self.outcome, self.attempts, result, self.reason)
+
     def describe(self) -> str:
         """The record in words, as the panel shows it."""
         if self.state == WAITING:
@@ -74,10 +92,15 @@ class CommandRecord:
             return f"{self.label}: no answer after {self.attempts} tries"
         if self.state == SETPOINT:
             return f"{self.label}: sent" + (f" ({self.repeats} times)" if self.repeats > 1 else "")
+        tries = f", sent {self.attempts} times" if self.attempts > 1 else ""
         if self.state == "MAV_RESULT_ACCEPTED":
-            return f"{self.label}: accepted ({self.round_trip_ms:.0f} ms)"
+            return f"{self.label}: accepted ({self.round_trip_ms:.0f} ms{tries})"
         result = self.state.removeprefix("MAV_RESULT_")
-        return f"{self.label}: {result}" + (f": {self.reason}" if self.reason else "")
+        return (
+            f"{self.label}: {result}"
+            + (f": {self.reason}" if self.reason else "")
+            + (f" ({tries.removeprefix(', ')})" if tries else "")
+        )
 
 
 class CommandLog:
