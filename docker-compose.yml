@@ -2,7 +2,8 @@
 #
 #   scripts/docker/setup.sh     once: Docker engine, base image, wheels, the image (see the script)
 #   scripts/docker/build.sh     the image again, after a change of the code
-#   .venv/bin/ofnav keygen      the radio signing key in config/radio.key (once; never committed)
+#   .venv/bin/ofnav keygen      the radio signing key in config/radio.key and the access token in
+#                               config/access.token (once; never committed)
 #   docker-compose up           (OFNAV_ONBOARD_TEST_TRUTH_ESTIMATOR=true to fly on simulator truth, TEST ONLY)
 #
 # Each physical link of docs/architecture.md section 4 is its own network, and a container is on the networks of
@@ -59,10 +60,14 @@ x-ofnav: &ofnav
     OFNAV_LINKS_TRUTH_LISTEN: udp/0.0.0.0:7450
     OFNAV_LINKS_TRUTH_CONNECT: udp/sim-truth:7450
     # control links on the operator's network: `ofnav link ...` and the GCS -> linkemu, operator -> ground
+    # They listen beyond loopback (the operator's network), meant: every request carries the access
+    # token (config/access.token, which `ofnav keygen` writes and the clients read).
     OFNAV_LINKS_LINKEMU_CONTROL_LISTEN: udp/0.0.0.0:7452
     OFNAV_LINKS_LINKEMU_CONTROL_CONNECT: udp/linkemu-control:7452
+    OFNAV_LINKS_LINKEMU_CONTROL_ALLOW_REMOTE: "true"
     OFNAV_LINKS_GCS_CONTROL_LISTEN: udp/0.0.0.0:7453
     OFNAV_LINKS_GCS_CONTROL_CONNECT: udp/ground-control:7453
+    OFNAV_LINKS_GCS_CONTROL_ALLOW_REMOTE: "true"
 
 services:
   sim:
@@ -94,8 +99,10 @@ services:
     command: ["python", "-m", "ground"]
     environment:
       <<: *environment
-      # The panel must be reachable through the published port, so it binds the container's addresses.
+      # The panel must be reachable through the published port, so it binds the container's addresses,
+      # meant; it then asks for the access token: open http://127.0.0.1:8080/?token=<config/access.token>.
       OFNAV_GROUND_GCS_HOST: 0.0.0.0
+      OFNAV_GROUND_GCS_ALLOW_REMOTE: "true"
       # So must the MAVLink endpoint: another address than loopback, meant (allow_remote), inside the
       # container only; the host publishes it on its 127.0.0.1 alone. A station writes first (from the
       # container, the peers 127.0.0.1:14550 and :14540 would be its own loopback): no peers.
@@ -103,6 +110,9 @@ services:
       OFNAV_MAVLINK_ALLOW_REMOTE: "true"
       OFNAV_MAVLINK_GCS_PEER: ""
       OFNAV_MAVLINK_API_PEER: ""
+      # Datagrams through the published port come from the Docker network's gateway, an address of
+      # Docker's private pools (172.17.0.0/16 up, 192.168.0.0/16), not from loopback.
+      OFNAV_MAVLINK_ALLOWED_CLIENTS: "172.16.0.0/12, 192.168.0.0/16"
     networks:
       radio_ground: {}
       video: {}

@@ -18,6 +18,10 @@ radio codec lives). The vehicle's messages come the other way on the
 runner's thread (:meth:`MavlinkEndpoint.from_vehicle`), sent with non-blocking ``sendto``. So nothing
 a client does holds up the runner: junk, floods and silence cost it nothing; what overflows the
 queue, and a send the socket cannot take at once, are counted and dropped.
+
+Who is answered: loopback, the peers and ``mavlink.allowed_clients`` (the router's
+:meth:`ground.mavlink_router.MavlinkRouter.allows`); a datagram from any other address is counted
+(``not_allowed``) and dropped unread, and that address is never sent to.
 """
 
 from __future__ import annotations
@@ -81,6 +85,7 @@ class EndpointSettings:
                 max_rate_hz=section.client_max_rate_hz,
                 timeout_us=round(section.client_timeout_s * 1e6),
                 max_clients=section.max_clients,
+                allowed=section.networks(),
             ),
         )
 

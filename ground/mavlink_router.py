@@ -4,6 +4,9 @@ mavlink-router and MAVProxy route.
 
 Pure: no sockets, threads or clock; addresses and times [us] come in as arguments.
 
+- Who may be a client: loopback, the configured peers and the allowed networks
+  (``mavlink.allowed_clients``). A datagram from any other address is counted and dropped unread, and
+  that address is never sent anything: the endpoint answers only those it was told to.
 - A *client* is a UDP address. The configured peers (where QGroundControl and the API clients listen)
   are clients from the start and are never forgotten; any other address becomes one with its first
   datagram and is forgotten after ``timeout_us`` of silence. Beyond ``max_clients`` of those, a new
@@ -29,6 +32,7 @@ A target is what mavgen calls one: the fields ``target_system`` and ``target_com
 from __future__ import annotations
 
 import enum
+import ipaddress
 from dataclasses import dataclass, field, replace
 
 from protocol.mavlink import ofnav as mavlink
@@ -37,6 +41,7 @@ from protocol.mavlink import ofnav as mavlink
 Address = tuple[str, int]
 #: A MAVLink identity: (system id, component id).
 Identity = tuple[int, int]
+Network = ipaddress.IPv4Network | ipaddress.IPv6Network
 
 
 @dataclass(frozen=True)
@@ -80,6 +85,8 @@ class Admission(enum.Enum):
     FLOODED = "flooded"
     #: a new address while ``max_clients`` are known: dropped unread
     REFUSED = "refused"
+    #: an address neither loopback, a peer nor in the allowed networks: dropped unread, never answered
+    NOT_ALLOWED = "not allowed"
 
 
 @dataclass
@@ -128,11 +135,14 @@ class ClientStatus:
 
 @dataclass(frozen=True)
 class RouterStatus:
-    """Every client, and the datagrams of addresses refused for want of room."""
+    """Every client; the datagrams of addresses refused for want of room, and of addresses not allowed
+    (with the latest such address, ``host:port``, "" when none)."""
 
     clients: tuple[ClientStatus, ...]
     refused: int
     forgotten: int
+    not_allowed: int = 0
+    last_not_allowed: str = ""
 
 
 @dataclass(frozen=True)
@@ -143,6 +153,7 @@ class RouterConfig:
     max_rate_hz: datagrams per second a client may send (a burst of one second's worth) [Hz].
     timeout_us: a silent client is forgotten, an identity not seen is dropped, after this [us].
     max_clients: clients at once besides the peers.
+    allowed: the networks whose addresses may be clients besides loopback and the peers.
     """
 
     vehicle_system_id: int
@@ -150,6 +161,7 @@ class RouterConfig:
     max_rate_hz: float = 200.0
     timeout_us: int = 10_000_000
     max_clients: int = 16
+    allowed: tuple[Network, ...] = ()
 
     def __post_init__(self) -> None:
         if not 1 <= self.vehicle_system_id <= 254:
@@ -183,6 +195,19 @@ class MavlinkRouter:
         }
         self.refused = 0
         self.forgotten = 0
+        self.not_allowed = 0
+        self.last_not_allowed = ""
+
+    def allows(self, host: str) -> bool:
+        """Whether a new address at ``host`` (an IP address, as a socket gives it) may be a client:
+        loopback, or in an allowed network (an IPv4 address mapped into IPv6 counts as itself)."""
+        try:
+            ip = ipaddress.ip_address(host)
+        except ValueError:
+            return False
+        if isinstance(ip, ipaddress.IPv6Address) and ip.ipv4_mapped is not None:
+            ip = ip.ipv4_mapped
+        return ip.is_loopback or any(ip in network for network in self.config.allowed)
 
     def knows(self, address: Address) -> bool:
         return address in self._clients
@@ -192,6 +217,10 @@ class MavlinkRouter:
         checked, its silence ended."""
         client = self._clients.get(address)
         if client is None:
+            if not self.allows(address[0]):
+                self.not_allowed += 1
+                self.last_not_allowed = f"{address[0]}:{address[1]}"
+                return Admission.NOT_ALLOWED
             if self._others() >= self.config.max_clients:
                 self.refused += 1
                 return Admission.REFUSED
@@ -266,6 +295,8 @@ class MavlinkRouter:
             ),
             refused=self.refused,
             forgotten=self.forgotten,
+            not_allowed=self.not_allowed,
+            last_not_allowed=self.last_not_allowed,
         )
 
     def _others(self) -> int:

@@ -51,6 +51,7 @@ from protocol.runtime.node import PeriodicTask
 from protocol.runtime.operator_requests import CommandReply, OperatorCommand, parse_operator_command
 from protocol.runtime.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
 from protocol.runtime.realtime import Delivery, RunnerHooks
+from protocol.runtime.token import client_token, control_token, panel_token
 from protocol.topics import Link
 
 #: A silence of the downlink longer than this is logged when it ends (``downlink_gap``) [us]: the
@@ -140,6 +141,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     links = config.links
     try:
         key = config.signing_key()
+        control_access = control_token(config, "gcs_control")
+        panel_access = panel_token(config) if config.ground.gcs_enabled else None
         radio = process.open_link("radio", connect=[links.radio.relay_connect])
         video = process.open_link("video", connect=[links.video.connect])
         truth = process.open_link("truth", connect=[links.truth.connect])
@@ -165,8 +168,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         process.topics,
     )
     station = GroundStation(node, process)
-    process.serve("gcs_control", gcs_command_key(process.topics), parse_operator_command, station.command)
-    process.serve("gcs_control", gcs_status_key(process.topics), StatusRequest.parse, station.status_request)
+    serve = process.serve
+    serve(
+        "gcs_control",
+        gcs_command_key(process.topics),
+        parse_operator_command,
+        station.command,
+        token=control_access,
+    )
+    serve(
+        "gcs_control",
+        gcs_status_key(process.topics),
+        StatusRequest.parse,
+        station.status_request,
+        token=control_access,
+    )
     if config.ground.synthetic_flow:
         from ground.synthetic_flow import SyntheticFlow  # BENCHMARK ONLY
 
@@ -177,7 +193,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     panel: GcsPanel | None = None
     address = None
     if config.ground.gcs_enabled:
-        panel, address = start_panel(process, station, node)
+        panel, address = start_panel(process, station, node, panel_access)
         tasks.append(PeriodicTask("gcs_snapshot", SNAPSHOT_PERIOD_US, panel.feed.capture))
         print(f"ground: GCS panel at {address}", file=sys.stderr, flush=True)
     try:
@@ -244,8 +260,11 @@ def open_flight_log(process: RealtimeProcess, directory: Path | None) -> GroundF
         fail("ground", f"--out {directory}: cannot record the flight there: {error}", process.log)
 
 
-def start_panel(process: RealtimeProcess, station: GroundStation, node: GroundNode) -> tuple[GcsPanel, str]:
-    """Serve the GCS web panel on its own thread; its requests come to the runner through the inbox."""
+def start_panel(
+    process: RealtimeProcess, station: GroundStation, node: GroundNode, token: str | None
+) -> tuple[GcsPanel, str]:
+    """Serve the GCS web panel on its own thread (asking for ``token`` when one is given); its requests
+    come to the runner through the inbox."""
     config = process.config
 
     def enqueue(function: Callable[[], None]) -> None:
@@ -253,10 +272,14 @@ def start_panel(process: RealtimeProcess, station: GroundStation, node: GroundNo
 
     feed = PanelFeed(node, enqueue)
     link_faults = LinkFaults(
-        config.links.linkemu_control.connect, process.topics, config.zenoh, process.clock.now_us
+        config.links.linkemu_control.connect,
+        process.topics,
+        config.zenoh,
+        process.clock.now_us,
+        token=client_token(config),
     )
     panel = GcsPanel(
-        PanelConfig(host=config.ground.gcs_host, port=config.ground.gcs_port),
+        PanelConfig(host=config.ground.gcs_host, port=config.ground.gcs_port, token=token),
         feed,
         node.config.camera,
         link_faults,

@@ -36,6 +36,7 @@ from protocol.runtime.control import ControlClient, gcs_command_key, gcs_status_
 from protocol.runtime.ground_status import GroundStatus
 from protocol.runtime.link_requests import LinkRequest, LinkStatus
 from protocol.runtime.operator_requests import CommandReply, OperatorCommand
+from protocol.runtime.token import client_token
 from protocol.topics import Topics
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -349,13 +350,15 @@ class Controls:
     """Control clients of a running system: the ground's operator interface and the link emulator's.
 
     Args:
-        config: the system's configuration (for the endpoints and the vehicle id).
+        config: the system's configuration (for the endpoints, the vehicle id and the access token,
+            sent when its file is there: :mod:`protocol.runtime.token`).
     """
 
     def __init__(self, config: OfnavConfig) -> None:
         self.topics = Topics(config.vehicle.id)
-        self.gcs = ControlClient(config.links.gcs_control.connect, config.zenoh)
-        self.linkemu = ControlClient(config.links.linkemu_control.connect, config.zenoh)
+        token = client_token(config)
+        self.gcs = ControlClient(config.links.gcs_control.connect, config.zenoh, token)
+        self.linkemu = ControlClient(config.links.linkemu_control.connect, config.zenoh, token)
 
     def command(self, command: OperatorCommand, timeout_s: float = 5.0) -> CommandReply:
         """Send an operator command through the ground process (see :mod:`ground.process`)."""

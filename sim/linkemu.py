@@ -35,7 +35,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from protocol.runtime.config import DirectionSection, OfnavConfig, endpoint_host_port
+from protocol.runtime.config import ConfigError, DirectionSection, OfnavConfig, endpoint_host_port
 from protocol.runtime.control import ControlServer, encode, linkemu_control_key, linkemu_status_key
 from protocol.runtime.json_dataclass import to_json
 from protocol.runtime.link_requests import (
@@ -50,6 +50,7 @@ from protocol.runtime.link_requests import (
 )
 from protocol.runtime.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
 from protocol.runtime.realtime import install_stop_signals
+from protocol.runtime.token import control_token
 from sim.link import LinkEmulator
 
 UPLINK = LinkDirection.UPLINK.value
@@ -341,6 +342,10 @@ def run(process: RealtimeProcess, config: OfnavConfig, duration_s: float | None)
             wake_write.send(b"\0")
 
     control = LinkEmulatorControl(relay, log)
+    try:
+        token = control_token(config, "linkemu_control")
+    except ConfigError as error:
+        raise ProcessError(str(error)) from None
     session = process.open_session("linkemu_control", listen=[config.links.linkemu_control.listen])
     server = ControlServer(
         session,
@@ -349,6 +354,7 @@ def run(process: RealtimeProcess, config: OfnavConfig, duration_s: float | None)
         control.handle,
         enqueue,
         accept_puts=True,
+        token=token,
     )
     status_publisher = session.declare_publisher(linkemu_status_key(process.topics))
     drops = DropLog(relay, log)

@@ -31,6 +31,7 @@ from protocol.runtime.config import (
     load_config,
     write_signing_key,
 )
+from protocol.runtime.token import create_token
 from tests.e2e_system import Event, FlyingSystem
 from tests.udp_ports import free_udp_ports
 
@@ -270,6 +271,8 @@ class ComposeSystem(FlyingSystem):
         self.config_dir.mkdir(parents=True, exist_ok=True)
         shutil.copy(DEFAULT_CONFIG_PATH, self.config_dir / "ofnav.toml")
         write_signing_key(self.config_dir / "radio.key", os.urandom(SIGNING_KEY_BYTES))
+        # The panel and the control links listen beyond loopback in their containers: they ask for it.
+        self.token = create_token(self.config_dir / "access.token")
         # The host's 8080 unless something else holds it (another run, a panel on this machine).
         self.gcs_port = free_tcp_port(GCS_PORT)
         # The host's port of the MAVLink endpoint: a free one, not 14580 (an `ofnav up` may hold it).
@@ -375,6 +378,7 @@ class ComposeSystem(FlyingSystem):
             {
                 "OFNAV_LINKS_GCS_CONTROL_CONNECT": f"udp/{ground}:{GCS_CONTROL_PORT}",
                 "OFNAV_LINKS_LINKEMU_CONTROL_CONNECT": f"udp/{linkemu}:{LINKEMU_CONTROL_PORT}",
+                "OFNAV_ACCESS_TOKEN_FILE": str(self.config_dir / "access.token"),
             },
         )
         self.controls = Controls(self.config)

@@ -130,12 +130,16 @@ def test_gcs_answers_on_localhost(system: ComposeSystem) -> None:
     deadline = time.monotonic() + 30.0
     while True:
         try:
-            with urllib.request.urlopen(url, timeout=5.0) as answer:
+            with urllib.request.urlopen(f"{url}?token={system.token}", timeout=5.0) as answer:
                 assert answer.status == 200
-                return
+                break
         except (urllib.error.URLError, ConnectionError) as error:
             assert time.monotonic() < deadline, f"{url}: {error}"
             time.sleep(0.5)
+    # The panel listens beyond loopback in its container: without the token, the refusal alone.
+    with pytest.raises(urllib.error.HTTPError) as refused:
+        urllib.request.urlopen(url, timeout=5.0)
+    assert refused.value.code == 403
 
 
 def test_take_off_hover_land_over_the_radio(system: ComposeSystem) -> None:

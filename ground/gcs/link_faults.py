@@ -35,12 +35,19 @@ class LinkFaults:
         topics: the vehicle's topics.
         zenoh: session settings.
         clock_us: the ground's clock (thread-safe), to time the uplink's silence from the cut.
+        token: the access token sent with each request (None: none; :mod:`protocol.runtime.token`).
     """
 
     def __init__(
-        self, endpoint: str, topics: Topics, zenoh: ZenohSection, clock_us: Callable[[], int]
+        self,
+        endpoint: str,
+        topics: Topics,
+        zenoh: ZenohSection,
+        clock_us: Callable[[], int],
+        token: str | None = None,
     ) -> None:
         self._endpoint = endpoint
+        self._token = token
         self._key = linkemu_control_key(topics)
         self._zenoh = zenoh
         self._clock_us = clock_us
@@ -70,7 +77,7 @@ class LinkFaults:
             op = request.op.value
             try:
                 if self._client is None:
-                    self._client = ControlClient(self._endpoint, self._zenoh)
+                    self._client = ControlClient(self._endpoint, self._zenoh, self._token)
                 status = self._client.ask(self._key, request.to_json(), LinkStatus, REQUEST_TIMEOUT_S)
             except (ControlError, OSError, RuntimeError) as error:
                 error_text = str(error)

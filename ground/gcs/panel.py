@@ -21,6 +21,11 @@ flow's rate, as the fields come with the video's jitter and two in one period wo
 ``plot_rate_hz``, trails at ``trail_rate_hz``. With no tab open the camera view, the plots and the
 trails are not drawn (their samples are still kept). ``bench/gcs.py`` measures the cost and the rates
 a tab receives.
+
+Access: on loopback the viser server is the panel's address. With a token (``PanelConfig.token``:
+beyond loopback, :mod:`protocol.runtime.token`), viser binds a free port of 127.0.0.1 and the panel's
+address is a :class:`ground.gcs.auth.TokenGate` in front of it, which lets through only what carries
+the token.
 """
 
 from __future__ import annotations
@@ -29,13 +34,14 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import rich
 import viser
 
+from ground.gcs.auth import TokenGate
 from ground.gcs.feed import CameraView, PanelFeed, Snapshot
 from ground.gcs.link_faults import DIRECTIONS, LinkFaults
 from ground.gcs.overlay import OverlayStyle, draw_camera_view, predicted_flow_pxps
@@ -50,6 +56,7 @@ from ground.gcs.status import (
     status_markdown,
 )
 from protocol.camera import N_REGIONS, CameraModel
+from protocol.runtime.config import is_loopback
 from protocol.runtime.link_requests import LinkDirection, LinkOp, LinkRequest
 from protocol.runtime.operator_requests import (
     TRAJECTORY_NAMES,
@@ -89,6 +96,8 @@ class PanelConfig:
 
     Attributes:
         host, port: where it is served (``ground.gcs_host``, ``ground.gcs_port``).
+        token: the access token a browser must bring (None: none asked for; required for a host
+            other than loopback).
         rate_hz: the 3D poses' rate and the flow's (10 Hz): the loop runs at twice this, the camera
             view draws each new flow field.
         status_rate_hz: status text and which buttons are enabled.
@@ -106,8 +115,11 @@ class PanelConfig:
     trail_rate_hz: float = 1.0
     window_s: float = 60.0
     jpeg_quality: int = 80
+    token: str | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
+        if self.token is None and not is_loopback(self.host):
+            raise ValueError(f"a panel served on {self.host} (not loopback) needs an access token")
         for name in ("rate_hz", "status_rate_hz", "plot_rate_hz", "trail_rate_hz", "window_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -160,6 +172,7 @@ class GcsPanel:
         self._generation = replay.state().generation if replay is not None else 0
         self._log = on_event or (lambda event, **fields: None)
         self.server: viser.ViserServer | None = None
+        self.gate: TokenGate | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self.snapshot: Snapshot | None = None
@@ -179,8 +192,11 @@ class GcsPanel:
 
     @property
     def address(self) -> str:
-        """``http://host:port`` where the panel is served (the port viser really bound)."""
-        port = self.server.get_port() if self.server is not None else self.config.port
+        """``http://host:port`` where the panel is served (the port really bound), without the token."""
+        if self.gate is not None:
+            port = self.gate.port
+        else:
+            port = self.server.get_port() if self.server is not None else self.config.port
         return f"http://{self.config.host}:{port}"
 
     def start(self) -> str:
@@ -188,7 +204,18 @@ class GcsPanel:
         # viser prints its banner with rich: to stderr, the process's stdout is its event log.
         rich.reconfigure(stderr=True)
         label = "ofnav GCS replay" if self.replay is not None else "ofnav GCS"
-        self.server = viser.ViserServer(self.config.host, self.config.port, label=label, verbose=False)
+        if self.config.token is None:
+            self.server = viser.ViserServer(self.config.host, self.config.port, label=label, verbose=False)
+        else:
+            self.server = viser.ViserServer("127.0.0.1", 0, label=label, verbose=False)
+            self.gate = TokenGate(
+                self.config.host, self.config.port, self.server.get_port(), self.config.token, self._log
+            )
+            try:
+                self.gate.start()
+            except OSError:
+                self.server.stop()
+                raise
         self._build()
         if self.link_faults is not None:
             self.link_faults.start()
@@ -202,6 +229,8 @@ class GcsPanel:
             self._thread.join(timeout=5.0)
         if self.link_faults is not None:
             self.link_faults.close()
+        if self.gate is not None:
+            self.gate.stop()
         if self.server is not None:
             self.server.stop()
 

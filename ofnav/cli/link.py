@@ -21,6 +21,7 @@ from protocol.runtime.arguments import RequestError
 from protocol.runtime.config import ConfigError, load_config
 from protocol.runtime.control import ControlClient, ControlError, linkemu_control_key
 from protocol.runtime.link_requests import LinkStatus, parse_link_request
+from protocol.runtime.token import client_token
 from protocol.topics import Topics
 
 
@@ -69,7 +70,7 @@ def link(args: argparse.Namespace) -> int:
         return 2
     endpoint = config.links.linkemu_control.connect
     try:
-        with ControlClient(endpoint, config.zenoh) as client:
+        with ControlClient(endpoint, config.zenoh, client_token(config)) as client:
             key = linkemu_control_key(Topics(config.vehicle.id))
             status = client.ask(key, request.to_json(), LinkStatus, args.timeout)
     except ControlError as error:

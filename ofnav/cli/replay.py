@@ -34,6 +34,7 @@ from ofnav.replay import (
 )
 from protocol.runtime.config import ConfigError, OfnavConfig, load_config
 from protocol.runtime.realtime import Inbox
+from protocol.runtime.token import panel_token
 
 
 def _fail(message: str, status: int = 2) -> int:
@@ -72,6 +73,10 @@ def replay(
 
 
 def _serve(recording: Recording, config: OfnavConfig, speed: float, start_s: float, paused: bool) -> int:
+    try:
+        token = panel_token(config)  # beyond loopback the replay's panel asks for it too
+    except ConfigError as error:
+        return _fail(str(error))
     inbox = Inbox()
     endpoint = None
     if config.mavlink.enabled:
@@ -89,7 +94,7 @@ def _serve(recording: Recording, config: OfnavConfig, speed: float, start_s: flo
         player.seek(start_s)
         player.step()
     panel = GcsPanel(
-        PanelConfig(host=config.ground.gcs_host, port=config.ground.gcs_port),
+        PanelConfig(host=config.ground.gcs_host, port=config.ground.gcs_port, token=token),
         player.feed,
         player.replay.camera,
         on_event=lambda event, **fields: print(f"  [panel] {event} {fields}", file=sys.stderr),
@@ -112,7 +117,8 @@ def _serve(recording: Recording, config: OfnavConfig, speed: float, start_s: flo
             flush=True,
         )
     player.start()
-    print(f"ofnav replay: GCS panel at {address}   (Ctrl-C stops)", flush=True)
+    shown = address if token is None else f"{address}/?token={token}"
+    print(f"ofnav replay: GCS panel at {shown}   (Ctrl-C stops)", flush=True)
     try:
         while not stop.wait(0.5):
             pass

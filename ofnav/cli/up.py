@@ -5,7 +5,9 @@ ofnav up [--config FILE] [--out DIR] [--test-truth-estimator]
 Starts the four processes (:mod:`ofnav.launch`), waits until each reports ready and its links are up,
 prints the address of the GCS web panel and the state of each link, then watches them: Ctrl-C (or
 SIGTERM) stops them all; if one dies, it says which and why and stops the others. Creates the radio
-signing key first if there is none (as ``ofnav keygen`` does). The processes' event logs are in
+signing key first if there is none (as ``ofnav keygen`` does), and the access token when something is
+served beyond loopback and there is none; the panel's address is then printed with the token
+(``http://host:8080/?token=...``), as the browser must open it. The processes' event logs are in
 ``--out`` (default ``out/up``), and so is the flight as the ground station recorded it
 (``ground.tlog``, ``ground.frames``: ``ofnav replay`` plays it back).
 """
@@ -24,6 +26,14 @@ from typing import Any
 from ofnav.cli.keygen import create_key
 from ofnav.launch import START_ORDER, Launcher, LaunchError
 from protocol.runtime.config import ConfigError, OfnavConfig, endpoint_host_port, load_config
+from protocol.runtime.token import (
+    CONTROL_LINKS,
+    control_token,
+    create_token,
+    panel_token,
+    read_token,
+    token_needed,
+)
 
 READY_TIMEOUT_S = 60.0
 LINKS_TIMEOUT_S = 20.0
@@ -130,7 +140,7 @@ def _summary(config: OfnavConfig, launcher: Launcher, links: dict) -> list[str]:
     ground = launcher.children["ground"].last("ready") or {}
     panel = ground.get("gcs_panel")
     if panel:
-        lines.append(f"GCS web panel: {panel}   (open it in a browser: fly, watch, cut the link)")
+        lines += _panel_lines(config, panel)
         if panel != ground.get("gcs_panel_configured"):
             lines.append(f"     ({ground.get('gcs_panel_configured')} was taken: the next free port is used)")
     else:
@@ -138,11 +148,39 @@ def _summary(config: OfnavConfig, launcher: Launcher, links: dict) -> list[str]:
     lines += [
         f"     operator commands also as JSON requests on ofnav/{config.vehicle.id}/gcs/command at "
         f"{links_cfg.gcs_control.connect}; the radio: `ofnav link cut|restore|loss PCT|delay MS|status`",
+        *_control_access_lines(config),
         *_mavlink_lines(ground.get("mavlink")),
         f"logs: {launcher.out_dir}/<process>.jsonl      Ctrl-C stops everything",
         f"the flight is recorded: `ofnav replay {launcher.out_dir}/ground.tlog` plays it back on the panel",
     ]
     return lines
+
+
+def _panel_lines(config: OfnavConfig, panel: str) -> list[str]:
+    """Where the panel is; beyond loopback, with the token in the address, as Jupyter prints its own."""
+    token = panel_token(config)
+    if token is None:
+        return [f"GCS web panel: {panel}   (open it in a browser: fly, watch, cut the link)"]
+    host, _, port = panel.removeprefix("http://").rpartition(":")
+    if host in ("0.0.0.0", "::", "[::]"):
+        # Every address of this machine: another device reaches it by the machine's name or address.
+        host = socket.gethostname()
+    return [
+        f"GCS web panel: http://{host}:{port}/?token={token}",
+        f"     (served on {panel}, beyond this machine: a browser needs the token, from "
+        f"{config.token_path}; keep it to yourself)",
+    ]
+
+
+def _control_access_lines(config: OfnavConfig) -> list[str]:
+    """Which control links ask for the token (those listening beyond loopback)."""
+    remote = [link for link in CONTROL_LINKS if control_token(config, link) is not None]
+    if not remote:
+        return []
+    return [
+        f"     {' and '.join(f'links.{link}' for link in remote)} listen beyond loopback: each request "
+        f'carries "token" from {config.token_path} (`ofnav link` and the panel send it)'
+    ]
 
 
 def _mavlink_lines(addresses: dict[str, str] | None) -> list[str]:
@@ -179,6 +217,11 @@ def up(config_path: Path | None, out_dir: Path, test_truth_estimator: bool) -> i
             create_key(config.key_path)
             print(f"ofnav: no radio signing key yet: created {config.key_path} (ofnav keygen)")
             config.signing_key()
+        if token_needed(config) and not config.token_path.exists():
+            create_token(config.token_path)
+            print(f"ofnav: served beyond loopback, no access token yet: created {config.token_path}")
+        if token_needed(config):
+            read_token(config.token_path)  # a token file that cannot be read stops here, with the reason
     except ConfigError as error:
         print(f"ofnav up: {error}", file=sys.stderr)
         return 2

@@ -175,6 +175,23 @@ def _local(port: int) -> LinkEndpoints:
 
 
 @dataclass(frozen=True)
+class ControlEndpoints(LinkEndpoints):
+    """A control link's endpoints. Whoever reaches a control link commands the vehicle or its radio, so
+    ``listen`` is loopback unless ``allow_remote`` says otherwise; beyond loopback every request must
+    carry the access token (``access.token_file``, :mod:`protocol.runtime.token`).
+
+    Attributes:
+        allow_remote: accept an address other than loopback for ``listen``.
+    """
+
+    allow_remote: bool = False
+
+
+def _control(port: int) -> ControlEndpoints:
+    return ControlEndpoints(f"udp/127.0.0.1:{port}", f"udp/127.0.0.1:{port}")
+
+
+@dataclass(frozen=True)
 class LinksSection:
     """Every link of docs/architecture.md section 4 as its own Zenoh session, plus the two control links."""
 
@@ -183,8 +200,8 @@ class LinksSection:
     video: LinkEndpoints = field(default_factory=lambda: _local(7449))
     truth: LinkEndpoints = field(default_factory=lambda: _local(7450))
     truth_feed: LinkEndpoints = field(default_factory=lambda: _local(7451))
-    linkemu_control: LinkEndpoints = field(default_factory=lambda: _local(7452))
-    gcs_control: LinkEndpoints = field(default_factory=lambda: _local(7453))
+    linkemu_control: ControlEndpoints = field(default_factory=lambda: _control(7452))
+    gcs_control: ControlEndpoints = field(default_factory=lambda: _control(7453))
 
 
 @dataclass(frozen=True)
@@ -287,6 +304,9 @@ class GroundSection:
     gcs_enabled: serve the GCS web panel (off: the ground station runs without it).
     gcs_host, gcs_port: where the GCS web panel is served (when the port is taken, the next free
         one is used and the ground logs the address it really serves).
+    gcs_allow_remote: accept a ``gcs_host`` other than loopback (``0.0.0.0``: every address of the
+        machine). Whoever opens the panel flies the vehicle, so beyond loopback it asks for the
+        access token (``access.token_file``): ``ofnav up`` prints the address with it.
     command_retries: times an unacknowledged command is sent again (the radio is UDP: best effort).
     command_retry_s: wait for the COMMAND_ACK before sending again [s].
     synthetic_flow: BENCHMARK ONLY. Send an OFNAV_FLOW_FIELD with every vector flagged invalid on
@@ -297,9 +317,34 @@ class GroundSection:
     gcs_enabled: bool = True
     gcs_host: str = _check(_not_empty, "127.0.0.1")
     gcs_port: int = _check(_port, 8080)
+    gcs_allow_remote: bool = False
     command_retries: int = _check(_at_least(0), 2)
     command_retry_s: float = _check(_positive, 0.7)
     synthetic_flow: bool = False
+
+
+def parse_networks(text: str) -> tuple[ipaddress.IPv4Network | ipaddress.IPv6Network, ...]:
+    """The comma-separated addresses and networks in ``text`` (host bits allowed: ``10.0.0.7/24`` is
+    10.0.0.0/24); ValueError naming the one that is neither."""
+    networks = []
+    for item in (part.strip() for part in text.split(",")):
+        if not item:
+            continue
+        try:
+            networks.append(ipaddress.ip_network(item, strict=False))
+        except ValueError:
+            raise ValueError(
+                f"{item!r} is not an IP address or network (e.g. 192.168.1.20, 10.0.0.0/24)"
+            ) from None
+    return tuple(networks)
+
+
+def _networks_reason(text: str) -> str | None:
+    try:
+        parse_networks(text)
+    except ValueError as error:
+        return f"must be comma-separated IP addresses or networks: {error}"
+    return None
 
 
 @dataclass(frozen=True)
@@ -330,6 +375,10 @@ class MavlinkSection:
             was seen with (a peer stays, its identities go) [s].
         max_clients: clients at once besides the peers; a new address beyond them is refused and
             counted until one is forgotten.
+        allowed_clients: the addresses, besides loopback and the peers, whose datagrams are read:
+            comma-separated IP addresses or networks (``"192.168.1.20, 10.0.0.0/24"``); a datagram
+            from any other address is counted and dropped unanswered. "" for none: with
+            ``allow_remote`` the endpoint then answers loopback and the peers alone.
     """
 
     enabled: bool = True
@@ -340,11 +389,29 @@ class MavlinkSection:
     client_max_rate_hz: float = _check(_at_least(10.0), 200.0)
     client_timeout_s: float = _check(_positive, 10.0)
     max_clients: int = _check(_at_least(1), 16)
+    allowed_clients: str = _check(_networks_reason, "")
+
+    def networks(self) -> tuple[ipaddress.IPv4Network | ipaddress.IPv6Network, ...]:
+        """``allowed_clients`` as networks (an address is a network of one)."""
+        return parse_networks(self.allowed_clients)
 
     def addresses(self) -> dict[str, str]:
         """The endpoint's addresses in use by name (``listen``, ``gcs_peer``, ``api_peer``)."""
         named = {"listen": self.listen, "gcs_peer": self.gcs_peer, "api_peer": self.api_peer}
         return {name: endpoint for name, endpoint in named.items() if endpoint}
+
+
+@dataclass(frozen=True)
+class AccessSection:
+    """Attributes:
+    token_file: the access token the GCS panel and the control links ask for when they are served
+        beyond loopback (``ground.gcs_allow_remote``, ``links.*_control.allow_remote``): 32 random
+        bytes as 64 hex digits, readable by its owner only (``ofnav keygen`` and ``ofnav up`` write
+        it); a relative path is relative to the configuration file's folder. On loopback alone
+        nothing asks for it (whoever can reach loopback is on this machine already).
+    """
+
+    token_file: str = _check(_not_empty, "access.token")
 
 
 @dataclass(frozen=True)
@@ -396,6 +463,7 @@ class OfnavConfig:
 
     vehicle: VehicleSection = field(default_factory=VehicleSection)
     radio: RadioSection = field(default_factory=RadioSection)
+    access: AccessSection = field(default_factory=AccessSection)
     links: LinksSection = field(default_factory=LinksSection)
     zenoh: ZenohSection = field(default_factory=ZenohSection)
     rates: RatesSection = field(default_factory=RatesSection)
@@ -417,6 +485,11 @@ class OfnavConfig:
         return self._beside(self.radio.key_file)
 
     @property
+    def token_path(self) -> Path:
+        """The access token's file (``access.token_file``)."""
+        return self._beside(self.access.token_file)
+
+    @property
     def parameters_path(self) -> Path:
         """The onboard's parameter file (``onboard.parameters_file``)."""
         return self._beside(self.onboard.parameters_file)
@@ -432,18 +505,22 @@ class OfnavConfig:
 
 def read_signing_key(path: Path) -> bytes:
     """The 32-byte key in ``path`` (64 hex digits); ConfigError naming ``radio.key_file`` otherwise."""
+    return read_secret(path, "radio.key_file", "the radio signing key", "`ofnav keygen --force`")
+
+
+def read_secret(path: Path, setting: str, what: str, remake: str) -> bytes:
+    """The 32 bytes written as 64 hex digits in ``path``; ConfigError naming ``setting`` and saying how
+    to make ``what`` (``ofnav keygen``) or make it again (``remake``) otherwise."""
     try:
         text = path.read_text().strip()
     except FileNotFoundError:
-        raise ConfigError(
-            f"radio.key_file: {path} does not exist; create the radio signing key with `ofnav keygen`"
-        ) from None
+        raise ConfigError(f"{setting}: {path} does not exist; create {what} with `ofnav keygen`") from None
     except OSError as error:
-        raise ConfigError(f"radio.key_file: cannot read {path}: {error.strerror}") from None
+        raise ConfigError(f"{setting}: cannot read {path}: {error.strerror}") from None
     if not re.fullmatch(r"[0-9A-Fa-f]{64}", text):
         raise ConfigError(
-            f"radio.key_file: {path} must hold {SIGNING_KEY_BYTES} bytes as 64 hex digits; "
-            f"make a new key with `ofnav keygen --force`"
+            f"{setting}: {path} must hold {SIGNING_KEY_BYTES} bytes as 64 hex digits; make a new one with "
+            f"{remake}"
         )
     return bytes.fromhex(text)
 
@@ -452,10 +529,15 @@ def write_signing_key(path: Path, key: bytes) -> None:
     """Write ``key`` as hex, readable by the owner only."""
     if len(key) != SIGNING_KEY_BYTES:
         raise ValueError(f"a signing key has {SIGNING_KEY_BYTES} bytes, got {len(key)}")
+    write_secret(path, key)
+
+
+def write_secret(path: Path, secret: bytes) -> None:
+    """Write ``secret`` as hex, readable by the owner only (its folder made if need be)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(descriptor, "w") as handle:
-        handle.write(key.hex() + "\n")
+        handle.write(secret.hex() + "\n")
 
 
 def endpoint_host_port(endpoint: str) -> tuple[str, int]:
@@ -627,6 +709,21 @@ def _check_consistency(config: OfnavConfig) -> None:
                     f"mavlink.{name} = {endpoint!r}: not a loopback address; whoever reaches the MAVLink "
                     f"endpoint can fly the vehicle: set mavlink.allow_remote = true to mean it"
                 )
+    g = config.ground
+    if not g.gcs_allow_remote and not is_loopback(g.gcs_host):
+        raise ConfigError(
+            f"ground.gcs_host = {g.gcs_host!r}: not a loopback address; whoever opens the GCS panel can "
+            f"fly the vehicle: set ground.gcs_allow_remote = true to serve it there (it then asks for the "
+            f"access token, access.token_file)"
+        )
+    for name in ("gcs_control", "linkemu_control"):
+        link = getattr(config.links, name)
+        if not link.allow_remote and not is_loopback(endpoint_host_port(link.listen)[0]):
+            raise ConfigError(
+                f"links.{name}.listen = {link.listen!r}: not a loopback address; whoever reaches a control "
+                f"link commands the vehicle or its radio: set links.{name}.allow_remote = true to listen "
+                f"there (requests then need the access token, access.token_file)"
+            )
 
 
 def is_loopback(host: str) -> bool:

@@ -9,6 +9,11 @@ dataclass, sent as a JSON object with ``"ok": true`` and its fields (:mod:`proto
 or ``"ok": false`` and an ``"error"`` saying why. A payload that is not a JSON object, or whose request
 does not parse, is answered with the error and counted, never a crash.
 
+Access: a server listening beyond loopback is given the access token (:mod:`protocol.runtime.token`)
+and takes only the requests that carry it, as a ``"token"`` key of the JSON object; any other is
+answered ``"ok": false`` with the reason, counted as ``refused``, and never reaches the parser or the
+handler. A client sends the token when it has one; a server that does not ask ignores the key.
+
 Keys: ``ofnav/<vehicle>/linkemu/control`` (requests; also accepted as plain puts),
 ``ofnav/<vehicle>/linkemu/status`` (the emulator's status, published every second),
 ``ofnav/<vehicle>/gcs/command`` and ``ofnav/<vehicle>/gcs/status`` (requests).
@@ -27,6 +32,7 @@ import zenoh
 from protocol.runtime.arguments import RequestError
 from protocol.runtime.config import ZenohSection
 from protocol.runtime.json_dataclass import from_json, to_json
+from protocol.runtime.token import token_matches
 from protocol.runtime.zenoh_bus import open_session
 from protocol.topics import Topics
 
@@ -52,8 +58,16 @@ def gcs_status_key(topics: Topics) -> str:
     return f"ofnav/{topics.vehicle}/gcs/status"
 
 
+#: The request's key that carries the access token.
+TOKEN_KEY = "token"
+
+
 class ControlError(RuntimeError):
     """A control request that got no answer, or an answer that says it failed."""
+
+
+class AccessError(ValueError):
+    """A request without the access token the server asks for, or with another one."""
 
 
 def decode_request(payload: bytes) -> dict[str, Any]:
@@ -82,9 +96,12 @@ class ControlServer(Generic[RequestT]):
         handler: request -> reply, a dataclass (an exception becomes an error reply).
         enqueue: runs a function on the owner's thread.
         accept_puts: also take plain puts on ``key`` as requests (no reply).
+        token: the access token every request must carry (None: none asked for; a ``token`` key is
+            then ignored).
 
     Attributes:
         requests, bad_requests, failed: requests handled, refused as malformed, whose handler raised.
+        refused: requests without the right token (neither parsed nor handled).
     """
 
     def __init__(
@@ -96,8 +113,10 @@ class ControlServer(Generic[RequestT]):
         enqueue: Enqueue,
         *,
         accept_puts: bool = False,
+        token: str | None = None,
     ) -> None:
         self.key = key
+        self._token = token
         self._parse = parse
         self._handler = handler
         self._enqueue = enqueue
@@ -105,6 +124,7 @@ class ControlServer(Generic[RequestT]):
         self.requests = 0
         self.bad_requests = 0
         self.failed = 0
+        self.refused = 0
         self._queryable = session.declare_queryable(key, self._on_query)
         self._subscriber = session.declare_subscriber(key, self._on_put) if accept_puts else None
 
@@ -113,14 +133,26 @@ class ControlServer(Generic[RequestT]):
             setattr(self, name, getattr(self, name) + 1)
 
     def _read(self, payload: bytes) -> RequestT:
-        """The typed request in ``payload``; ValueError (RequestError) saying what is wrong."""
-        return self._parse(decode_request(payload))
+        """The typed request in ``payload``; AccessError without the right token, ValueError
+        (RequestError) saying what is wrong."""
+        body = decode_request(payload)
+        given = body.pop(TOKEN_KEY, None)
+        if self._token is not None and not token_matches(given, self._token):
+            missing = "carries no access token" if given is None else "carries the wrong access token"
+            raise AccessError(
+                f"refused: the request {missing}; send the one in access.token_file as {TOKEN_KEY!r}"
+            )
+        return self._parse(body)
 
     def _on_query(self, query: zenoh.Query) -> None:
         # A Zenoh thread: parse, then hand over to the owner's thread.
         payload = query.payload.to_bytes() if query.payload is not None else b""
         try:
             request = self._read(payload)
+        except AccessError as error:
+            self._count("refused")
+            self._reply(query, {"ok": False, "error": str(error)})
+            return
         except ValueError as error:
             self._count("bad_requests")
             self._reply(query, {"ok": False, "error": str(error)})
@@ -130,6 +162,9 @@ class ControlServer(Generic[RequestT]):
     def _on_put(self, sample: zenoh.Sample) -> None:
         try:
             request = self._read(sample.payload.to_bytes())
+        except AccessError:
+            self._count("refused")
+            return
         except ValueError:
             self._count("bad_requests")
             return
@@ -163,7 +198,12 @@ class ControlServer(Generic[RequestT]):
             query.drop()  # type: ignore[no-untyped-call]  # zenoh's stubs leave drop() untyped
 
     def counts(self) -> dict[str, int]:
-        return {"requests": self.requests, "bad_requests": self.bad_requests, "failed": self.failed}
+        return {
+            "requests": self.requests,
+            "bad_requests": self.bad_requests,
+            "failed": self.failed,
+            "refused": self.refused,
+        }
 
 
 class ControlClient:
@@ -172,10 +212,12 @@ class ControlClient:
     Args:
         endpoint: the control link's endpoint (``links.<name>.connect``).
         settings: Zenoh session settings.
+        token: the access token, sent with every request (None: none).
     """
 
-    def __init__(self, endpoint: str, settings: ZenohSection | None = None) -> None:
+    def __init__(self, endpoint: str, settings: ZenohSection | None = None, token: str | None = None) -> None:
         self.endpoint = endpoint
+        self._token = token
         self.session = open_session([], [endpoint], settings)
 
     def ask(self, key: str, body: dict[str, Any], reply_type: type[ReplyT], timeout_s: float = 3.0) -> ReplyT:
@@ -191,6 +233,8 @@ class ControlClient:
     def request(self, key: str, body: dict[str, Any], timeout_s: float = 3.0) -> dict[str, Any]:
         """The reply to ``body``, as JSON; ControlError when nobody answers within ``timeout_s`` or the
         answer is an error."""
+        if self._token is not None:
+            body = {**body, TOKEN_KEY: self._token}
         deadline = time.monotonic() + timeout_s
         while True:
             remaining = deadline - time.monotonic()

@@ -116,11 +116,13 @@ class RealtimeProcess:
         handler: Callable[[RequestT], object],
         *,
         accept_puts: bool = False,
+        token: str | None = None,
     ) -> ControlServer[RequestT]:
         """Answer control requests on ``key`` (link ``link``): ``parse`` reads each (on Zenoh's
-        thread), ``handler`` answers it with a dataclass (on the runner's thread)."""
+        thread), ``handler`` answers it with a dataclass (on the runner's thread); with ``token``,
+        only the requests that carry it (:mod:`protocol.runtime.token`)."""
         server = ControlServer(
-            self.sessions[link], key, parse, handler, self._enqueue, accept_puts=accept_puts
+            self.sessions[link], key, parse, handler, self._enqueue, accept_puts=accept_puts, token=token
         )
         self.servers[key] = server
         return server
