@@ -11,6 +11,7 @@ import http.client
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -66,7 +67,7 @@ def test_the_project_s_clients_bring_the_token_and_strangers_are_refused(
     assert system.ctl.ground_status().vehicle.mode is not None
     assert system.ctl.link(LinkRequest.status()).directions["uplink"].settings.cut is False
     refusals = {None: "carries no access token", "0f" * 32: "carries the wrong access token"}
-    asks = (
+    asks: tuple[tuple[str, str, dict[str, Any]], ...] = (
         (links.gcs_control.connect, gcs_status_key(system.ctl.topics), {}),
         (links.linkemu_control.connect, linkemu_control_key(system.ctl.topics), LinkRequest.cut().to_json()),
     )
