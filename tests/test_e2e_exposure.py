@@ -10,7 +10,6 @@ from __future__ import annotations
 import http.client
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -58,9 +57,7 @@ def page_status(port: int, path: str) -> int:
         connection.close()
 
 
-def test_the_project_s_clients_bring_the_token_and_strangers_are_refused(
-    system: System, tmp_path: Path
-) -> None:
+def test_the_project_s_clients_bring_the_token_and_strangers_are_refused(system: System) -> None:
     links = system.config.links
     token = system.config.token_path.read_text().strip()
     # Controls (started the system and saw it flyable) carries the token: both servers answer it.
