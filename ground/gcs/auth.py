@@ -24,7 +24,9 @@ import asyncio
 import contextlib
 import http
 import http.client
+import math
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from http.cookies import CookieError, SimpleCookie
@@ -45,6 +47,8 @@ COOKIE_NAME = "ofnav_token"
 MAX_MESSAGE_BYTES = 50 * 1024 * 1024
 #: Ports tried after the configured one when it is taken.
 PORT_ATTEMPTS = 100
+#: At most one refusal a second is logged (each is counted): a stranger cannot flood the log.
+REFUSAL_LOG_PERIOD_S = 1.0
 #: How long the gate waits for viser to answer [s].
 BACKEND_TIMEOUT_S = 10.0
 #: Response headers of viser's that are the relay's own business, not passed on.
@@ -66,7 +70,8 @@ class GateCounts:
     """Attributes:
     pages: HTTP requests relayed.
     websockets: websocket sessions relayed.
-    refused: requests (HTTP or websocket) without the right token, or from another site.
+    refused: requests (HTTP or websocket) without the right token, or from another site (logged as
+        ``gcs_refused`` at most once a second, with the count so far).
     backend_errors: requests viser did not answer.
     """
 
@@ -118,6 +123,7 @@ class TokenGate:
         self._token = token
         self._log = on_event or (lambda event, **fields: None)
         self.counts = GateCounts()
+        self._refusal_logged_s = -math.inf
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stopped: asyncio.Event | None = None
         self._ready = threading.Event()
@@ -190,7 +196,16 @@ class TokenGate:
             why = "no token" if token is None else "wrong token"
             if websocket and token_matches(token, self._token):
                 why = "another site's page"
-            self._log("gcs_refused", client=_peer(connection), why=why, websocket=websocket)
+            now_s = time.monotonic()
+            if now_s - self._refusal_logged_s >= REFUSAL_LOG_PERIOD_S:
+                self._refusal_logged_s = now_s
+                self._log(
+                    "gcs_refused",
+                    client=_peer(connection),
+                    why=why,
+                    websocket=websocket,
+                    refused=self.counts.refused,
+                )
             return _page(http.HTTPStatus.FORBIDDEN, _REFUSED_PAGE.encode())
         if websocket:
             return None

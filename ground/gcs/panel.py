@@ -34,7 +34,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -505,6 +505,7 @@ class GcsPanel:
                     "thread_cpu_pct": round(100.0 * (time.thread_time() - cpu_start) / elapsed, 2),
                     **{f"{name}_updates": n for name, n in self._counts.items()},
                     "uptime_s": round(elapsed, 1),
+                    **({"access": asdict(self.gate.counts)} if self.gate is not None else {}),
                 }
             self._stop.wait(max(0.0, period_s - (time.monotonic() - started)))
 
