@@ -99,10 +99,10 @@ def test_requests_without_or_with_a_wrong_token_are_refused_and_counted(
             server.client(token) as client,
             pytest.raises(ControlError, match=f"refused: the request {reason}"),
         ):
-            client.request(KEY, {"say": "arm"})
+            client.request(KEY, {"say": "arm"}, timeout_s=10.0)
     # A token that is not text at all, sent by hand.
     with server.client(None) as client, pytest.raises(ControlError, match="wrong access token"):
-        client.request(KEY, {"say": "arm", "token": 12345})
+        client.request(KEY, {"say": "arm", "token": 12345}, timeout_s=10.0)
     assert server.server.refused == len(refusals) + 1
     assert server.parsed == [] and server.handled == []  # nothing reached the parser or the handler
     assert server.server.counts() == {"requests": 0, "bad_requests": 0, "failed": 0, "refused": 5}
@@ -113,7 +113,7 @@ def test_the_right_token_is_taken_and_not_handed_to_the_parser(
 ) -> None:
     server = served(TOKEN)
     with server.client(TOKEN) as client:
-        assert client.ask(KEY, {"say": "hover"}, Echo) == Echo("hover")
+        assert client.ask(KEY, {"say": "hover"}, Echo, timeout_s=10.0) == Echo("hover")
     assert server.parsed == [{"say": "hover"}]
     assert server.server.counts() == {"requests": 1, "bad_requests": 0, "failed": 0, "refused": 0}
 
@@ -121,7 +121,7 @@ def test_the_right_token_is_taken_and_not_handed_to_the_parser(
 def test_puts_without_the_token_are_dropped_and_counted(served: Callable[[str | None], Served]) -> None:
     server = served(TOKEN)
     with server.client(TOKEN) as client:
-        client.ask(KEY, {"say": "first"}, Echo)  # the sessions are connected: the puts arrive
+        client.ask(KEY, {"say": "first"}, Echo, timeout_s=10.0)  # the sessions are connected: the puts arrive
         publisher = client.session.declare_publisher(KEY)
         publisher.put(json.dumps({"say": "cut", "put": True}).encode())
         publisher.put(json.dumps({"say": "cut", "put": True, "token": "b1" * 32}).encode())
@@ -135,7 +135,7 @@ def test_a_server_without_a_token_ignores_the_key(served: Callable[[str | None],
     server = served(None)
     for token in (None, TOKEN, "whatever"):
         with server.client(token) as client:
-            assert client.ask(KEY, {"say": "land"}, Echo) == Echo("land")
+            assert client.ask(KEY, {"say": "land"}, Echo, timeout_s=10.0) == Echo("land")
     assert server.parsed == [{"say": "land"}] * 3 and server.server.refused == 0
 
 

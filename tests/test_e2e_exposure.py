@@ -74,7 +74,7 @@ def test_the_project_s_clients_bring_the_token_and_strangers_are_refused(system:
                 ControlClient(endpoint, system.config.zenoh, stranger) as client,
                 pytest.raises(ControlError, match=f"refused: the request {reason}"),
             ):
-                client.request(key, body)
+                client.request(key, body, timeout_s=10.0)  # a new session: connecting may take a while
     # Nothing was cut, and each server counted the strangers (the panel's own polls went through).
     assert system.ctl.link(LinkRequest.status()).directions["uplink"].settings.cut is False
     since = time.monotonic_ns()
@@ -91,3 +91,9 @@ def test_the_project_s_clients_bring_the_token_and_strangers_are_refused(system:
     assert page_status(port, "/") == 403
     assert page_status(port, "/?token=" + "0f" * 32) == 403
     assert page_status(port, f"/?token={token}") == 200
+    # The panel's figures in the ground's status count the refused pages (updated once a second).
+    deadline = time.monotonic() + 10.0
+    while (figures := system.ctl.ground_status().gcs or {}).get("access_refused", 0) < 2:
+        assert time.monotonic() < deadline, f"the panel's figures: {figures}"
+        time.sleep(0.2)
+    assert figures["access_pages"] >= 1

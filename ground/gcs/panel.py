@@ -505,7 +505,8 @@ class GcsPanel:
                     "thread_cpu_pct": round(100.0 * (time.thread_time() - cpu_start) / elapsed, 2),
                     **{f"{name}_updates": n for name, n in self._counts.items()},
                     "uptime_s": round(elapsed, 1),
-                    **({"access": asdict(self.gate.counts)} if self.gate is not None else {}),
+                    # The gate's refusals and relays, when there is one (each figure a number).
+                    **{f"access_{k}": n for k, n in (asdict(self.gate.counts) if self.gate else {}).items()},
                 }
             self._stop.wait(max(0.0, period_s - (time.monotonic() - started)))
 
