@@ -139,6 +139,7 @@ def test_gcs_answers_on_localhost(system: ComposeSystem) -> None:
     # The panel listens beyond loopback in its container: without the token, the refusal alone.
     with pytest.raises(urllib.error.HTTPError) as refused:
         urllib.request.urlopen(url, timeout=5.0)
+    refused.value.close()
     assert refused.value.code == 403
 
 
@@ -223,7 +224,10 @@ def test_down_leaves_nothing_behind(system: ComposeSystem) -> None:
     assert system.leftovers() == {"containers": [], "networks": [], "volumes": []}
     statuses = {service: log.last("stopped") is not None for service, log in system.logs.items()}
     assert all(statuses.values()), f"a process did not stop cleanly on SIGTERM: {statuses}"
-    # The GCS port is free again.
+    # The GCS port is free again: nothing listens on it (a connection of the tests' own may still be in
+    # TIME_WAIT there for a minute, when the server's side closed first: that holds nothing).
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         probe.bind(("127.0.0.1", system.gcs_port))
+        probe.listen()
     record("compose_down", down_s=round(down_s, 1))
