@@ -3,21 +3,30 @@ panel on every address (``ground.gcs_allow_remote``) and both control links list
 (``links.*_control.allow_remote``), with the access token. The project's clients (``Controls``, the
 panel's link emulator client) bring the token and work; a client without it, or with another, is
 refused by the ground and by the link emulator and counted there; the panel refuses a page without
-it. Every request goes to 127.0.0.1: nothing is sent to another address."""
+it. ``ofnav up`` so configured makes the token and prints the panel's address with it. Every request
+goes to 127.0.0.1: nothing is sent to another address."""
 
 from __future__ import annotations
 
 import http.client
+import os
+import signal
+import socket
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
 
+from ofnav.launch import ROOT
+from protocol.runtime.config import SIGNING_KEY_BYTES, write_signing_key
 from protocol.runtime.control import ControlClient, ControlError, gcs_status_key, linkemu_control_key
 from protocol.runtime.link_requests import LinkRequest
-from protocol.runtime.token import create_token
-from tests.e2e_system import System
+from protocol.runtime.token import create_token, read_token
+from tests.e2e_system import System, local_endpoints, mavlink_endpoints
 from tests.gcs_browser import free_tcp_port
 from tests.udp_ports import free_udp_ports
 
@@ -97,3 +106,48 @@ def test_the_project_s_clients_bring_the_token_and_strangers_are_refused(system:
         assert time.monotonic() < deadline, f"the panel's figures: {figures}"
         time.sleep(0.2)
     assert figures["access_pages"] >= 1
+
+
+def test_up_makes_the_token_and_prints_the_panel_s_address_with_it(tmp_path: Path) -> None:
+    """``ofnav up`` with the panel on every address: no token yet, so it makes one, and prints the
+    address a tablet opens, with the token (as Jupyter prints its own)."""
+    key = tmp_path / "radio.key"
+    write_signing_key(key, os.urandom(SIGNING_KEY_BYTES))
+    token_file = tmp_path / "access.token"
+    env = {
+        **os.environ,
+        **local_endpoints(free_udp_ports(8)),
+        **mavlink_endpoints(free_udp_ports(3)),
+        "OFNAV_RADIO_KEY_FILE": str(key),
+        "OFNAV_ACCESS_TOKEN_FILE": str(token_file),
+        "OFNAV_ONBOARD_PARAMETERS_FILE": str(tmp_path / "parameters.parm"),
+        "OFNAV_ONBOARD_TEST_TRUTH_ESTIMATOR": "true",  # the flight is not what is tested
+        "OFNAV_GROUND_GCS_HOST": "0.0.0.0",
+        "OFNAV_GROUND_GCS_ALLOW_REMOTE": "true",
+        "OFNAV_GROUND_GCS_PORT": str(free_tcp_port()),
+        "PYTHONPATH": str(ROOT),
+    }
+    up = subprocess.Popen(
+        [sys.executable, "-m", "ofnav", "up", "--out", str(tmp_path / "logs")],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    lines: list[str] = []
+    try:
+        assert up.stdout is not None
+        for line in up.stdout:  # ends when `ofnav up` does (then the assertions below say why)
+            lines.append(line.rstrip("\n"))
+            if "Ctrl-C stops everything" in line:
+                break
+    finally:
+        up.send_signal(signal.SIGINT)
+        up.wait(timeout=60.0)
+    output = "\n".join(lines)
+    token = read_token(token_file)
+    assert f"no access token yet: created {token_file}" in output, output
+    (panel,) = [line for line in lines if line.startswith("GCS web panel:")]
+    port = env["OFNAV_GROUND_GCS_PORT"]
+    assert panel == f"GCS web panel: http://{socket.gethostname()}:{port}/?token={token}", output
