@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ground.node import GroundConfig, GroundNode
+from ofnav.lockstep_process import RestartableNode
 from ofnav.recorder import FlightRecord, FlightRecorder, Series
 from ofnav.report.measure import compute_metrics
 from ofnav.report.metrics import (
@@ -36,6 +37,7 @@ from ofnav.report.metrics import (
 from ofnav.report.plots import write_plots
 from ofnav.scenarios.checks import CheckResult, evaluate
 from ofnav.scenarios.spec import Scenario
+from onboard.control.starvation import SimulatedCpu
 from onboard.estimation.vision_estimator import PositionSource, VisionEstimator, VisionParams
 from onboard.modes.events import ModeEvent
 from onboard.modes.machine import ModeParams
@@ -224,7 +226,12 @@ class Flight:
         self.mode_events: list[ModeEvent] = []
         self.onboard.mode_event_listeners.append(self.mode_events.append)
         ground_config = GroundConfig(signing_key=key, camera=self.sim.config.camera)
-        self.ground = GroundNode(ground_config, self.buses, self.clock, self.topics, signing_timestamp=stamp)
+        #: The ground station, as a process that a ``ground_restart`` fault kills and starts again.
+        self.ground_process: RestartableNode[GroundNode] = RestartableNode(
+            "ground",
+            self.buses,
+            lambda buses: GroundNode(ground_config, buses, self.clock, self.topics, signing_timestamp=stamp),
+        )
         gps_origin = self.sim.config.gps.origin
         out = self.out_dir
         self.recorder = FlightRecorder(
@@ -244,18 +251,25 @@ class Flight:
         self.packets = PacketMemo()
         for codec in self._codecs():
             codec.use_memo(self.packets)
-        nodes: list[Node] = [self.sim, self.onboard, self.ground]
+        nodes: list[Node] = [self.sim, self.onboard, self.ground_process]
         vision_estimator = self.onboard.vision
         self.probe = OdometerProbe(vision_estimator) if vision_estimator is not None else None
         if self.probe is not None:
             nodes.append(self.probe)
         self.runner = LockstepRunner(self.clock, nodes, list(self.buses.values()))
+        # A starved flight computer's delays are simulated time, not the wall clock's.
+        self.onboard.cpu = SimulatedCpu(self.runner.at)
         #: Scenario commands the ground's operator core refused: (time [s], word, why).
         self.refused: list[tuple[float, str, str]] = []
         for scheduled in scenario.commands:
             self.runner.at(round(scheduled.at_s * 1e6), functools.partial(self._send, scheduled.command))
         for fault in scenario.faults:
             self.runner.at(round(fault.at_s * 1e6), functools.partial(self._inject, fault.request()))
+
+    @property
+    def ground(self) -> GroundNode:
+        """The ground station running now (after a restart, the fresh one)."""
+        return self.ground_process.node
 
     def _codecs(self) -> list[MavlinkCodec]:
         """The MAVLink codecs of the nodes and the recorder."""
@@ -286,21 +300,46 @@ class Flight:
     def _send(self, command: OperatorCommand, now_us: int) -> None:
         """A scenario command, through the ground's operator core as the panel's would go; a refusal
         is kept (and shows in the metrics), as an operator would read it on the panel."""
+        if not self.ground_process.up:
+            self.refused.append((now_us / 1e6, command.DO, "the ground station is down (restarting)"))
+            return
         try:
             self.ground.operator.dispatch(command, now_us)
         except RequestError as error:
             self.refused.append((now_us / 1e6, command.DO, str(error)))
 
     def _inject(self, fault: FaultRequest, now_us: int) -> None:
-        """The scenario's ``fault`` at ``now_us``, handed to the part of the system that carries it out."""
+        """The scenario's ``fault`` at ``now_us``, handed to the part of the system that carries it out
+        (``clear`` ends the simulator's faults and the flight computer's)."""
         if fault.kind is FaultKind.RADIO_CUT:
             self.radio_link.apply(LinkRequest.cut())
         elif fault.kind is FaultKind.RADIO_RESTORE:
             self.radio_link.apply(LinkRequest.restore())
+        elif fault.kind is FaultKind.CLEAR:
+            self.sim.inject_fault(fault, now_us)
+            self.onboard.inject_fault(fault, now_us)
         elif fault.target is FaultTarget.SIM:
             self.sim.inject_fault(fault, now_us)
+        elif fault.target is FaultTarget.ONBOARD:
+            self.onboard.inject_fault(fault, now_us)
+        elif fault.kind is FaultKind.GROUND_RESTART:
+            self._restart_ground(fault, now_us)
         else:
-            raise ValueError(f"{fault.kind.value}: not a fault a lockstep flight can inject yet")
+            raise ValueError(f"{fault.kind.value}: not a fault a lockstep flight can inject")
+
+    def _restart_ground(self, fault: FaultRequest, now_us: int) -> None:
+        """The ground process killed at ``now_us`` (no uplink, no flow, no heartbeat) and a fresh one,
+        with a fresh operator core, started ``duration_s`` later (at once without one)."""
+        if not self.ground_process.up:
+            return  # already down: its restart is on the way
+        self.ground_process.kill(now_us)
+        down_us = round((fault.duration_s or 0.0) * 1e6)
+        self.runner.at(now_us + down_us, self._ground_back)
+
+    def _ground_back(self, now_us: int) -> None:
+        ground = self.ground_process.restart(now_us)
+        for codec in (ground.radio, ground.truth_codec):
+            codec.use_memo(self.packets)
 
     def run(
         self, progress: Callable[[float, float], None] | None = None, chunk_s: float = 1.0

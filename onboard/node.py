@@ -36,6 +36,13 @@ from onboard.control.controller import (
     TranslationSetpoint,
     Wrench,
 )
+from onboard.control.starvation import (
+    ControlLagMonitor,
+    CpuStarvation,
+    SimulatedCpu,
+    WallCpu,
+    starved_gains,
+)
 from onboard.estimation.ahrs import Ahrs, AhrsParams
 from onboard.estimation.baro_height import BaroHeightFilter, BaroHeightParams
 from onboard.estimation.estimate import StateEstimate, TranslationEstimator
@@ -51,7 +58,7 @@ from onboard.mission.params import MissionParams
 from onboard.mission.service import MissionService
 from onboard.mission.uplink import MissionUplink
 from onboard.mission.vehicle import ModeMachineVehicle
-from onboard.modes.commands import Command, CommandResult, ManualInput
+from onboard.modes.commands import Command, CommandResult, Land, ManualInput
 from onboard.modes.events import ModeEvent
 from onboard.modes.land_detector import LandDetector, LandDetectorParams
 from onboard.modes.link_monitor import LinkMonitor
@@ -62,6 +69,7 @@ from onboard.parameters.table import ParameterTable
 from onboard.parameters.tunables import TUNABLES
 from protocol.camera import CameraModel
 from protocol.conventions import period_us, seconds_to_us
+from protocol.faults import Fault
 from protocol.flight_modes import FlightMode
 from protocol.geometry.geodesy import SIMULATED_SITE, GeodeticOrigin
 from protocol.mavlink import ofnav as mavlink
@@ -279,7 +287,8 @@ class OnboardNode:
             config.system_id,
             config.component_id,
         )
-        self._control_dt_s = period_us(config.control_rate_hz) / 1e6
+        self._control_period_us = period_us(config.control_rate_hz)
+        self._control_dt_s = self._control_period_us / 1e6
         self._last_output: ModeOutput | None = None
         self._last_wrench: Wrench | None = None
         self._landed = True
@@ -291,6 +300,12 @@ class OnboardNode:
         #: Called with each status text (text, MAV_SEVERITY) before it is sent (the real-time process
         #: logs them).
         self.status_text_listeners: list[Callable[[str, int], None]] = []
+        #: The injected CPU starvation (``cpu_starve``), the CPU that carries it out (the wall clock's;
+        #: a lockstep host hands a :class:`SimulatedCpu`) and the loop's watch on its own lag.
+        self.cpu_starvation = CpuStarvation()
+        self.cpu: WallCpu | SimulatedCpu = WallCpu(clock.now_us)
+        self.control_lag = ControlLagMonitor()
+        self._next_control_due_us: int | None = None
         self.mavlink = MavlinkServices(
             self,
             ServiceSettings(
@@ -425,7 +440,36 @@ class OnboardNode:
             uplink_age_s=self.link.age_s(now_us),
         )
 
+    def inject_fault(self, fault: Fault, now_us: int) -> None:
+        """Starve the flight computer (``cpu_starve``) from ``now_us``, or end it (``clear``)."""
+        self.cpu_starvation.inject(fault, now_us)
+
     def _control(self, now_us: int) -> None:
+        if self.cpu.busy(now_us):
+            # Still on the previous step (a starved CPU): this one runs, late, when it is free.
+            self.cpu.after_busy(self._control_step)
+            return
+        self._control_step(now_us)
+
+    def _step_due_us(self, now_us: int) -> int | None:
+        """When the step run at ``now_us`` was due: the latest occurrence of the control period not
+        after it (the occurrences missed meanwhile are skipped, as the runner skips them); None when
+        this occurrence already had its step (run late, as the CPU came free)."""
+        period = self._control_period_us
+        due = self._next_control_due_us
+        if due is None:
+            due = now_us
+        elif now_us < due:
+            return None
+        else:
+            due += (now_us - due) // period * period
+        self._next_control_due_us = due + period
+        return due
+
+    def _control_step(self, now_us: int) -> None:
+        due_us = self._step_due_us(now_us)
+        if due_us is None:
+            return
         if not self.ahrs.initialised:
             self._send_wiring(ActuatorWrenchMessage(now_us, 0.0, np.zeros(3), armed=False).to_message())
             return
@@ -437,11 +481,15 @@ class OnboardNode:
             self.controller.reset()
         flown = estimate if output.flight_estimate == "main" else self._baro_inertial_estimate(estimate)
         wrench = self.controller.update(flown, output.control, self._control_dt_s)
-        self._send_wiring(
-            ActuatorWrenchMessage(
-                now_us, wrench.thrust_n, wrench.torque_frd_nm, wrench.motors_on
-            ).to_message()
-        )
+        command = ActuatorWrenchMessage(
+            now_us, wrench.thrust_n, wrench.torque_frd_nm, wrench.motors_on
+        ).to_message()
+        delay_us = self.cpu_starvation.delay_us(now_us)
+        if delay_us > 0:
+            # The state read now reaches the motors delay_us later (the CPU was not ours meanwhile).
+            self.cpu.hold(now_us, delay_us, lambda sent_us: self._command_out(command, due_us, sent_us))
+        else:
+            self._command_out(command, due_us, now_us)
         descending = _descent_commanded(output, self.config.controller.hover_thrust_n)
         climb = flown.climb_rate_mps if math.isfinite(flown.climb_rate_mps) else 0.0
         self._landed = self.land_detector.update(
@@ -454,6 +502,24 @@ class OnboardNode:
         )
         self._last_output, self._last_wrench = output, wrench
         self._report_mode_change(now_us)
+
+    def _command_out(self, command: mavlink.MAVLink_message, due_us: int, sent_us: int) -> None:
+        """Send a step's actuator command to the motors, and watch how late it left: a lag beyond the
+        bound (:mod:`onboard.control.starvation`) lands the vehicle."""
+        self._send_wiring(command)
+        report = self.control_lag.on_command(due_us, sent_us, self.modes.mode.airborne)
+        if self.control_lag.late:
+            self.controller.retune(starved_gains(self.config.controller, self.control_lag.episode_lag_ms))
+        elif report.text is not None:
+            self.controller.retune(self.config.controller)
+        if report.text is not None:
+            severity = mavlink.MAV_SEVERITY_CRITICAL if report.critical else mavlink.MAV_SEVERITY_WARNING
+            self.status_text(report.text, severity)
+        if report.land:
+            inputs = self._inputs(sent_us, self.estimate(sent_us))
+            if self.modes.handle(Land(), inputs).accepted:
+                self.mission_uplink.operator_took_over()
+            self._report_mode_change(sent_us)
 
     # --- uplink --------------------------------------------------------------------------------
 

@@ -155,3 +155,71 @@ def parse_fault(body: Any) -> Fault:
         magnitude=arg.optional_number(body, "magnitude"),
         sensor=sensor,
     )
+
+
+@dataclass(frozen=True)
+class ActiveFaultStatus:
+    """One fault in effect, as a control link reports it.
+
+    Attributes:
+        fault: the fault as it was injected.
+        started_s: when it began, on the reporting process's clock [s].
+        remaining_s: how long it has left [s]; None until ``clear``.
+    """
+
+    fault: Fault
+    started_s: float
+    remaining_s: float | None
+
+
+@dataclass(frozen=True)
+class FaultStatus:
+    """The reply of a fault request: what the process that carries the faults out has in effect.
+
+    Attributes:
+        target: who answers (:class:`FaultTarget`'s value).
+        now_s: that process's clock when it answered [s].
+        active: the faults in effect, oldest first.
+        injected: faults injected since the process started (``clear`` included).
+        note: what the request did, in words (empty for a status request).
+    """
+
+    target: str
+    now_s: float
+    active: tuple[ActiveFaultStatus, ...] = ()
+    injected: int = 0
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class FaultRequest:
+    """A request on a fault control link: a fault to inject, or (``fault`` None) the status alone."""
+
+    fault: Fault | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"op": "status"} if self.fault is None else {"op": "inject", "fault": self.fault.to_json()}
+
+
+def parse_fault_request(body: Any) -> FaultRequest:
+    """A :class:`FaultRequest` from its JSON form (``{"op": "status"}`` or ``{"op": "inject", "fault":
+    {...}}``); :class:`RequestError` names the bad key."""
+    if not isinstance(body, dict):
+        raise RequestError("", f"a fault request must be a JSON object, got {type(body).__name__}")
+    arg.refuse_unknown(body, ("op", "fault"))
+    op = arg.choice(body, "op", ["status", "inject"])
+    if op == "status":
+        return FaultRequest()
+    if "fault" not in body:
+        raise RequestError("fault", "an inject request needs the fault")
+    try:
+        return FaultRequest(parse_fault(body["fault"]))
+    except RequestError as error:
+        raise error.within("fault") from None
+
+
+def active_status(fault: Fault, start_us: int, end_us: int | None, now_us: int) -> ActiveFaultStatus:
+    """A fault in effect from ``start_us`` to ``end_us`` (None: until cleared), as seen at ``now_us``
+    [us, the reporting process's clock]."""
+    remaining = None if end_us is None else max(0.0, (end_us - now_us) / 1e6)
+    return ActiveFaultStatus(fault, start_us / 1e6, remaining)

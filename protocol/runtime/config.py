@@ -176,7 +176,9 @@ def _local(port: int) -> LinkEndpoints:
 
 @dataclass(frozen=True)
 class LinksSection:
-    """Every link of docs/architecture.md section 4 as its own Zenoh session, plus the two control links."""
+    """Every link of docs/architecture.md section 4 as its own Zenoh session, plus the control links: the
+    link emulator's, the ground's, and the fault links of the simulator, the flight software and the
+    launcher (``ofnav up``)."""
 
     radio: RadioEndpoints = field(default_factory=RadioEndpoints)
     wiring: LinkEndpoints = field(default_factory=lambda: _local(7448))
@@ -185,6 +187,9 @@ class LinksSection:
     truth_feed: LinkEndpoints = field(default_factory=lambda: _local(7451))
     linkemu_control: LinkEndpoints = field(default_factory=lambda: _local(7452))
     gcs_control: LinkEndpoints = field(default_factory=lambda: _local(7453))
+    sim_control: LinkEndpoints = field(default_factory=lambda: _local(7454))
+    onboard_control: LinkEndpoints = field(default_factory=lambda: _local(7455))
+    launcher_control: LinkEndpoints = field(default_factory=lambda: _local(7456))
 
 
 @dataclass(frozen=True)

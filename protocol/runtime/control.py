@@ -11,7 +11,11 @@ does not parse, is answered with the error and counted, never a crash.
 
 Keys: ``ofnav/<vehicle>/linkemu/control`` (requests; also accepted as plain puts),
 ``ofnav/<vehicle>/linkemu/status`` (the emulator's status, published every second),
-``ofnav/<vehicle>/gcs/command`` and ``ofnav/<vehicle>/gcs/status`` (requests).
+``ofnav/<vehicle>/gcs/command`` and ``ofnav/<vehicle>/gcs/status`` (requests); the fault requests
+(:class:`protocol.faults.FaultRequest`, answered with a :class:`protocol.faults.FaultStatus`) on
+``ofnav/<vehicle>/sim/faults``, ``ofnav/<vehicle>/onboard/faults`` and ``ofnav/<vehicle>/launcher/faults``,
+each on its process's own control link (``links.sim_control``, ``links.onboard_control``,
+``links.launcher_control``).
 """
 
 from __future__ import annotations
@@ -50,6 +54,21 @@ def gcs_command_key(topics: Topics) -> str:
 
 def gcs_status_key(topics: Topics) -> str:
     return f"ofnav/{topics.vehicle}/gcs/status"
+
+
+def sim_faults_key(topics: Topics) -> str:
+    """The simulator's fault requests (its sensors and camera; :mod:`protocol.faults`)."""
+    return f"ofnav/{topics.vehicle}/sim/faults"
+
+
+def onboard_faults_key(topics: Topics) -> str:
+    """The flight software's fault requests (its CPU starvation)."""
+    return f"ofnav/{topics.vehicle}/onboard/faults"
+
+
+def launcher_faults_key(topics: Topics) -> str:
+    """The launcher's fault requests (``ofnav up``: the ground process's restart)."""
+    return f"ofnav/{topics.vehicle}/launcher/faults"
 
 
 class ControlError(RuntimeError):
