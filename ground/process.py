@@ -35,6 +35,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 from ground.flight_log import GroundFlightLog
+from ground.gcs.fault_controls import FaultControls
 from ground.gcs.feed import PanelFeed
 from ground.gcs.link_faults import LinkFaults
 from ground.gcs.panel import GcsPanel, PanelConfig
@@ -45,6 +46,7 @@ from protocol.flight_modes import FlightMode
 from protocol.runtime.bus import Bus
 from protocol.runtime.config import ConfigError, MavlinkSection
 from protocol.runtime.control import gcs_command_key, gcs_status_key
+from protocol.runtime.fault_client import FaultClient
 from protocol.runtime.ground_status import GroundStatus
 from protocol.runtime.json_dataclass import to_json
 from protocol.runtime.node import PeriodicTask
@@ -261,6 +263,7 @@ def start_panel(process: RealtimeProcess, station: GroundStation, node: GroundNo
         node.config.camera,
         link_faults,
         on_event=process.log.event,
+        fault_controls=FaultControls(FaultClient(config.links, process.topics, config.zenoh)),
     )
     try:
         address = panel.start()

@@ -334,6 +334,17 @@ class Launcher:
             statuses[name] = self.stop_one(name, timeout_s)
         return statuses
 
+    def restart(self, name: str, down_s: float, ready_timeout_s: float = 60.0) -> Child:
+        """Kill process ``name`` (SIGKILL: a crash, not a stop), start it again after ``down_s`` and wait
+        until the new run is ready; returns it. LaunchError when it does not come back."""
+        if name not in self.children:
+            raise LaunchError(f"{name} was never started")
+        self.stop_one(name, sig=signal.SIGKILL)
+        time.sleep(down_s)  # the outage itself: what the other processes must ride out
+        child = self.start_one(name)
+        self.wait_ready(ready_timeout_s, [name])
+        return child
+
     def _join_reader(self, child: Child) -> None:
         if child.reader is not None:
             child.reader.join(timeout=5.0)

@@ -37,10 +37,12 @@ from onboard.estimation.estimate import TranslationEstimator
 from onboard.modes.events import ModeEvent
 from onboard.node import OnboardConfig, OnboardNode
 from onboard.parameters.store import ParameterFile
+from protocol.faults import Fault, FaultService, FaultTarget, kinds_of, parse_fault_request
 from protocol.flight_modes import FlightMode
 from protocol.geometry.geodesy import GeodeticOrigin
 from protocol.mavlink import ofnav as mavlink
 from protocol.runtime.config import ConfigError, OfnavConfig
+from protocol.runtime.control import onboard_faults_key
 from protocol.runtime.node import PeriodicTask
 from protocol.runtime.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
 from protocol.runtime.realtime import RunnerHooks
@@ -195,6 +197,13 @@ class OnboardLog:
             "baro_height_m": round(node.baro.height_m, 3) if math.isfinite(node.baro.height_m) else None,
             "vision": self._vision_status(node.sensor_time_us(now)),
             "mavlink": asdict(node.mavlink.counts),
+            "control_lag": {
+                "lag_ms": round(node.control_lag.lag_ms, 3),
+                "max_lag_ms": round(node.control_lag.max_lag_ms, 3),
+                "late_steps": node.control_lag.late_steps,
+                "late": node.control_lag.late,
+            },
+            "faults": [a.fault.kind.value for a in node.cpu_starvation.active(now)],
             "parameters": {
                 "lists": node.mavlink.parameters.lists_requested,
                 "sets_accepted": node.mavlink.parameters.sets_accepted,
@@ -219,6 +228,25 @@ class OnboardLog:
         }
 
 
+def fault_service(node: OnboardNode, process: RealtimeProcess) -> FaultService:
+    """The flight computer's fault link (``ofnav fault cpu_starve``, the panel): each fault injected on
+    the runner's thread and logged (``fault``, with its JSON form)."""
+
+    def inject(fault: Fault, now_us: int) -> None:
+        node.inject_fault(fault, now_us)
+        process.log.event("fault", t_us=now_us, **fault.to_json())
+
+    starvation = node.cpu_starvation
+    return FaultService(
+        FaultTarget.ONBOARD,
+        kinds_of(FaultTarget.ONBOARD),
+        inject,
+        starvation.active,
+        lambda: starvation.injected,
+        process.clock.now_us,
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_process_args("onboard", argv, "The flight software in real time.")
     config = load_or_fail("onboard", args.config)
@@ -227,6 +255,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         key = config.signing_key()
         radio = process.open_link("radio", listen=[config.links.radio.listen])
         wiring = process.open_link("wiring", connect=[config.links.wiring.connect])
+        process.open_session("onboard_control", listen=[config.links.onboard_control.listen])
         estimator, note = translation_estimator(process)
     except (ConfigError, ProcessError) as error:
         process.close()
@@ -247,6 +276,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     observer = OnboardLog(node, process, note)
     process.add_status(observer.status)
+    faults = fault_service(node, process)
+    process.serve("onboard_control", onboard_faults_key(process.topics), parse_fault_request, faults.handle)
     notice_us = round(NOTICE_PERIOD_S * 1e6)
     notices = (
         [] if note is None else [PeriodicTask("estimator_notice", notice_us, observer.notice, notice_us - 1)]
@@ -256,7 +287,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         extra_tasks=notices,
         hooks=RunnerHooks(after_task=observer.after_task, after_delivery=observer.after_delivery),
         duration_s=args.duration,
-        ready={"estimator": node.estimator.name, "test_truth_estimator": config.onboard.test_truth_estimator},
+        ready={
+            "onboard_control": config.links.onboard_control.listen,
+            "estimator": node.estimator.name,
+            "test_truth_estimator": config.onboard.test_truth_estimator,
+        },
     )
 
 

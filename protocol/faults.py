@@ -14,6 +14,7 @@ instantaneous kind, a single event).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
@@ -223,3 +224,54 @@ def active_status(fault: Fault, start_us: int, end_us: int | None, now_us: int) 
     [us, the reporting process's clock]."""
     remaining = None if end_us is None else max(0.0, (end_us - now_us) / 1e6)
     return ActiveFaultStatus(fault, start_us / 1e6, remaining)
+
+
+class FaultService:
+    """Answers the fault requests of one part of the system (its control link's handler).
+
+    Args:
+        target: the part this is.
+        accepts: the kinds it carries out (another kind is refused, naming who carries it out).
+        inject: ``inject(fault, now_us)``: carry a fault out.
+        active: ``active(now_us)``: the faults in effect.
+        injected: how many faults were injected so far.
+        clock_us: the part's clock [us].
+    """
+
+    def __init__(
+        self,
+        target: FaultTarget,
+        accepts: Collection[FaultKind],
+        inject: Callable[[Fault, int], None],
+        active: Callable[[int], Sequence[ActiveFaultStatus]],
+        injected: Callable[[], int],
+        clock_us: Callable[[], int],
+    ) -> None:
+        self.target = target
+        self.accepts = frozenset(accepts)
+        self._inject = inject
+        self._active = active
+        self._injected = injected
+        self._clock_us = clock_us
+
+    def handle(self, request: FaultRequest) -> FaultStatus:
+        """Inject the request's fault, if any; the status after it. RequestError for a kind this part
+        does not carry out."""
+        now = self._clock_us()
+        note = ""
+        fault = request.fault
+        if fault is not None:
+            if fault.kind not in self.accepts:
+                who = f"the {fault.target.value}, not the {self.target.value}"
+                raise RequestError("kind", f"{fault.kind.value} is carried out by {who}")
+            self._inject(fault, now)
+            note = f"{fault.kind.value} injected"
+        return FaultStatus(self.target.value, now / 1e6, tuple(self._active(now)), self._injected(), note)
+
+
+def kinds_of(target: FaultTarget) -> tuple[FaultKind, ...]:
+    """The kinds ``target`` carries out (``clear`` for the simulator and the flight computer both)."""
+    kinds: list[FaultKind] = [k for k, t in FAULT_TARGETS.items() if t is target and k is not FaultKind.CLEAR]
+    if target in (FaultTarget.SIM, FaultTarget.ONBOARD):
+        kinds.append(FaultKind.CLEAR)
+    return tuple(kinds)

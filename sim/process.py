@@ -24,11 +24,22 @@ import sys
 from collections.abc import Sequence
 from dataclasses import replace
 
+from protocol.faults import (
+    ActiveFaultStatus,
+    Fault,
+    FaultKind,
+    FaultService,
+    FaultTarget,
+    active_status,
+    kinds_of,
+    parse_fault_request,
+)
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
 from protocol.mavlink.messages import ActuatorWrenchMessage
 from protocol.runtime.bus import Bus, Callback
 from protocol.runtime.config import OfnavConfig
+from protocol.runtime.control import sim_faults_key
 from protocol.runtime.eventlog import EventLog
 from protocol.runtime.process import ProcessError, RealtimeProcess, fail, load_or_fail, parse_process_args
 from protocol.runtime.publisher_thread import PublisherThread
@@ -158,6 +169,45 @@ class SimTruthLog:
         }
 
 
+class SimFaults:
+    """The simulator's fault link (``ofnav fault``, the panel): sensor and camera faults injected on
+    the runner's thread, each logged (``fault``, with the fault's JSON form)."""
+
+    def __init__(self, node: SimNode, process: RealtimeProcess) -> None:
+        self.node = node
+        self.log = process.log
+        self.service = FaultService(
+            FaultTarget.SIM,
+            kinds_of(FaultTarget.SIM),
+            self.inject,
+            self.active,
+            lambda: len(node.faults.history),
+            process.clock.now_us,
+        )
+
+    def inject(self, fault: Fault, now_us: int) -> None:
+        self.node.inject_fault(fault, now_us)
+        self.log.event("fault", t_us=now_us, **fault.to_json())
+
+    def active(self, now_us: int) -> list[ActiveFaultStatus]:
+        faults = self.node.faults
+        shown = []
+        for kind in faults.kinds_active(now_us):
+            entry = faults.active(kind, now_us)
+            if entry is not None:
+                shown.append(active_status(entry.fault, entry.start_us, entry.end_us, now_us))
+        if self.node.camera_covered:
+            covered = [t for t, f in faults.history if f.kind is FaultKind.CAMERA_COVER]
+            shown.append(
+                active_status(Fault(FaultKind.CAMERA_COVER), covered[-1] if covered else 0, None, now_us)
+            )
+        return shown
+
+    def status(self) -> dict[str, object]:
+        now = self.node.clock.now_us()
+        return {"faults": [a.fault.kind.value for a in self.active(now)]}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_process_args("sim", argv, "The simulator (vehicle, sensors, camera, world) in real time.")
     config = load_or_fail("sim", args.config)
@@ -183,6 +233,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             video = process.open_link("video", listen=[links.video.listen])
         truth: Bus = process.open_link("truth", listen=[links.truth.listen])
+        process.open_session("sim_control", listen=[links.sim_control.listen])
         if config.onboard.test_truth_estimator:
             feed = process.open_link("truth_feed", listen=[links.truth_feed.listen])
             truth = _Fanout([truth, feed])
@@ -197,6 +248,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     truth_log = SimTruthLog(node, process)
     process.add_status(truth_log.status)
+    faults = SimFaults(node, process)
+    process.serve("sim_control", sim_faults_key(process.topics), parse_fault_request, faults.service.handle)
+    process.add_status(faults.status)
     if sender is not None:
         process.add_status(lambda: {"video_sender": sender.counts()})
     if node.render_worker is not None:
@@ -209,6 +263,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             duration_s=args.duration,
             ready={
                 "camera": config.sim.camera,
+                "sim_control": links.sim_control.listen,
                 "camera_render": config.sim.camera_render if config.sim.camera else None,
                 "truth_feed": "offered to the onboard (TEST ONLY)"
                 if config.onboard.test_truth_estimator

@@ -42,7 +42,12 @@ _LINK_KEYS = (
     "TRUTH_FEED_LISTEN",
     "LINKEMU_CONTROL_LISTEN",
     "GCS_CONTROL_LISTEN",
+    "SIM_CONTROL_LISTEN",
+    "ONBOARD_CONTROL_LISTEN",
+    "LAUNCHER_CONTROL_LISTEN",
 )
+#: How many ports :func:`local_endpoints` takes.
+LINK_COUNT = len(_LINK_KEYS)
 
 
 _MAVLINK_KEYS = ("LISTEN", "GCS_PEER", "API_PEER")

@@ -19,7 +19,7 @@ import pytest
 from ofnav.cli.up import ports_in_use
 from ofnav.launch import ROOT
 from protocol.runtime.config import SIGNING_KEY_BYTES, load_config, write_signing_key
-from tests.e2e_system import local_endpoints, mavlink_endpoints
+from tests.e2e_system import LINK_COUNT, local_endpoints, mavlink_endpoints
 from tests.udp_ports import free_udp_ports
 
 pytestmark = pytest.mark.e2e
@@ -35,7 +35,7 @@ class Up:
         write_signing_key(key, os.urandom(SIGNING_KEY_BYTES))
         self.env = {
             **os.environ,
-            **local_endpoints(free_udp_ports(8)),
+            **local_endpoints(free_udp_ports(LINK_COUNT)),
             **mavlink_endpoints(free_udp_ports(3)),
             "OFNAV_RADIO_KEY_FILE": str(key),
             "PYTHONPATH": str(ROOT),

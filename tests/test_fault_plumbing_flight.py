@@ -97,7 +97,7 @@ def test_a_2_s_ground_restart_is_ridden_out_and_the_new_ground_lands_it() -> Non
 
 
 def test_a_10_s_ground_restart_lands_by_the_link_loss_failsafe() -> None:
-    flight, result = fly("ground_restart", 10.0)
+    flight, _ = fly("ground_restart", 10.0)
     seen = outcome("ground_restart", 10.0, "link lost")
     assert seen.detection_delay_s is not None and 4.9 <= seen.detection_delay_s <= 5.2  # from the last uplink
     assert seen.modes_after[:1] == ("EMERGENCY_LAND",)

@@ -36,6 +36,7 @@ import numpy as np
 import rich
 import viser
 
+from ground.gcs.fault_controls import FaultControls, FaultTab
 from ground.gcs.feed import CameraView, PanelFeed, Snapshot
 from ground.gcs.link_faults import DIRECTIONS, LinkFaults
 from ground.gcs.overlay import OverlayStyle, draw_camera_view, predicted_flow_pxps
@@ -141,6 +142,8 @@ class GcsPanel:
         on_event: logs an event (name, fields) in the process's log (thread-safe).
         replay: the replay the panel shows, with its controls (None: a live ground station); the
             feed is then the replay's (``feed`` is its first).
+        fault_controls: the fault links of the simulator, flight software and launcher (None: no
+            *Faults* tab).
     """
 
     def __init__(
@@ -151,8 +154,11 @@ class GcsPanel:
         link_faults: LinkFaults | None = None,
         on_event: Callable[..., None] | None = None,
         replay: ReplayControls | None = None,
+        fault_controls: FaultControls | None = None,
     ) -> None:
         self.config = config
+        self.fault_controls = fault_controls
+        self.fault_tab: FaultTab | None = None
         self.feed = feed
         self.camera = camera
         self.link_faults = link_faults
@@ -192,6 +198,8 @@ class GcsPanel:
         self._build()
         if self.link_faults is not None:
             self.link_faults.start()
+        if self.fault_controls is not None:
+            self.fault_controls.start()
         self._thread = threading.Thread(target=self._run, name="gcs-panel", daemon=True)
         self._thread.start()
         return self.address
@@ -202,6 +210,8 @@ class GcsPanel:
             self._thread.join(timeout=5.0)
         if self.link_faults is not None:
             self.link_faults.close()
+        if self.fault_controls is not None:
+            self.fault_controls.close()
         if self.server is not None:
             self.server.stop()
 
@@ -245,6 +255,9 @@ class GcsPanel:
                 # The controls first: the state under them changes length as its counts grow.
                 self._build_link(gui)
                 self.link_md = gui.add_markdown("link emulator: not asked yet")
+            if self.fault_controls is not None:
+                with tabs.add_tab("Faults"):
+                    self.fault_tab = FaultTab(gui, self.fault_controls, self._log)
         with tabs.add_tab("View"):
             self._build_view(gui)
 
@@ -569,6 +582,8 @@ class GcsPanel:
             link_text = link_markdown(link)
             if link_text != self.link_md.content:
                 self.link_md.content = link_text
+        if self.fault_tab is not None:
+            self.fault_tab.update(s.texts)
         for name, enabled in enabled_controls(s.mode, s.trajectory is not None).items():
             if self._enabled.get(name) != enabled:
                 self._enabled[name] = enabled

@@ -5,6 +5,8 @@ ofnav run SCENARIO [--seed N] [--out DIR]   fly a scenario in lockstep (ofnav/cl
 ofnav replay FLIGHT.tlog [--speed X] [--start S]   a recorded flight on the GCS panel (ofnav/cli/replay.py)
 ofnav flow VIDEO_OR_DEVICE                  the ground's optic flow alone on a video (ofnav/cli/flow.py)
 ofnav link cut|restore|loss PCT|delay MS|status   the running system's radio (ofnav/cli/link.py)
+ofnav fault KIND [--duration S] [--magnitude X] | clear | status   break a part of the running system
+                                            (ofnav/cli/fault.py)
 ofnav keygen                                create the radio signing key (ofnav/cli/keygen.py)
 """
 
@@ -13,10 +15,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ofnav.cli import flow, keygen, link, replay, run, up
+from ofnav.cli import fault, flow, keygen, link, replay, run, up
 
 #: The modules that add subcommands, in the order ``ofnav --help`` lists them.
-COMMAND_MODULES = (up, run, replay, flow, link, keygen)
+COMMAND_MODULES = (up, run, replay, flow, link, fault, keygen)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,6 +13,7 @@ signing key first if there is none (as ``ofnav keygen`` does). The processes' ev
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
 import socket
@@ -21,9 +22,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
 from ofnav.cli.keygen import create_key
 from ofnav.launch import START_ORDER, Launcher, LaunchError
+from ofnav.launcher_faults import GroundRestarts
+from protocol.faults import parse_fault_request
 from protocol.runtime.config import ConfigError, OfnavConfig, endpoint_host_port, load_config
+from protocol.runtime.control import ControlServer, launcher_faults_key
+from protocol.runtime.zenoh_bus import open_session
+from protocol.topics import Topics
 
 READY_TIMEOUT_S = 60.0
 LINKS_TIMEOUT_S = 20.0
@@ -42,6 +50,9 @@ def _listening_endpoints(config: OfnavConfig) -> list[tuple[str, str]]:
         ("truth", links.truth.listen),
         ("link emulator control", links.linkemu_control.listen),
         ("GCS control", links.gcs_control.listen),
+        ("sim control", links.sim_control.listen),
+        ("onboard control", links.onboard_control.listen),
+        ("launcher control", links.launcher_control.listen),
     ]
     if config.onboard.test_truth_estimator:
         endpoints.append(("truth feed (test only)", links.truth_feed.listen))
@@ -165,6 +176,27 @@ def _mavlink_lines(addresses: dict[str, str] | None) -> list[str]:
     return lines
 
 
+class LauncherFaultLink:
+    """``ofnav up``'s own control link (``links.launcher_control``): the ground restarts asked by
+    ``ofnav fault ground_restart`` and the panel, answered on the Zenoh thread that brings them (the
+    restart itself runs on a thread of its own)."""
+
+    def __init__(self, config: OfnavConfig, launcher: Launcher) -> None:
+        self.restarts = GroundRestarts(launcher, lambda line: print(f"  [launcher] {line}", flush=True))
+        self.session = open_session([config.links.launcher_control.listen], [], config.zenoh)
+        self.server = ControlServer(
+            self.session,
+            launcher_faults_key(Topics(config.vehicle.id)),
+            parse_fault_request,
+            self.restarts.service.handle,
+            lambda key, function: function(),
+        )
+
+    def close(self) -> None:
+        with contextlib.suppress(zenoh.ZError):
+            self.session.close()
+
+
 def up(config_path: Path | None, out_dir: Path, test_truth_estimator: bool) -> int:
     env: dict[str, str] = {}
     if test_truth_estimator:
@@ -195,13 +227,16 @@ def up(config_path: Path | None, out_dir: Path, test_truth_estimator: bool) -> i
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     launcher = Launcher(out_dir, config_path, env, on_event=lambda name, e: None)
     status = 0
+    fault_link: LauncherFaultLink | None = None
     try:
         print(f"ofnav up: starting {', '.join(START_ORDER)} (config {config.path})", flush=True)
         launcher.start()
         launcher.wait_ready(READY_TIMEOUT_S)
         links = launcher.wait_links(wanted_links(config), LINKS_TIMEOUT_S)
+        fault_link = LauncherFaultLink(config, launcher)
         for line in _summary(config, launcher, links):
             print(line, flush=True)
+        print("faults: `ofnav fault KIND [--duration S] [--magnitude X]`, `ofnav fault status`", flush=True)
         launcher.on_event = _show
         while not stop_requested:
             dead = launcher.first_dead()
@@ -215,6 +250,9 @@ def up(config_path: Path | None, out_dir: Path, test_truth_estimator: bool) -> i
         status = 1
     finally:
         launcher.on_event = None
+        if fault_link is not None:
+            fault_link.close()
+            fault_link.restarts.wait(10.0)  # a restart under way ends before the stop
         statuses = launcher.stop()
         for s, handler in previous.items():
             signal.signal(s, handler)
