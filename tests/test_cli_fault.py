@@ -182,9 +182,12 @@ def test_the_simulated_cpu_runs_a_step_that_fell_due_while_busy_when_it_is_free(
 
 def test_the_loop_flies_on_while_its_lag_is_tolerable_and_lands_beyond() -> None:
     monitor = ControlLagMonitor()
-    first = monitor.on_command(0, 40_000, airborne=True)
-    assert first.text is not None and first.text.startswith("control loop late: command 40 ms")
-    reports = [monitor.on_command(t, t + 40_000, airborne=True) for t in range(20_000, 2_000_000, 20_000)]
+    on_time = [monitor.on_command(t, t + 1000, airborne=True) for t in range(0, 1_000_000, 20_000)]
+    hiccup = monitor.on_command(1_000_000, 1_030_000, airborne=True)  # one late step: not a starved loop
+    assert all(r.text is None for r in [*on_time, hiccup]) and not monitor.late
+    reports = [monitor.on_command(t, t + 40_000, airborne=True) for t in range(1_020_000, 2_000_000, 20_000)]
+    said = [r.text for r in reports if r.text]
+    assert said == ["control loop late: command 40 ms after its step was due (flying on up to 50 ms)"]
     assert not any(r.land for r in reports) and monitor.late
     # Beyond the bound, judged over LAND_AFTER_S: one landing, told once.
     start, lag_us = 2_000_000, round((TOLERABLE_LAG_MS + 10) * 1000)
@@ -199,10 +202,10 @@ def test_the_loop_flies_on_while_its_lag_is_tolerable_and_lands_beyond() -> None
     lag_said = float(text.split()[2])
     assert TOLERABLE_LAG_MS < lag_said < 60.0 and text.endswith(f"beyond {TOLERABLE_LAG_MS:.0f} ms: landing")
     assert monitor.mean_lag_ms() == pytest.approx(60.0)
-    # On time for a second: recovered.
+    # The mean back on time for a second: recovered.
     end = start + 1_000_000
     texts = [
-        monitor.on_command(t, t + 1000, airborne=False).text for t in range(end, end + 1_100_000, 20_000)
+        monitor.on_command(t, t + 1000, airborne=False).text for t in range(end, end + 1_400_000, 20_000)
     ]
     assert [t for t in texts if t] == ["control loop on time again (worst lag 60 ms)"]
     assert not monitor.late and monitor.episode_lag_ms == 0.0

@@ -10,7 +10,7 @@ import pytest
 from ofnav.flight import Flight, FlightResult
 from ofnav.report.fault_outcome import SAFE_TOUCHDOWN_MPS, FaultOutcome, fault_outcome
 from ofnav.scenarios.spec import parse_scenario
-from onboard.control.starvation import TOLERABLE_LAG_MS
+from onboard.control.starvation import LAND_AFTER_S, TOLERABLE_LAG_MS
 
 INJECTED_S = 12.0
 
@@ -59,7 +59,8 @@ def outcome(kind: str, fault_s: float, says: str, magnitude: float | None = None
 def test_a_30_ms_starvation_is_flown_through_on_slower_gains() -> None:
     flight, result = fly("cpu_starve", 5.0, 30.0)
     seen = outcome("cpu_starve", 5.0, "control loop late", 30.0)
-    assert seen.detection_delay_s is not None and seen.detection_delay_s <= 0.05  # the first late command
+    # The mean lag over the watch's window past its threshold.
+    assert seen.detection_delay_s is not None and seen.detection_delay_s <= LAND_AFTER_S
     assert seen.modes_after == ()  # it hovers on
     assert seen.safe and not seen.landed
     assert seen.max_height_error_m < 0.05 and seen.max_tilt_deg < 5.0
@@ -74,7 +75,7 @@ def test_a_30_ms_starvation_is_flown_through_on_slower_gains() -> None:
 @pytest.mark.parametrize("magnitude", [100.0])
 def test_a_100_ms_starvation_lands_the_vehicle_softly(magnitude: float) -> None:
     seen = outcome("cpu_starve", 5.0, "beyond 50 ms: landing", magnitude)
-    assert seen.detection_delay_s is not None and seen.detection_delay_s <= 0.5
+    assert seen.detection_delay_s is not None and seen.detection_delay_s <= 2 * LAND_AFTER_S
     assert seen.modes_after[:1] == ("LAND",) and "DISARMED" in seen.modes_after
     assert seen.safe and seen.landed and seen.touchdown_mps <= SAFE_TOUCHDOWN_MPS
     assert seen.max_tilt_deg < 10.0

@@ -150,8 +150,9 @@ class LagReport:
 class ControlLagMonitor:
     """The control loop's watch on its own lag: when each step was due, and when its command left.
 
-    The lag judged is the mean over the last :data:`LAND_AFTER_S` (a starved loop's lag alternates
-    with the steps it skips: a 50 ms starvation gives 50 and 60 ms).
+    The lag judged is the mean over the last :data:`LAND_AFTER_S`: one step late on a busy machine
+    is a hiccup, not a starved loop, and a starved loop's lag alternates with the steps it skips (a
+    50 ms starvation gives 50 and 60 ms).
 
     Attributes:
         lag_ms: the last command's lag [ms].
@@ -159,8 +160,8 @@ class ControlLagMonitor:
         episode_lag_ms: the largest lag since the loop became late (0 while on time) [ms]: what the
             gains are scheduled on (:func:`starved_gains`).
         late_steps: commands that left more than :data:`LATE_MS` after their step was due.
-        late: the loop is late now (since the first late command, until on time for
-            :data:`RECOVERED_AFTER_S`).
+        late: the loop is late now (from the mean lag beyond :data:`LATE_MS` until it is back under
+            it for :data:`RECOVERED_AFTER_S`).
     """
 
     def __init__(self) -> None:
@@ -187,7 +188,10 @@ class ControlLagMonitor:
         self._recent.append((sent_us, lag_ms))
         while self._recent[0][0] < sent_us - LAND_AFTER_S * 1e6:
             self._recent.popleft()
-        if lag_ms <= LATE_MS:
+        if lag_ms > LATE_MS:
+            self.late_steps += 1
+        mean = self.mean_lag_ms()
+        if mean <= LATE_MS:
             if not self.late:
                 return LagReport()
             if self._on_time_since_us is None:
@@ -197,18 +201,17 @@ class ControlLagMonitor:
             worst, self.episode_lag_ms = self.episode_lag_ms, 0.0
             self.late, self._landing_asked, self._on_time_since_us = False, False, None
             return LagReport(f"control loop on time again (worst lag {worst:.0f} ms)")
-        self.late_steps += 1
         self._on_time_since_us = None
-        self.episode_lag_ms = max(self.episode_lag_ms, lag_ms)
         report = LagReport()
         if not self.late:
             self.late, self._late_since_us = True, sent_us
+            self.episode_lag_ms = max(lag for _, lag in self._recent)
             report = LagReport(
                 f"control loop late: command {lag_ms:.0f} ms after its step was due "
                 f"(flying on up to {TOLERABLE_LAG_MS:.0f} ms)"
             )
+        self.episode_lag_ms = max(self.episode_lag_ms, lag_ms)
         judged = sent_us - self._late_since_us >= LAND_AFTER_S * 1e6
-        mean = self.mean_lag_ms()
         if self._landing_asked or not airborne or not judged or mean <= TOLERABLE_LAG_MS:
             return report
         self._landing_asked = True
