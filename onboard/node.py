@@ -444,17 +444,10 @@ class OnboardNode:
         """Starve the flight computer (``cpu_starve``) from ``now_us``, or end it (``clear``)."""
         self.cpu_starvation.inject(fault, now_us)
 
-    def _control(self, now_us: int) -> None:
-        if self.cpu.busy(now_us):
-            # Still on the previous step (a starved CPU): this one runs, late, when it is free.
-            self.cpu.after_busy(self._control_step)
-            return
-        self._control_step(now_us)
-
     def _step_due_us(self, now_us: int) -> int | None:
         """When the step run at ``now_us`` was due: the latest occurrence of the control period not
         after it (the occurrences missed meanwhile are skipped, as the runner skips them); None when
-        this occurrence already had its step (run late, as the CPU came free)."""
+        this occurrence already had its step."""
         period = self._control_period_us
         due = self._next_control_due_us
         if due is None:
@@ -466,10 +459,10 @@ class OnboardNode:
         self._next_control_due_us = due + period
         return due
 
-    def _control_step(self, now_us: int) -> None:
+    def _control(self, now_us: int) -> None:
         due_us = self._step_due_us(now_us)
-        if due_us is None:
-            return
+        if due_us is None or due_us < self.cpu.free_at_us:
+            return  # this occurrence had its step, or fell due while a starved CPU held the last one
         if not self.ahrs.initialised:
             self._send_wiring(ActuatorWrenchMessage(now_us, 0.0, np.zeros(3), armed=False).to_message())
             return

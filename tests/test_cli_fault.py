@@ -169,15 +169,11 @@ def test_the_starvation_holds_each_step_for_its_magnitude_until_it_ends_or_is_cl
     assert starvation.delay_us(9_000_001) == 0
 
 
-def test_the_simulated_cpu_runs_a_step_that_fell_due_while_busy_when_it_is_free() -> None:
-    scheduled: list[tuple[int, object]] = []
-    cpu = SimulatedCpu(lambda t, action: scheduled.append((t, action)))
-    released: list[int] = []
-    cpu.hold(0, 30_000, released.append)
-    assert cpu.busy(20_000) and not cpu.busy(30_000)
-    cpu.after_busy(lambda t: None)
-    cpu.after_busy(lambda t: None)  # one late step, however many fell due
-    assert [t for t, _ in scheduled] == [30_000, 30_000]
+def test_the_simulated_cpu_releases_the_command_later_and_is_free_then() -> None:
+    scheduled: list[int] = []
+    cpu = SimulatedCpu(lambda t, action: scheduled.append(t))
+    cpu.hold(1_000_000, 30_000, lambda t: None)
+    assert scheduled == [1_030_000] and cpu.free_at_us == 1_030_000
 
 
 def test_the_loop_flies_on_while_its_lag_is_tolerable_and_lands_beyond() -> None:

@@ -3,24 +3,27 @@ and the loop's watch on its own lateness.
 
 The fault (``cpu_starve``, :mod:`protocol.faults`) makes every control step take ``magnitude`` ms
 longer: the step reads the state when it was due and its actuator command reaches the motors that
-much later, and the steps that fall due meanwhile run late, when the CPU is free again (the real-time
-runner skips what it missed, and the rate drops to ``1000 / magnitude`` Hz once that is below 50 Hz).
-A starved CPU is both at once: the command is old when it acts (a transport delay, which eats phase
-margin) and the loop runs less often. :class:`WallCpu` makes the delay real (the process's loop
-blocked); :class:`SimulatedCpu` makes it in simulated time (lockstep).
+much later, and the steps that fall due meanwhile are skipped (the loop was not on the CPU when they
+fell due; 30 ms a step leaves a 25 Hz loop). A starved CPU is both at once: the command is old when it
+acts (a transport delay, which eats phase margin) and the loop runs less often. Between the steps the
+process handles its messages as usual: the uplink, the flow fields and the sensors are late, not lost
+(a loop kept busy step after step would starve them, and a long starvation would end in a false
+link-loss failsafe). :class:`WallCpu` makes the delay real (the process's loop blocked);
+:class:`SimulatedCpu` makes it in simulated time (lockstep).
 
 The watch (:class:`ControlLagMonitor`) knows when each step was due and when its command left: the
 difference is the loop's lag. While the loop is late the controller flies on slower gains
 (:func:`starved_gains`): the attitude loop's 9 rad/s is designed for 35 ms of delay (its 10 ms hold
 and the 25 ms rotor lag, about 40 deg of phase margin), and a lag ``tau`` more costs about
-``9 tau`` rad at the crossover, so that with the design gains 50 ms of starvation (a 50-60 ms lag)
-overturned the vehicle in lockstep; scaled by ``35 / (35 + tau)`` every loop keeps its margin. The
+``9 tau`` rad at the crossover, so that with the design gains 50 ms of starvation overturned the
+vehicle in lockstep (30 ms did not); scaled by ``35 / (35 + tau)`` every loop keeps its margin. The
 price is authority: at the bound, :data:`TOLERABLE_LAG_MS` = 50 ms, the position loop is down to
 0.3 rad/s (a gust's offset takes about 20 s to decay, against 9 s) and the velocity loop to
 0.8 rad/s. Up to the bound the vehicle flies on and says so; beyond it (the mean over
 :data:`LAND_AFTER_S`) it lands, on the slowed gains (the mission, if any, is abandoned: the
-operator's commands work as before). Measured in lockstep (tests/test_fault_plumbing_flight.py):
-30 ms hovers on within 3 mm, 50 and 100 ms land at 0.27 m/s.
+operator's commands work as before). Measured in lockstep (tests/test_fault_plumbing_flight.py, 5 s
+of starvation in a hover at 1.5 m): 30 and 50 ms hover on within 3 mm of height, 100 ms lands at
+0.27 m/s.
 """
 
 from __future__ import annotations
@@ -86,55 +89,40 @@ class WallCpu:
 
     Args:
         clock_us: the node's clock, read when the command leaves.
+
+    Attributes:
+        free_at_us: when the last hold ended [us]: a step that fell due before it is skipped.
     """
 
     def __init__(self, clock_us: Callable[[], int]) -> None:
         self._clock_us = clock_us
-
-    def busy(self, now_us: int) -> bool:
-        return False  # the loop itself was blocked: the runner sees the late steps
+        self.free_at_us = 0
 
     def hold(self, now_us: int, delay_us: int, release: Callable[[int], None]) -> None:
         """Block the loop for ``delay_us``, then ``release(sent_us)``."""
         time.sleep(delay_us / 1e6)
-        release(self._clock_us())
-
-    def after_busy(self, action: Callable[[int], None]) -> None:
-        raise RuntimeError("the wall clock's CPU is never busy between steps")
+        self.free_at_us = self._clock_us()
+        release(self.free_at_us)
 
 
 class SimulatedCpu:
-    """The lockstep CPU: a held command is released ``delay`` later in simulated time, and the steps
-    that fall due meanwhile run when it is released (as a real-time loop's late steps do).
+    """The lockstep CPU: a held command is released ``delay`` later in simulated time.
 
     Args:
         schedule: runs an action at a later simulated time (:meth:`LockstepRunner.at`).
+
+    Attributes:
+        free_at_us: when the last hold ends [us]: a step that falls due before it is skipped.
     """
 
     def __init__(self, schedule: Schedule) -> None:
         self._schedule = schedule
-        self._busy_until_us = 0
-        self._late_step_pending = False
-
-    def busy(self, now_us: int) -> bool:
-        return now_us < self._busy_until_us
+        self.free_at_us = 0
 
     def hold(self, now_us: int, delay_us: int, release: Callable[[int], None]) -> None:
-        """``release(sent_us)`` at ``now_us + delay_us``; the CPU is busy until then."""
-        self._busy_until_us = now_us + delay_us
-        self._schedule(self._busy_until_us, release)
-
-    def after_busy(self, action: Callable[[int], None]) -> None:
-        """Run ``action`` once the CPU is free (once: the steps missed meanwhile are skipped)."""
-        if self._late_step_pending:
-            return
-        self._late_step_pending = True
-
-        def run(now_us: int) -> None:
-            self._late_step_pending = False
-            action(now_us)
-
-        self._schedule(self._busy_until_us, run)
+        """``release(sent_us)`` at ``now_us + delay_us``."""
+        self.free_at_us = now_us + delay_us
+        self._schedule(self.free_at_us, release)
 
 
 @dataclass(frozen=True)
@@ -152,7 +140,7 @@ class ControlLagMonitor:
 
     The lag judged is the mean over the last :data:`LAND_AFTER_S`: one step late on a busy machine
     is a hiccup, not a starved loop, and a starved loop's lag alternates with the steps it skips (a
-    50 ms starvation gives 50 and 60 ms).
+    starvation's lag is its magnitude on every step it runs).
 
     Attributes:
         lag_ms: the last command's lag [ms].
