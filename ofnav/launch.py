@@ -336,7 +336,9 @@ class Launcher:
 
     def restart(self, name: str, down_s: float, ready_timeout_s: float = 60.0) -> Child:
         """Kill process ``name`` (SIGKILL: a crash, not a stop), start it again after ``down_s`` and wait
-        until the new run is ready; returns it. LaunchError when it does not come back."""
+        until the new run is ready; returns it. LaunchError when it does not come back. Call it from a
+        thread that lives as long as the process should: the child is sent SIGTERM when the thread
+        that started it ends (``PR_SET_PDEATHSIG`` follows the thread, not the process)."""
         if name not in self.children:
             raise LaunchError(f"{name} was never started")
         self.stop_one(name, sig=signal.SIGKILL)

@@ -1,13 +1,16 @@
 """The launcher's fault link: ``ofnav up`` kills the ground process and starts it again
 (``ground_restart``), asked by ``ofnav fault ground_restart --duration S`` or the panel.
 
-The request is answered at once; the restart runs on its own thread (the kill, the outage of
+The request is answered at once; the restart runs on a worker thread (the kill, the outage of
 ``duration_s``, the start and the wait for ``ready``), and the status shows it active until the new
-ground is ready. One restart at a time: another asked meanwhile is refused.
+ground is ready. One restart at a time: another asked meanwhile is refused. The worker lives as long
+as this object: a child is sent SIGTERM when the *thread* that started it ends
+(``PR_SET_PDEATHSIG``, :mod:`ofnav.launch`), so a thread per restart would stop each new ground at once.
 """
 
 from __future__ import annotations
 
+import queue
 import threading
 import time
 from collections.abc import Callable
@@ -42,7 +45,11 @@ class GroundRestarts:
         self._started_mono = time.monotonic()
         self._lock = threading.Lock()
         self._current: tuple[Fault, int, int] | None = None  # the fault, its start and the outage's end [us]
-        self._thread: threading.Thread | None = None
+        self._requests: queue.Queue[float | None] = queue.Queue()  # outages [s]; None ends the worker
+        self._idle = threading.Event()
+        self._idle.set()
+        self._worker = threading.Thread(target=self._work, name="ground-restarts", daemon=True)
+        self._worker.start()
         self.injected = 0
         self.failures: list[str] = []
         self.service = FaultService(
@@ -65,15 +72,20 @@ class GroundRestarts:
         if fault.kind is not FaultKind.GROUND_RESTART:
             raise RequestError("kind", f"{fault.kind.value} is not the launcher's")
         with self._lock:
-            if self._thread is not None and self._thread.is_alive():
+            if not self._idle.is_set():
                 raise RequestError("kind", "a ground restart is already under way")
             down_s = fault.duration_s if fault.duration_s is not None else DEFAULT_DOWN_S
             self._current = (fault, now_us, now_us + round(down_s * 1e6))
             self.injected += 1
-            self._thread = threading.Thread(
-                target=self._restart, args=(down_s,), name="ground-restart", daemon=True
-            )
-            self._thread.start()
+            self._idle.clear()
+        self._requests.put(down_s)
+
+    def _work(self) -> None:
+        while True:
+            down_s = self._requests.get()
+            if down_s is None:
+                return
+            self._restart(down_s)
 
     def _restart(self, down_s: float) -> None:
         self.report(f"ground restart: killed, back in {down_s:g} s")
@@ -87,6 +99,7 @@ class GroundRestarts:
         finally:
             with self._lock:
                 self._current = None
+                self._idle.set()
 
     def active(self, now_us: int) -> list[ActiveFaultStatus]:
         with self._lock:
@@ -97,8 +110,8 @@ class GroundRestarts:
 
     def wait(self, timeout_s: float) -> bool:
         """Wait for the restart under way, if any, to end; False on a timeout."""
-        thread = self._thread
-        if thread is None:
-            return True
-        thread.join(timeout_s)
-        return not thread.is_alive()
+        return self._idle.wait(timeout_s)
+
+    def close(self) -> None:
+        """End the worker (after the restart under way, if any)."""
+        self._requests.put(None)

@@ -276,6 +276,7 @@ def test_the_launcher_restarts_the_ground_one_restart_at_a_time() -> None:
     assert launcher.asked == [("ground", 2.0)]
     assert restarts.service.handle(FaultRequest()).active == ()
     assert lines == ["ground restart: killed, back in 2 s", "ground restart: ready again (pid 1234)"]
+    restarts.close()
 
 
 # --- the panel's fault controls ------------------------------------------------------------------

@@ -78,3 +78,5 @@ def test_faults_take_effect_and_clear_in_the_running_system(
         system.wait_status(
             "onboard", lambda e: e["uplink_messages"] > uplinks["uplink_messages"], 10.0, uplinks["mono_ns"]
         )
+        system.stop()  # before the restarts' worker ends (its end would stop the ground it started)
+        restarts.close()

@@ -193,8 +193,11 @@ class LauncherFaultLink:
         )
 
     def close(self) -> None:
+        """No more requests; a restart under way ends first (its worker ends after the processes are
+        stopped: :meth:`GroundRestarts.close`)."""
         with contextlib.suppress(zenoh.ZError):
             self.session.close()
+        self.restarts.wait(10.0)
 
 
 def up(config_path: Path | None, out_dir: Path, test_truth_estimator: bool) -> int:
@@ -252,8 +255,9 @@ def up(config_path: Path | None, out_dir: Path, test_truth_estimator: bool) -> i
         launcher.on_event = None
         if fault_link is not None:
             fault_link.close()
-            fault_link.restarts.wait(10.0)  # a restart under way ends before the stop
         statuses = launcher.stop()
+        if fault_link is not None:
+            fault_link.restarts.close()
         for s, handler in previous.items():
             signal.signal(s, handler)
     summary = ", ".join(f"{name} {code}" for name, code in statuses.items())
