@@ -21,7 +21,13 @@ from protocol.faults import FAULT_UNITS, Fault, FaultKind, FaultRequest, FaultTa
 from protocol.runtime.arguments import RequestError
 from protocol.runtime.config import ConfigError, OfnavConfig, load_config
 from protocol.runtime.control import ControlClient, ControlError, linkemu_control_key
-from protocol.runtime.fault_client import FAULT_LINK_TARGETS, FaultClient, describe, targets_of
+from protocol.runtime.fault_client import (
+    FAULT_LINK_TARGETS,
+    FaultClient,
+    UnreachableError,
+    describe,
+    targets_of,
+)
 from protocol.runtime.link_requests import LinkRequest, LinkStatus
 from protocol.topics import Topics
 
@@ -95,7 +101,8 @@ def fault(args: argparse.Namespace) -> int:
             try:
                 status = client.ask(target, request, args.timeout)
             except ControlError as error:
-                print(f"ofnav fault: {error} (is the system up? `ofnav up`)", file=sys.stderr)
+                hint = " (is the system up? `ofnav up`)" if isinstance(error, UnreachableError) else ""
+                print(f"ofnav fault: {error}{hint}", file=sys.stderr)
                 failed = True
                 continue
             print("\n".join(describe(status)))

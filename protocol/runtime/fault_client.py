@@ -34,6 +34,10 @@ WHO = {
 }
 
 
+class UnreachableError(ControlError):
+    """A part that did not answer (it is not running, or not on that endpoint)."""
+
+
 @dataclass(frozen=True)
 class FaultLink:
     """Where a part's fault requests go."""
@@ -75,8 +79,8 @@ class FaultClient:
         self._lock = threading.Lock()
 
     def ask(self, target: FaultTarget, request: FaultRequest, timeout_s: float = 3.0) -> FaultStatus:
-        """The part's status after ``request``; ControlError naming the part when it does not answer
-        or refuses."""
+        """The part's status after ``request``; :class:`UnreachableError` naming the part when it does not
+        answer, ControlError with its reason when it refuses."""
         link = self.links[target]
         with self._lock:
             try:
@@ -85,9 +89,11 @@ class FaultClient:
                     client = self._clients[target] = ControlClient(link.endpoint, self._zenoh)
                 return client.ask(link.key, request.to_json(), FaultStatus, timeout_s)
             except ControlError as error:
-                raise ControlError(f"{WHO[target]} at {link.endpoint}: {error}") from None
+                # ControlClient's own words for a request nobody took; anything else is the part's answer.
+                kind = UnreachableError if str(error).startswith("no answer") else ControlError
+                raise kind(f"{WHO[target]} at {link.endpoint}: {error}") from None
             except RuntimeError as error:  # a session that cannot be opened (zenoh.ZError among them)
-                raise ControlError(f"{WHO[target]} at {link.endpoint}: cannot connect: {error}") from None
+                raise UnreachableError(f"{WHO[target]} at {link.endpoint}: cannot connect: {error}") from None
 
     def inject(self, fault: Fault, timeout_s: float = 3.0) -> list[FaultStatus]:
         """Inject ``fault`` where it is carried out; the statuses after it."""
