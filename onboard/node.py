@@ -444,16 +444,15 @@ class OnboardNode:
         """Starve the flight computer (``cpu_starve``) from ``now_us``, or end it (``clear``)."""
         self.cpu_starvation.inject(fault, now_us)
 
-    def _step_due_us(self, now_us: int) -> int | None:
+    def _step_due_us(self, now_us: int) -> int:
         """When the step run at ``now_us`` was due: the latest occurrence of the control period not
-        after it (the occurrences missed meanwhile are skipped, as the runner skips them); None when
-        this occurrence already had its step."""
+        after it, on the schedule kept here (the occurrences missed meanwhile are skipped, as the
+        runner skips them). The schedule follows the runner's: a step run earlier than it expects
+        (the first one was late) moves it there."""
         period = self._control_period_us
         due = self._next_control_due_us
-        if due is None:
+        if due is None or now_us < due:
             due = now_us
-        elif now_us < due:
-            return None
         else:
             due += (now_us - due) // period * period
         self._next_control_due_us = due + period
@@ -461,8 +460,8 @@ class OnboardNode:
 
     def _control(self, now_us: int) -> None:
         due_us = self._step_due_us(now_us)
-        if due_us is None or due_us < self.cpu.free_at_us:
-            return  # this occurrence had its step, or fell due while a starved CPU held the last one
+        if due_us < self.cpu.free_at_us:
+            return  # it fell due while a starved CPU held the last step's command
         if not self.ahrs.initialised:
             self._send_wiring(ActuatorWrenchMessage(now_us, 0.0, np.zeros(3), armed=False).to_message())
             return
