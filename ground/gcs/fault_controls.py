@@ -14,6 +14,7 @@ nothing answers.
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -30,6 +31,12 @@ from protocol.runtime.fault_client import FAULT_LINK_TARGETS, FaultClient, descr
 POLL_PERIOD_S = 1.0
 #: A request that gets no answer in this long fails [s].
 REQUEST_TIMEOUT_S = 2.0
+#: A part that did not answer is asked again after this long [s] (without ``ofnav up`` there is no
+#: launcher: its poll must not keep a thread waiting).
+UNREACHABLE_RETRY_S = 10.0
+#: The longest the panel's stop waits for the poll thread [s] (its sessions closed, a request under way
+#: fails): the ground process stops, and restarts, at once.
+CLOSE_WAIT_S = 0.2
 #: The kinds the panel offers here (the radio's are on the Link tab).
 PANEL_KINDS = tuple(k.value for k in FaultKind if k not in (FaultKind.RADIO_CUT, FaultKind.RADIO_RESTORE))
 #: The vehicle's warnings listed under the controls, at most.
@@ -91,6 +98,7 @@ class FaultControls:
     def __init__(self, client: FaultClient) -> None:
         self._client = client
         self._stop = threading.Event()
+        self._retry_at: dict[str, float] = {}  # monotonic [s]
         self.view = FaultsView()
         self._thread = threading.Thread(target=self._poll, name="gcs-faults", daemon=True)
 
@@ -99,9 +107,9 @@ class FaultControls:
 
     def close(self) -> None:
         self._stop.set()
+        self._client.close()  # a request under way fails at once
         if self._thread.is_alive():
-            self._thread.join(timeout=len(FAULT_LINK_TARGETS) * REQUEST_TIMEOUT_S + 1.0)
-        self._client.close()
+            self._thread.join(timeout=CLOSE_WAIT_S)
 
     def inject(self, fault: Fault) -> None:
         """Inject ``fault`` where it is carried out; the view takes the answers, or the error."""
@@ -115,14 +123,19 @@ class FaultControls:
         self.view = FaultsView(merged, errors, f"{fault.kind.value}: done")
 
     def refresh(self) -> None:
-        """Ask every part for its status."""
+        """Ask every part for its status (one that did not answer, every :data:`UNREACHABLE_RETRY_S`)."""
         statuses: dict[str, FaultStatus] = {}
         errors: dict[str, str] = {}
         for target in FAULT_LINK_TARGETS:
+            name = target.value
+            if time.monotonic() < self._retry_at.get(name, 0.0):
+                errors[name] = self.view.errors.get(name, "no answer")
+                continue
             try:
-                statuses[target.value] = self._client.ask(target, FaultRequest(), REQUEST_TIMEOUT_S)
+                statuses[name] = self._client.ask(target, FaultRequest(), REQUEST_TIMEOUT_S)
             except ControlError as error:
-                errors[target.value] = f"no answer ({error})"
+                errors[name] = f"no answer ({error})"
+                self._retry_at[name] = time.monotonic() + UNREACHABLE_RETRY_S
             if self._stop.is_set():
                 return
         self.view = FaultsView(statuses, errors, self.view.note)

@@ -100,11 +100,13 @@ class FaultClient:
         return [self.ask(target, FaultRequest(fault), timeout_s) for target in targets_of(fault)]
 
     def close(self) -> None:
-        with self._lock:
-            for client in self._clients.values():
-                with contextlib.suppress(Exception):
-                    client.close()
-            self._clients.clear()
+        """Close the sessions, without waiting for a request under way (it fails, and says so): a
+        process must not wait seconds for a part that does not answer before it can stop."""
+        clients = list(self._clients.values())
+        self._clients.clear()
+        for client in clients:
+            with contextlib.suppress(Exception):
+                client.close()
 
     def __enter__(self) -> FaultClient:
         return self
