@@ -14,6 +14,7 @@ instantaneous kind, a single event).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
@@ -155,3 +156,122 @@ def parse_fault(body: Any) -> Fault:
         magnitude=arg.optional_number(body, "magnitude"),
         sensor=sensor,
     )
+
+
+@dataclass(frozen=True)
+class ActiveFaultStatus:
+    """One fault in effect, as a control link reports it.
+
+    Attributes:
+        fault: the fault as it was injected.
+        started_s: when it began, on the reporting process's clock [s].
+        remaining_s: how long it has left [s]; None until ``clear``.
+    """
+
+    fault: Fault
+    started_s: float
+    remaining_s: float | None
+
+
+@dataclass(frozen=True)
+class FaultStatus:
+    """The reply of a fault request: what the process that carries the faults out has in effect.
+
+    Attributes:
+        target: who answers (:class:`FaultTarget`'s value).
+        now_s: that process's clock when it answered [s].
+        active: the faults in effect, oldest first.
+        injected: faults injected since the process started (``clear`` included).
+        note: what the request did, in words (empty for a status request).
+    """
+
+    target: str
+    now_s: float
+    active: tuple[ActiveFaultStatus, ...] = ()
+    injected: int = 0
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class FaultRequest:
+    """A request on a fault control link: a fault to inject, or (``fault`` None) the status alone."""
+
+    fault: Fault | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"op": "status"} if self.fault is None else {"op": "inject", "fault": self.fault.to_json()}
+
+
+def parse_fault_request(body: Any) -> FaultRequest:
+    """A :class:`FaultRequest` from its JSON form (``{"op": "status"}`` or ``{"op": "inject", "fault":
+    {...}}``); :class:`RequestError` names the bad key."""
+    if not isinstance(body, dict):
+        raise RequestError("", f"a fault request must be a JSON object, got {type(body).__name__}")
+    arg.refuse_unknown(body, ("op", "fault"))
+    op = arg.choice(body, "op", ["status", "inject"])
+    if op == "status":
+        return FaultRequest()
+    if "fault" not in body:
+        raise RequestError("fault", "an inject request needs the fault")
+    try:
+        return FaultRequest(parse_fault(body["fault"]))
+    except RequestError as error:
+        raise error.within("fault") from None
+
+
+def active_status(fault: Fault, start_us: int, end_us: int | None, now_us: int) -> ActiveFaultStatus:
+    """A fault in effect from ``start_us`` to ``end_us`` (None: until cleared), as seen at ``now_us``
+    [us, the reporting process's clock]."""
+    remaining = None if end_us is None else max(0.0, (end_us - now_us) / 1e6)
+    return ActiveFaultStatus(fault, start_us / 1e6, remaining)
+
+
+class FaultService:
+    """Answers the fault requests of one part of the system (its control link's handler).
+
+    Args:
+        target: the part this is.
+        accepts: the kinds it carries out (another kind is refused, naming who carries it out).
+        inject: ``inject(fault, now_us)``: carry a fault out.
+        active: ``active(now_us)``: the faults in effect.
+        injected: how many faults were injected so far.
+        clock_us: the part's clock [us].
+    """
+
+    def __init__(
+        self,
+        target: FaultTarget,
+        accepts: Collection[FaultKind],
+        inject: Callable[[Fault, int], None],
+        active: Callable[[int], Sequence[ActiveFaultStatus]],
+        injected: Callable[[], int],
+        clock_us: Callable[[], int],
+    ) -> None:
+        self.target = target
+        self.accepts = frozenset(accepts)
+        self._inject = inject
+        self._active = active
+        self._injected = injected
+        self._clock_us = clock_us
+
+    def handle(self, request: FaultRequest) -> FaultStatus:
+        """Inject the request's fault, if any; the status after it. RequestError for a kind this part
+        does not carry out."""
+        now = self._clock_us()
+        note = ""
+        fault = request.fault
+        if fault is not None:
+            if fault.kind not in self.accepts:
+                who = f"the {fault.target.value}, not the {self.target.value}"
+                raise RequestError("kind", f"{fault.kind.value} is carried out by {who}")
+            self._inject(fault, now)
+            note = f"{fault.kind.value} injected"
+        return FaultStatus(self.target.value, now / 1e6, tuple(self._active(now)), self._injected(), note)
+
+
+def kinds_of(target: FaultTarget) -> tuple[FaultKind, ...]:
+    """The kinds ``target`` carries out (``clear`` for the simulator and the flight computer both)."""
+    kinds: list[FaultKind] = [k for k, t in FAULT_TARGETS.items() if t is target and k is not FaultKind.CLEAR]
+    if target in (FaultTarget.SIM, FaultTarget.ONBOARD):
+        kinds.append(FaultKind.CLEAR)
+    return tuple(kinds)

@@ -15,6 +15,7 @@ served beyond loopback and there is none; the panel's address is then printed wi
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
 import socket
@@ -23,17 +24,23 @@ import time
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
 from ofnav.cli.keygen import create_key
 from ofnav.launch import START_ORDER, Launcher, LaunchError
-from protocol.runtime.config import ConfigError, OfnavConfig, endpoint_host_port, load_config
+from ofnav.launcher_faults import GroundRestarts
+from protocol.faults import parse_fault_request
+from protocol.runtime.config import CONTROL_LINKS, ConfigError, OfnavConfig, endpoint_host_port, load_config
+from protocol.runtime.control import ControlServer, launcher_faults_key
 from protocol.runtime.token import (
-    CONTROL_LINKS,
     control_token,
     create_token,
     panel_token,
     read_token,
     token_needed,
 )
+from protocol.runtime.zenoh_bus import open_session
+from protocol.topics import Topics
 
 READY_TIMEOUT_S = 60.0
 LINKS_TIMEOUT_S = 20.0
@@ -52,6 +59,9 @@ def _listening_endpoints(config: OfnavConfig) -> list[tuple[str, str]]:
         ("truth", links.truth.listen),
         ("link emulator control", links.linkemu_control.listen),
         ("GCS control", links.gcs_control.listen),
+        ("sim control", links.sim_control.listen),
+        ("onboard control", links.onboard_control.listen),
+        ("launcher control", links.launcher_control.listen),
     ]
     if config.onboard.test_truth_estimator:
         endpoints.append(("truth feed (test only)", links.truth_feed.listen))
@@ -203,6 +213,31 @@ def _mavlink_lines(addresses: dict[str, str] | None) -> list[str]:
     return lines
 
 
+class LauncherFaultLink:
+    """``ofnav up``'s own control link (``links.launcher_control``): the ground restarts asked by
+    ``ofnav fault ground_restart`` and the panel, answered on the Zenoh thread that brings them (the
+    restart itself runs on a thread of its own)."""
+
+    def __init__(self, config: OfnavConfig, launcher: Launcher) -> None:
+        self.restarts = GroundRestarts(launcher, lambda line: print(f"  [launcher] {line}", flush=True))
+        self.session = open_session([config.links.launcher_control.listen], [], config.zenoh)
+        self.server = ControlServer(
+            self.session,
+            launcher_faults_key(Topics(config.vehicle.id)),
+            parse_fault_request,
+            self.restarts.service.handle,
+            lambda key, function: function(),
+            token=control_token(config, "launcher_control"),
+        )
+
+    def close(self) -> None:
+        """No more requests; a restart under way ends first (its worker ends after the processes are
+        stopped: :meth:`GroundRestarts.close`)."""
+        with contextlib.suppress(zenoh.ZError):
+            self.session.close()
+        self.restarts.wait(10.0)
+
+
 def up(config_path: Path | None, out_dir: Path, test_truth_estimator: bool) -> int:
     env: dict[str, str] = {}
     if test_truth_estimator:
@@ -238,13 +273,16 @@ def up(config_path: Path | None, out_dir: Path, test_truth_estimator: bool) -> i
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     launcher = Launcher(out_dir, config_path, env, on_event=lambda name, e: None)
     status = 0
+    fault_link: LauncherFaultLink | None = None
     try:
         print(f"ofnav up: starting {', '.join(START_ORDER)} (config {config.path})", flush=True)
         launcher.start()
         launcher.wait_ready(READY_TIMEOUT_S)
         links = launcher.wait_links(wanted_links(config), LINKS_TIMEOUT_S)
+        fault_link = LauncherFaultLink(config, launcher)
         for line in _summary(config, launcher, links):
             print(line, flush=True)
+        print("faults: `ofnav fault KIND [--duration S] [--magnitude X]`, `ofnav fault status`", flush=True)
         launcher.on_event = _show
         while not stop_requested:
             dead = launcher.first_dead()
@@ -258,7 +296,11 @@ def up(config_path: Path | None, out_dir: Path, test_truth_estimator: bool) -> i
         status = 1
     finally:
         launcher.on_event = None
+        if fault_link is not None:
+            fault_link.close()
         statuses = launcher.stop()
+        if fault_link is not None:
+            fault_link.restarts.close()
         for s, handler in previous.items():
             signal.signal(s, handler)
     summary = ", ".join(f"{name} {code}" for name, code in statuses.items())

@@ -187,13 +187,19 @@ class ControlEndpoints(LinkEndpoints):
     allow_remote: bool = False
 
 
+#: The control links (:class:`LinksSection`); beyond loopback their servers ask for the access token.
+CONTROL_LINKS = ("gcs_control", "linkemu_control", "sim_control", "onboard_control", "launcher_control")
+
+
 def _control(port: int) -> ControlEndpoints:
     return ControlEndpoints(f"udp/127.0.0.1:{port}", f"udp/127.0.0.1:{port}")
 
 
 @dataclass(frozen=True)
 class LinksSection:
-    """Every link of docs/architecture.md section 4 as its own Zenoh session, plus the two control links."""
+    """Every link of docs/architecture.md section 4 as its own Zenoh session, plus the control links: the
+    link emulator's, the ground's, and the fault links of the simulator, the flight software and the
+    launcher (``ofnav up``)."""
 
     radio: RadioEndpoints = field(default_factory=RadioEndpoints)
     wiring: LinkEndpoints = field(default_factory=lambda: _local(7448))
@@ -202,6 +208,9 @@ class LinksSection:
     truth_feed: LinkEndpoints = field(default_factory=lambda: _local(7451))
     linkemu_control: ControlEndpoints = field(default_factory=lambda: _control(7452))
     gcs_control: ControlEndpoints = field(default_factory=lambda: _control(7453))
+    sim_control: ControlEndpoints = field(default_factory=lambda: _control(7454))
+    onboard_control: ControlEndpoints = field(default_factory=lambda: _control(7455))
+    launcher_control: ControlEndpoints = field(default_factory=lambda: _control(7456))
 
 
 @dataclass(frozen=True)
@@ -716,7 +725,7 @@ def _check_consistency(config: OfnavConfig) -> None:
             f"fly the vehicle: set ground.gcs_allow_remote = true to serve it there (it then asks for the "
             f"access token, access.token_file)"
         )
-    for name in ("gcs_control", "linkemu_control"):
+    for name in CONTROL_LINKS:
         link = getattr(config.links, name)
         if not link.allow_remote and not is_loopback(endpoint_host_port(link.listen)[0]):
             raise ConfigError(

@@ -16,7 +16,11 @@ handler. A client sends the token when it has one; a server that does not ask ig
 
 Keys: ``ofnav/<vehicle>/linkemu/control`` (requests; also accepted as plain puts),
 ``ofnav/<vehicle>/linkemu/status`` (the emulator's status, published every second),
-``ofnav/<vehicle>/gcs/command`` and ``ofnav/<vehicle>/gcs/status`` (requests).
+``ofnav/<vehicle>/gcs/command`` and ``ofnav/<vehicle>/gcs/status`` (requests); the fault requests
+(:class:`protocol.faults.FaultRequest`, answered with a :class:`protocol.faults.FaultStatus`) on
+``ofnav/<vehicle>/sim/faults``, ``ofnav/<vehicle>/onboard/faults`` and ``ofnav/<vehicle>/launcher/faults``,
+each on its process's own control link (``links.sim_control``, ``links.onboard_control``,
+``links.launcher_control``).
 """
 
 from __future__ import annotations
@@ -62,6 +66,21 @@ def gcs_status_key(topics: Topics) -> str:
 
 #: The request's key that carries the access token.
 TOKEN_KEY = "token"
+
+
+def sim_faults_key(topics: Topics) -> str:
+    """The simulator's fault requests (its sensors and camera; :mod:`protocol.faults`)."""
+    return f"ofnav/{topics.vehicle}/sim/faults"
+
+
+def onboard_faults_key(topics: Topics) -> str:
+    """The flight software's fault requests (its CPU starvation)."""
+    return f"ofnav/{topics.vehicle}/onboard/faults"
+
+
+def launcher_faults_key(topics: Topics) -> str:
+    """The launcher's fault requests (``ofnav up``: the ground process's restart)."""
+    return f"ofnav/{topics.vehicle}/launcher/faults"
 
 
 class ControlError(RuntimeError):

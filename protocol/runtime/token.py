@@ -18,6 +18,7 @@ import os
 from pathlib import Path
 
 from protocol.runtime.config import (
+    CONTROL_LINKS,
     SIGNING_KEY_BYTES,
     ConfigError,
     OfnavConfig,
@@ -29,8 +30,6 @@ from protocol.runtime.config import (
 
 #: As many as the radio's key (``read_secret`` reads either).
 ACCESS_TOKEN_BYTES = SIGNING_KEY_BYTES
-#: The links whose servers may ask for the token.
-CONTROL_LINKS = ("gcs_control", "linkemu_control")
 
 
 def create_token(path: Path) -> str:
