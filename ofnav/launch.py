@@ -13,6 +13,13 @@ only, which stops the children in order) and is sent SIGTERM by the kernel if th
 
 A process can be started with a command prefix, e.g. ``ip netns exec <namespace>`` to run the onboard
 in its own network namespace.
+
+Priority: each process is started at niceness ``nice`` (default :data:`PRIORITY_NICE`), it and the
+autogroup of its session (with the kernel's autogrouping, CPU time is shared between sessions first,
+so a session's weight is what counts against the machine's other work): a busy machine slows the
+system's processes, a ground restart among them, less. Lowering a niceness needs the privilege
+(CAP_SYS_NICE, or an RLIMIT_NICE that allows it); without it a process runs at the launcher's own,
+and :attr:`Child.nice` says what it got.
 """
 
 from __future__ import annotations
@@ -44,6 +51,11 @@ ROOT = Path(__file__).resolve().parent.parent
 MODULES = {"sim": "sim", "linkemu": "sim.linkemu", "onboard": "onboard", "ground": "ground"}
 START_ORDER = ("sim", "linkemu", "onboard", "ground")
 _PR_SET_PDEATHSIG = 1
+#: The niceness the launcher asks for its processes: each weighs 9.3 times a process (or session) at 0
+#: in the kernel's share of the CPU (weights 9548 and 1024), of which they use little (about 30 % of
+#: one core between the four) but need it on time.
+PRIORITY_NICE = -10
+_AUTOGROUP = "/proc/self/autogroup"
 
 
 class LaunchError(RuntimeError):
@@ -53,6 +65,30 @@ class LaunchError(RuntimeError):
 def _die_with_parent() -> None:  # runs in the child between fork and exec
     with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def _child_setup(nice: int | None) -> Callable[[], None]:
+    """What runs in the child between fork and exec: die with the launcher; at ``nice``, the process
+    and its (new) session's autogroup, as far as the privilege allows (None: the launcher's)."""
+
+    def setup() -> None:
+        _die_with_parent()
+        if nice is None:
+            return
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, 0, nice)
+        with contextlib.suppress(OSError), open(_AUTOGROUP, "w") as autogroup:
+            autogroup.write(str(nice))
+
+    return setup
+
+
+def _niceness(pid: int) -> int | None:
+    """The niceness of ``pid`` (None when it is gone)."""
+    try:
+        return os.getpriority(os.PRIO_PROCESS, pid)
+    except OSError:
+        return None
 
 
 def describe_exit(returncode: int | None) -> str:
@@ -79,6 +115,8 @@ class Child:
     lock: threading.Lock = field(default_factory=threading.Lock)
     reader: threading.Thread | None = None
     stopping: bool = False
+    #: The niceness it runs at (what it asked for if the privilege allowed it; None once gone).
+    nice: int | None = None
 
     @property
     def pid(self) -> int:
@@ -143,6 +181,7 @@ class Launcher:
         prefixes: a command prefix per process name (e.g. ``{"onboard": ["ip", "netns", "exec", ns]}``).
         on_event: called with (process name, event) for every event, on the reader threads.
         python: the interpreter.
+        nice: the niceness to run the processes at (module docstring; None: the launcher's own).
     """
 
     def __init__(
@@ -153,6 +192,7 @@ class Launcher:
         prefixes: Mapping[str, Sequence[str]] | None = None,
         on_event: EventCallback | None = None,
         python: str = sys.executable,
+        nice: int | None = PRIORITY_NICE,
     ) -> None:
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -161,6 +201,7 @@ class Launcher:
         self.prefixes = {k: list(v) for k, v in (prefixes or {}).items()}
         self.on_event = on_event
         self.python = python
+        self.nice = nice
         self.children: dict[str, Child] = {}
         self.history: dict[str, list[Child]] = {}
 
@@ -202,11 +243,11 @@ class Launcher:
                 stdout=subprocess.PIPE,
                 stderr=stderr,
                 start_new_session=True,
-                preexec_fn=_die_with_parent,
+                preexec_fn=_child_setup(self.nice),
             )
         finally:
             stderr.close()
-        child = Child(name, popen, log_path, stderr_path, time.monotonic_ns())
+        child = Child(name, popen, log_path, stderr_path, time.monotonic_ns(), nice=_niceness(popen.pid))
         child.reader = threading.Thread(target=self._read, args=(child,), name=f"log-{name}", daemon=True)
         child.reader.start()
         self.children[name] = child
