@@ -4,8 +4,8 @@ and a plot.
 
 Per process (its runs: the ground is restarted): RSS at the end of the warm-up (of its first run) and at
 the end, the largest growth within a run after that run's warm-up, CPU (per cent of one core, over the
-soak), open files and threads (at the end and the most seen), what it wrote per hour, its Zenoh
-sessions (open at the end; opened over the soak) and its runner's missed deadlines."""
+soak), open files and threads (at the end and the most seen), what it wrote per hour (over its runs),
+its Zenoh sessions (open at the end; opened over the soak) and its runner's missed deadlines."""
 
 from __future__ import annotations
 
@@ -65,17 +65,18 @@ def process_row(process: str, samples: Sequence[Sample], warmup_s: float) -> Pro
     """The row of ``process`` from its samples (time order)."""
     runs = _runs(samples)
     growths = []
-    cpu_s = span_s = 0.0
+    cpu_s = span_s = written_mb = 0.0
     for run in runs.values():
         warm = _warm(run, warmup_s)
         if warm is not None and run[-1].t_s > warm.t_s:
             growths.append(run[-1].rss_mb - warm.rss_mb)
         cpu_s += run[-1].cpu_s - run[0].cpu_s
         span_s += run[-1].t_s - run[0].t_s
+        # Per run: a new run may start its files afresh (the ground's tlog and frames).
+        written_mb += run[-1].log_mb - run[0].log_mb
     first = runs[min(runs)]
     warm_first = _warm(first, warmup_s) or first[-1]
     last = samples[-1]
-    log_span_h = (last.t_s - warm_first.t_s) / 3600.0
     return ProcessRow(
         process=process,
         runs=len(runs),
@@ -87,7 +88,7 @@ def process_row(process: str, samples: Sequence[Sample], warmup_s: float) -> Pro
         open_files_max=max(s.open_files for s in samples),
         threads_end=last.threads,
         threads_max=max(s.threads for s in samples),
-        log_mb_per_h=round((last.log_mb - warm_first.log_mb) / log_span_h, 1) if log_span_h > 0 else None,
+        log_mb_per_h=round(written_mb / span_s * 3600.0, 1) if span_s > 0 else None,
         sessions_end=last.sessions,
         sessions_opened=sum(run[-1].sessions_opened for run in runs.values()),
         missed_deadlines=_missed(runs.values()),

@@ -5,8 +5,9 @@ status line (its rate over the last 10 s), the vehicle kept at its height (simul
 radio cut: EMERGENCY_LAND 5.0-5.2 s after the last valid uplink (the onboard's own log times, as
 tests/test_e2e_failsafe.py measures it), and the landing.
 
-What keeps the vehicle's processes on time when the machine is busy is the launcher's scheduling
-(:mod:`ofnav.launch`): the figures of the sim's deadlines under the hog go to ``out/e2e/figures.jsonl``."""
+The launcher runs the system's processes at niceness -10, each in its own session (:mod:`ofnav.launch`),
+ahead of the hog at 0. The sim's deadlines under the hog, the hogs' CPU time and the failsafe's
+timing go to ``out/e2e/figures.jsonl``."""
 
 from __future__ import annotations
 
@@ -42,11 +43,10 @@ def loaded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[System, C
     with System(tmp_path_factory.mktemp("load")) as system, CpuHog(HOG_LIMIT_S) as hog:
         yield system, hog
     assert hog.started is not None
-    # What the hogs got: with the kernel's autogroups (each of the system's processes is its own
-    # session), about the share of one session per... the figures say it.
-    record(
-        "load_hog", cpu_s=[round(c, 1) for c in hog.cpu_s], wall_s=round(time.monotonic() - hog.started, 1)
-    )
+    # What the hogs got of the machine (the system's processes run at the launcher's niceness, ahead
+    # of them): for the record, and a hog that got nothing was no load.
+    wall_s = time.monotonic() - hog.started
+    record("load_hog", cpu_s=[round(c, 1) for c in hog.cpu_s], wall_s=round(wall_s, 1))
     assert all(c > 0 for c in hog.cpu_s), f"a hog did not spin: {hog.cpu_s}"
 
 

@@ -255,3 +255,13 @@ def test_the_status_has_each_tasks_lateness_percentiles_and_histogram() -> None:
     assert physics["p99_late_ms"] == 5.0  # 3 of every 20 steps are late: more than 1 %
     assert physics["late_hist_ms"]["5"] == physics["late_hist_ms"]["3"] == physics["late_hist_ms"]["1"]
     assert sum(physics["late_hist_ms"].values()) == physics["runs"]
+
+
+def test_latency_percentiles_are_of_the_last_capacity_samples_and_the_count_and_max_of_all() -> None:
+    stats = LatencyStats(capacity=10)
+    for ms in range(1, 26):
+        stats.add(ms * 1_000_000)
+    summary = stats.summary()
+    assert summary["count"] == 25 and summary["max_ms"] == 25.0
+    assert summary["p50_ms"] == pytest.approx(20.5)  # of 16..25
+    assert stats.values_ms() == [float(ms) for ms in range(16, 26)]

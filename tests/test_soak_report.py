@@ -56,7 +56,8 @@ def test_growth_is_within_a_run_after_its_warm_up_and_cpu_over_the_runs() -> Non
     assert row.rss_warm_mb == 80.0 and row.rss_end_mb == 70.5
     assert row.rss_growth_mb == 3.5  # run 0: 80 -> 83.5; run 1: 70 -> 70.5
     assert row.cpu_pct == pytest.approx(100.0 * (3.0 + 1.0) / (30.0 + 20.0))
-    assert row.log_mb_per_h == pytest.approx(3.5 / 50.0 * 3600.0, abs=0.1)
+    # 2 MB in run 0's 30 s, 1 MB in run 1's 20 s (its files started afresh).
+    assert row.log_mb_per_h == pytest.approx(3.0 / 50.0 * 3600.0, abs=0.1)
     assert row.missed_deadlines == 0
 
 

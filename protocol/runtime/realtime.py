@@ -163,23 +163,38 @@ class Inbox:
 
 
 class LatencyStats:
-    """Latencies of one path [ns], the most recent ``capacity`` kept for the percentiles."""
+    """Latencies of one path [ns], the most recent ``capacity`` kept for the percentiles.
+
+    They are kept in a ring of int64 allocated and written once, at construction (0.8 MB for the
+    default capacity), so that a process's memory does not grow with its running time (a deque of
+    Python ints would take 36 bytes a sample, and grow until full: 17 minutes for a 100 Hz path)."""
 
     def __init__(self, capacity: int = 100_000) -> None:
-        self._samples: deque[int] = deque(maxlen=capacity)
+        if capacity <= 0:
+            raise ValueError(f"capacity must be positive, got {capacity}")
+        # np.full writes every element: the pages are resident from the start, not as the ring fills.
+        self._ring = np.full(capacity, 0, dtype=np.int64)
         self.count = 0
         self.max_ns = 0
 
     def add(self, latency_ns: int) -> None:
-        self._samples.append(latency_ns)
+        self._ring[self.count % len(self._ring)] = latency_ns
         self.count += 1
         self.max_ns = max(self.max_ns, latency_ns)
 
+    def _kept(self) -> np.ndarray:
+        """The samples kept, oldest first."""
+        capacity = len(self._ring)
+        if self.count <= capacity:
+            return self._ring[: self.count]
+        start = self.count % capacity
+        return np.concatenate((self._ring[start:], self._ring[:start]))
+
     def summary(self) -> dict[str, float | int | None]:
         """count, p50, p99 and max [ms] (None without samples)."""
-        if not self._samples:
+        if self.count == 0:
             return {"count": 0, "p50_ms": None, "p99_ms": None, "max_ms": None}
-        values = np.fromiter(self._samples, dtype=float, count=len(self._samples)) / 1e6
+        values = self._ring[: min(self.count, len(self._ring))] / 1e6
         p50, p99 = np.percentile(values, [50, 99])
         return {
             "count": self.count,
@@ -189,7 +204,7 @@ class LatencyStats:
         }
 
     def values_ms(self) -> list[float]:
-        return [v / 1e6 for v in self._samples]
+        return [float(v) / 1e6 for v in self._kept()]
 
 
 @dataclass
