@@ -1,5 +1,5 @@
-"""A bounded CPU hog: one busy process per core at nice 0, spinning until it is stopped or its deadline
-passes, for measuring how the real-time system behaves on a busy machine.
+"""A bounded CPU hog: one busy process per core at nice 0, each in its own session, spinning until it is
+stopped or its deadline passes, for measuring how the real-time system behaves on a busy machine.
 
 Each hog is a ``multiprocessing`` process running a pure-Python busy loop that looks at a shared
 :class:`multiprocessing.Event` every few thousand iterations and at its own deadline, so that a hog
@@ -31,8 +31,12 @@ _CHECK_EVERY = 20_000
 def _spin(stop: EventType, deadline_mono_s: float, cpu_s: Synchronized[float]) -> None:
     """Spin until ``stop`` is set or the monotonic clock passes ``deadline_mono_s``; leaves the CPU time
     it got in ``cpu_s`` [s]."""
+    # Each hog its own session, so its own autogroup (with the kernel's autogrouping the CPU is shared
+    # between sessions first): two hogs weigh as two programs, not as one terminal's.
+    with contextlib.suppress(OSError):
+        os.setsid()
     # Nice 0 whatever the parent's niceness: the load is an ordinary program's (needs the privilege to
-    # raise a niceness; without it the hog stays at the parent's).
+    # lower a niceness; without it the hog stays at the parent's).
     with contextlib.suppress(OSError):
         os.setpriority(os.PRIO_PROCESS, 0, 0)
     count = 0
