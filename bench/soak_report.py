@@ -3,7 +3,9 @@ the unplanned failsafes and restarts, the verdict on the targets (:mod:`bench.so
 and a plot.
 
 Per process (its runs: the ground is restarted): RSS at the end of the warm-up (of its first run) and at
-the end, the largest growth within a run after that run's warm-up, CPU (per cent of one core, over the
+the end, the largest growth within a run after that run's warm-up (from its first sample after the
+warm-up to its last: the target) and the largest rise above that first sample in between (memory held
+for a while and given back shows there, a leak in both), CPU (per cent of one core, over the
 soak), open files and threads (at the end and the most seen), what it wrote per hour (over its runs),
 its Zenoh sessions (open at the end; opened over the soak) and its runner's missed deadlines."""
 
@@ -30,6 +32,7 @@ class ProcessRow:
     rss_warm_mb: float
     rss_end_mb: float
     rss_growth_mb: float | None
+    rss_peak_mb: float | None
     cpu_pct: float
     open_files_end: int
     open_files_max: int
@@ -61,19 +64,29 @@ def _missed(runs: Iterable[Sequence[Sample]]) -> int | None:
     return sum(known) if known else None
 
 
+def _written_mb(run: Sequence[Sample]) -> float:
+    """What a run wrote [MB]: the growth of its files from sample to sample; where they shrank (a new
+    run starts the ground's tlog and frames afresh, and may be sampled before it has), they started
+    again from nothing."""
+    total = 0.0
+    for a, b in itertools.pairwise(run):
+        total += b.log_mb - a.log_mb if b.log_mb >= a.log_mb else b.log_mb
+    return total
+
+
 def process_row(process: str, samples: Sequence[Sample], warmup_s: float) -> ProcessRow:
     """The row of ``process`` from its samples (time order)."""
     runs = _runs(samples)
-    growths = []
+    growths, peaks = [], []
     cpu_s = span_s = written_mb = 0.0
     for run in runs.values():
         warm = _warm(run, warmup_s)
         if warm is not None and run[-1].t_s > warm.t_s:
             growths.append(run[-1].rss_mb - warm.rss_mb)
+            peaks.append(max(s.rss_mb for s in run if s.t_s >= warm.t_s) - warm.rss_mb)
         cpu_s += run[-1].cpu_s - run[0].cpu_s
         span_s += run[-1].t_s - run[0].t_s
-        # Per run: a new run may start its files afresh (the ground's tlog and frames).
-        written_mb += run[-1].log_mb - run[0].log_mb
+        written_mb += _written_mb(run)
     first = runs[min(runs)]
     warm_first = _warm(first, warmup_s) or first[-1]
     last = samples[-1]
@@ -83,6 +96,7 @@ def process_row(process: str, samples: Sequence[Sample], warmup_s: float) -> Pro
         rss_warm_mb=round(warm_first.rss_mb, 1),
         rss_end_mb=round(last.rss_mb, 1),
         rss_growth_mb=round(max(growths), 2) if growths else None,
+        rss_peak_mb=round(max(peaks), 2) if peaks else None,
         cpu_pct=round(100.0 * cpu_s / span_s, 1) if span_s > 0 else 0.0,
         open_files_end=last.open_files,
         open_files_max=max(s.open_files for s in samples),
@@ -141,13 +155,15 @@ def table(
     warm = f"{plan.warmup_s / 60:g} min"
     lines = [
         f"| process | runs | RSS at {warm} [MB] | RSS at end [MB] "
-        f"| growth [MB] (bound {plan.rss_growth_bound_mb:g}) | CPU [% core] | files end (max) "
-        "| threads end (max) | log [MB/h] | Zenoh sessions end (opened) | missed deadlines |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        f"| growth [MB] (bound {plan.rss_growth_bound_mb:g}) | peak rise [MB] | CPU [% core] "
+        "| files end (max) | threads end (max) | log [MB/h] | Zenoh sessions end (opened) "
+        "| missed deadlines |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r.process} | {r.runs} | {r.rss_warm_mb} | {r.rss_end_mb} | {r.rss_growth_mb} | {r.cpu_pct} "
+            f"| {r.process} | {r.runs} | {r.rss_warm_mb} | {r.rss_end_mb} | {r.rss_growth_mb} "
+            f"| {r.rss_peak_mb} | {r.cpu_pct} "
             f"| {r.open_files_end} ({r.open_files_max}) | {r.threads_end} ({r.threads_max}) "
             f"| {r.log_mb_per_h} | {r.sessions_end} ({r.sessions_opened}) | {r.missed_deadlines} |"
         )

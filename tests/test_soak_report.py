@@ -47,14 +47,16 @@ def test_growth_is_within_a_run_after_its_warm_up_and_cpu_over_the_runs() -> Non
         sample(10.0, 80.0, cpu_s=2.0),  # the warm-up's growth is not counted
         sample(20.0, 81.0, cpu_s=3.0, log_mb=1.0),
         sample(30.0, 83.5, cpu_s=4.0, log_mb=2.0),
-        sample(40.0, 40.0, run=1, cpu_s=1.0, log_mb=2.5),  # restarted: smaller, not negative growth
-        sample(50.0, 70.0, run=1, cpu_s=1.5, log_mb=3.0),
-        sample(60.0, 70.5, run=1, cpu_s=2.0, log_mb=3.5),
+        # Restarted: smaller, not negative growth; sampled before it started its files afresh.
+        sample(40.0, 40.0, run=1, cpu_s=1.0, log_mb=2.5),
+        sample(50.0, 70.0, run=1, cpu_s=1.5, log_mb=0.5),
+        sample(60.0, 70.5, run=1, cpu_s=2.0, log_mb=1.0),
     ]
     row = process_row("ground", samples, warmup_s=10.0)
     assert row.runs == 2
     assert row.rss_warm_mb == 80.0 and row.rss_end_mb == 70.5
     assert row.rss_growth_mb == 3.5  # run 0: 80 -> 83.5; run 1: 70 -> 70.5
+    assert row.rss_peak_mb == 3.5
     assert row.cpu_pct == pytest.approx(100.0 * (3.0 + 1.0) / (30.0 + 20.0))
     # 2 MB in run 0's 30 s, 1 MB in run 1's 20 s (its files started afresh).
     assert row.log_mb_per_h == pytest.approx(3.0 / 50.0 * 3600.0, abs=0.1)
@@ -75,7 +77,11 @@ def test_the_verdict_names_each_missed_target() -> None:
     assert "5.150" in text and "failsafe of onboard at 70.0 s" in text
 
     good_log = OperatorLog(outcomes=[ActionOutcome(50.0, 50.0, Action.LONG_CUT, True, 5.01)])
-    steady = process_row("ground", [sample(0.0, 50.0), sample(20.0, 50.0), sample(90.0, 51.0)], 10.0)
+    # Memory held for a while and given back: a peak, not growth.
+    steady = process_row(
+        "ground", [sample(0.0, 50.0), sample(20.0, 50.0), sample(50.0, 62.0), sample(90.0, 51.0)], 10.0
+    )
+    assert steady.rss_peak_mb == 12.0 and steady.rss_growth_mb == 1.0
     assert verdict(plan, [steady], good_log, []).met
     # A run too short to be measured after its warm-up does not pass.
     unmeasured = process_row("ground", [sample(0.0, 50.0), sample(90.0, 51.0)], 10.0)
