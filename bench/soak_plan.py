@@ -7,8 +7,9 @@ re-arms and takes off again. The ground is restarted in flight every ``ground_re
 
 The RSS target: a process's resident memory grows less than ``rss_growth_bound_mb`` within a run after
 its first ``warmup_s`` (10 MB over the 55 minutes after the first 5 of the hour's run). Shorter soaks
-scale the bound with the time it is measured over, down to a floor (:data:`RSS_FLOOR_MB`): below a few
-megabytes the allocator's own steps (a new arena, a grown buffer) are not a leak."""
+scale the bound with the time it is measured over, down to a floor (:data:`RSS_FLOOR_MB`): in its first
+minutes a process still settles (a new ground's RSS rises by about 2.5 MB in its second and third
+minute) and the allocator moves in steps (a new arena, a grown buffer), which are not a leak."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 RSS_BOUND_MB = 10.0
 RSS_BOUND_OVER_S = 55 * 60.0
 #: The least bound a shorter soak is given [MB].
-RSS_FLOOR_MB = 3.0
+RSS_FLOOR_MB = 5.0
 LINK_LOSS_TIMEOUT_S = 5.0
 #: A long cut's EMERGENCY_LAND within this of the timeout [s].
 FAILSAFE_TOLERANCE_S = 0.1

@@ -2,7 +2,7 @@
 ``python -m bench.soak``): take-off, a radio cut kept until the failsafe has landed the vehicle and the
 take-off after it, a ground restart in flight, a 3 s cut ridden through, a landing, every process
 sampled every 5 s. The targets of the hour, scaled: the RSS bound pro rata of the time measured after
-the warm-up (10 MB per 55 minutes, at least 3 MB: :func:`bench.soak_plan.scaled_rss_bound_mb`); the
+the warm-up (10 MB per 55 minutes, at least 5 MB: :func:`bench.soak_plan.scaled_rss_bound_mb`); the
 others as they are (no unplanned failsafe, the long cut's failsafe 5.0 +- 0.1 s after the last uplink,
 no restart but the planned one)."""
 

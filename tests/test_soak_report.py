@@ -29,7 +29,7 @@ def test_the_hour_cuts_every_4_minutes_alternately_short_and_long_and_restarts_t
 def test_the_rss_bound_is_pro_rata_of_the_time_measured_with_a_floor() -> None:
     assert scaled_rss_bound_mb(55 * 60.0) == 10.0
     assert scaled_rss_bound_mb(110 * 60.0) == 20.0
-    assert scaled_rss_bound_mb(90.0) == 3.0
+    assert scaled_rss_bound_mb(90.0) == 5.0
 
 
 def test_a_plan_out_of_order_or_past_its_end_is_refused() -> None:
