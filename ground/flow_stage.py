@@ -19,6 +19,10 @@ are never read: the choice looks at each frame's time and sequence only, so a de
 Counted and skipped, never a crash: frames of the wrong size or type, frames whose time is not after
 the last frame taken (repeated or out of order: "late"), and the frames the camera produced that never
 arrived (gaps in the sequence numbers: "dropped").
+
+Before a pair is measured its images are checked (:func:`ground.frame_checks.image_fault`): a dark,
+saturated or frozen image gives no flow field at all (counted by reason in ``pairs_refused``), so that
+the vehicle flies blind rather than on a flow that says "not moving" while it drifts.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ import cv2
 import numpy as np
 
 from ground.flow import FlowField, FlowParams, PredictiveFlow
+from ground.frame_checks import FrameCheckParams, FrameFault, image_fault
 from protocol.camera import CameraModel
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.messages import FlowPredictionMessage
@@ -48,12 +53,14 @@ class FlowStageConfig:
             or two lost is bridged, an outage is not (the motion over it may leave the search area).
         tick_tolerance_s: a frame this close before a tick counts as on it (timestamp jitter) [s].
         flow: the optic-flow settings.
+        checks: the bounds of the frame checks (:mod:`ground.frame_checks`).
     """
 
     rate_hz: float = 10.0
     max_pair_interval_s: float = 0.3
     tick_tolerance_s: float = 0.002
     flow: FlowParams = field(default_factory=FlowParams)
+    checks: FrameCheckParams = field(default_factory=FrameCheckParams)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
@@ -133,6 +140,8 @@ class FlowStageStats:
     pairs: int = 0
     fields_published: int = 0
     pairs_failed: int = 0
+    #: Pairs not measured, by the reason their images gave (:class:`ground.frame_checks.FrameFault`).
+    pairs_refused: dict[str, int] = field(default_factory=dict)
     predictions_received: int = 0
     predictions_bad: int = 0
     predictions_out_of_order: int = 0
@@ -169,7 +178,11 @@ class FlowStage:
         self.stats = FlowStageStats()
         self.last_field: FlowField | None = None
         self.field_listeners: list[Callable[[FlowField], None]] = []
+        #: Called with each pair refused: the reason (dark, saturated, frozen) and the newer frame.
+        self.refusal_listeners: list[Callable[[FrameFault, VideoFrame], None]] = []
         self._seq = 0
+        # The last pair's newer frame's sequence number, when the pair's two images were identical.
+        self._frozen_seq: int | None = None
 
     def on_prediction(self, message: mavlink.MAVLink_message) -> FlowPredictionMessage | None:
         """Take an OFNAV_FLOW_PREDICTION from the vehicle; returns its view, or None when it fails the
@@ -208,6 +221,20 @@ class FlowStage:
         # The first read of a deferred frame's pixels (the frames of pairs only) renders it; outside the
         # try: a failed render is the simulator's error, not a pair the flow failed on.
         older_pixels, newer_pixels = older.pixels, newer.pixels
+        fault = image_fault(older_pixels, newer_pixels, self.config.checks)
+        after_freeze, self._frozen_seq = older.seq == self._frozen_seq, None
+        if fault is FrameFault.FROZEN:
+            self._frozen_seq = newer.seq
+        elif fault is None and after_freeze:
+            # The older image is the frozen one: an old scene under a new time, whose flow would be
+            # the motion since the freeze began over one pair's interval.
+            fault = FrameFault.FROZEN
+        if fault is not None:
+            s.pairs_refused[fault.value] = s.pairs_refused.get(fault.value, 0) + 1
+            s.last_error = f"pair {older.seq}-{newer.seq}: not measured: image {fault.value}"
+            for refusal_listener in self.refusal_listeners:
+                refusal_listener(fault, newer)
+            return None
         try:
             flow_field = self.flow.process(older_pixels, older.time_us, newer_pixels, newer.time_us)
         except (ValueError, cv2.error) as error:

@@ -20,6 +20,7 @@ from typing import Any, TypeVar
 
 from ground.flow_rate import FlowRate
 from ground.flow_stage import FlowStage, FlowStageConfig
+from ground.frame_checks import CameraHealth, FrameFault, FrameIntake
 from ground.link_quality import SequenceLoss
 from ground.operator.commander import Acknowledgement, Commander
 from ground.operator.operator import Operator, OperatorConfig
@@ -36,7 +37,7 @@ from protocol.runtime.clock import Clock
 from protocol.runtime.ground_status import GroundStatus, TruthStatus, VehicleStatus, VideoStatus
 from protocol.runtime.node import PeriodicTask
 from protocol.topics import Link, Topics
-from protocol.video import FrameError, VideoFrame, decode_frame
+from protocol.video import FrameChecksumError, FrameError, VideoFrame, decode_frame
 
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = mavlink.MAV_COMP_ID_MISSIONPLANNER
@@ -159,8 +160,16 @@ class GroundNode:
         self.latest_frame: VideoFrame | None = None
         self.frames_received = 0
         self.frames_malformed = 0
-        #: Frames the camera numbered that never came (gaps in the sequence numbers).
+        #: Frames the camera numbered that had not come when a later one did (gaps in the sequence
+        #: numbers; a frame that comes out of order was counted in one).
         self.frames_missing = 0
+        self._highest_seq: int | None = None
+        #: The header checks of each frame (duplicate, out of order, late: :mod:`ground.frame_checks`).
+        self.frame_intake = FrameIntake(config.flow.checks)
+        #: The frames and pairs refused, by reason, and what the camera is doing now.
+        self.camera = CameraHealth()
+        #: The ground's notices of the camera, as they start: (time [us], text) (the process logs them).
+        self.camera_notices: deque[tuple[int, str]] = deque(maxlen=STATUS_TEXTS_KEPT)
         self.frame_listeners: list[Callable[[VideoFrame], None]] = []
         self.ack_listeners: list[Callable[[Acknowledgement], None]] = []
         #: Called with each message the vehicle sent that the radio accepted (the MAVLink endpoint).
@@ -174,6 +183,7 @@ class GroundNode:
         self.flow_rate = FlowRate()
         if self.flow is not None:
             self.flow.field_listeners.append(lambda _: self.flow_rate.on_field(self.clock.now_us()))
+            self.flow.refusal_listeners.append(lambda fault, _: self._refuse(fault))
         self._radio.subscribe(topics.downlink, self._on_downlink)
         if Link.TRUTH in buses:
             buses[Link.TRUTH].subscribe(topics.truth, self._on_truth)
@@ -285,18 +295,38 @@ class GroundNode:
         # its pixels, the flow stage for the frames of its pairs, or a listener.
         try:
             frame = decode_frame(payload)
+        except FrameChecksumError:
+            self.frames_malformed += 1
+            self._refuse(FrameFault.CORRUPT)
+            return
         except FrameError:
             self.frames_malformed += 1
             return
         self.frames_received += 1
-        last = self.latest_frame
-        if last is not None and frame.seq > last.seq + 1:
-            self.frames_missing += frame.seq - last.seq - 1
+        highest = self._highest_seq
+        if highest is None or frame.seq > highest:
+            if highest is not None:
+                self.frames_missing += frame.seq - highest - 1
+            self._highest_seq = frame.seq
+        fault = self.frame_intake.check(frame.seq, frame.time_us, self.clock.now_us())
+        if fault is not None:
+            self._refuse(fault)
+            return
         self.latest_frame = frame
         for listener in self.frame_listeners:
             listener(frame)
         if self.flow is not None:
             self.flow.on_frame(frame)
+
+    def _refuse(self, fault: FrameFault) -> None:
+        """Count a frame (or pair) refused for ``fault``; a new condition becomes a notice."""
+        now = self.clock.now_us()
+        if self.camera.refused(fault, now):
+            self.camera_notices.append((now, self.camera.started()))
+
+    def camera_notice(self, now_us: int) -> str:
+        """What the camera is doing wrong now, in words, for the panel ("" when fine)."""
+        return self.camera.notice(now_us)
 
     # --- what the ground knows ---------------------------------------------------------------------
 
@@ -336,6 +366,8 @@ class GroundNode:
                 frames_malformed=self.frames_malformed,
                 frames_missing=self.frames_missing,
                 last_frame_time_us=None if self.latest_frame is None else self.latest_frame.time_us,
+                refused=self.camera.as_status(),
+                camera_fault=self.camera.notice(now_us),
             ),
             commands=self.operator.commands_status(),
             manual_sticks=None if sticks is None else sticks.as_tuple(),

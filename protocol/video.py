@@ -1,32 +1,38 @@
 """Video frames on the wire: a small fixed header, then the 8-bit grey pixels row by row.
 
-Header (little-endian, 24 bytes): magic ``b"OFVF"``, version (u8), pixel format (u8, 0 = GREY8),
-width (u16), height (u16), reserved (u16), sequence (u32), time (u64, us, the middle of the exposure).
-A 320x240 frame is 76,824 bytes.
+Header (little-endian, 28 bytes): magic ``b"OFVF"``, version (u8), pixel format (u8, 0 = GREY8),
+width (u16), height (u16), reserved (u16), sequence (u32), time (u64, us, the middle of the exposure),
+the CRC-32 of the pixels (u32, :func:`zlib.crc32`): a frame whose bytes were damaged on the way
+fails :func:`decode_frame` (:class:`FrameChecksumError`). A 320x240 frame is 76,828 bytes.
 
 Inside one process a frame may travel deferred (:class:`DeferredFramePayload`): the header, with the
 pixels made only when a receiver reads them. A lockstep simulator publishes its camera frames so, and
 the ground, which measures the flow on 10 of the camera's 25 frames a second, renders only those: it
 decides from the header (time, sequence, size) whether a frame closes a pair before it touches the
-pixels.
+pixels. A deferred frame has no checksum: it never leaves the process, so nothing can damage it.
 """
 
 from __future__ import annotations
 
 import struct
+import zlib
 from collections.abc import Callable
 
 import numpy as np
 
 MAGIC = b"OFVF"
-VERSION = 1
+VERSION = 2
 FORMAT_GREY8 = 0
-_HEADER = struct.Struct("<4sBBHHHIQ")
+_HEADER = struct.Struct("<4sBBHHHIQI")
 HEADER_BYTES = _HEADER.size
 
 
 class FrameError(ValueError):
     """A payload that is not a valid video frame; the message says why."""
+
+
+class FrameChecksumError(FrameError):
+    """A frame whose pixels do not match its header's CRC-32: bytes damaged on the way."""
 
 
 class VideoFrame:
@@ -121,9 +127,17 @@ class DeferredFramePayload(bytes):
         return self
 
 
-def _header(frame: VideoFrame) -> bytes:
+def _header(frame: VideoFrame, crc32: int = 0) -> bytes:
     return _HEADER.pack(
-        MAGIC, VERSION, FORMAT_GREY8, frame.width, frame.height, 0, frame.seq & 0xFFFFFFFF, frame.time_us
+        MAGIC,
+        VERSION,
+        FORMAT_GREY8,
+        frame.width,
+        frame.height,
+        0,
+        frame.seq & 0xFFFFFFFF,
+        frame.time_us,
+        crc32,
     )
 
 
@@ -132,7 +146,8 @@ def encode_frame(frame: VideoFrame) -> bytes:
     pixels = frame.pixels
     if pixels.dtype != np.uint8 or pixels.ndim != 2:
         raise ValueError(f"frames are 2-D uint8 images, got {pixels.dtype} with shape {pixels.shape}")
-    return _header(frame) + np.ascontiguousarray(pixels).tobytes()
+    data = np.ascontiguousarray(pixels).tobytes()
+    return _header(frame, zlib.crc32(data)) + data
 
 
 def decode_frame(payload: bytes) -> VideoFrame:
@@ -147,12 +162,15 @@ def decode_frame(payload: bytes) -> VideoFrame:
         raise FrameError(
             f"frame payload of {len(payload)} bytes is shorter than the {HEADER_BYTES}-byte header"
         )
-    magic, version, fmt, width, height, _, seq, time_us = _HEADER.unpack_from(payload)
+    magic, version, fmt, width, height, _, seq, time_us, crc32 = _HEADER.unpack_from(payload)
     if magic != MAGIC:
         raise FrameError(f"bad frame magic {magic!r}")
     if version != VERSION:
         raise FrameError(f"unsupported frame version {version}")
     pixels = grey8_pixels(payload, HEADER_BYTES, fmt, width, height, FrameError, "frame")
+    # About 30 us for a 320x240 frame.
+    if zlib.crc32(memoryview(payload)[HEADER_BYTES:]) != crc32:
+        raise FrameChecksumError(f"frame {seq}: the pixels do not match the header's CRC-32")
     return VideoFrame(time_us=time_us, seq=seq, pixels=pixels)
 
 

@@ -27,7 +27,7 @@ from protocol.runtime.bus import Bus, InMemoryBus
 from protocol.runtime.clock import Clock
 from protocol.runtime.node import PeriodicTask
 from protocol.topics import Link, Topics
-from protocol.video import DeferredFramePayload, VideoFrame, encode_frame
+from protocol.video import HEADER_BYTES, DeferredFramePayload, VideoFrame, encode_frame
 from sim.camera import CameraRenderer, RenderParams, frame_noise_rng
 from sim.faults import SensorFaults
 from sim.render_worker import RenderThread, RenderWorker
@@ -44,6 +44,8 @@ _HIGHRES_IMU_ACCEL_GYRO_MAG = 0x1FF
 _ROTORS_STOPPED = (0.0, 0.0, 0.0, 0.0)
 #: What a covered camera sees: the sensor's dark level [DN], with its read noise on top.
 COVERED_DARK_DN = 6.0
+#: How many bytes of a frame a corrupt fault damages (one burst, as a radio's fade makes).
+_CORRUPT_BURST_BYTES = 64
 
 
 @dataclass(frozen=True)
@@ -154,9 +156,14 @@ class SimNode:
         self._camera_seed = camera_seed
         self.renderer: CameraRenderer | None = None
         self.render_worker: RenderWorker | RenderThread | None = None
-        # Frames exposed and not yet out of the video pipeline: (release time, exposure time, sequence,
-        # the render worker's ticket for the image, or what makes it).
-        self._frames_in_flight: deque[tuple[int, int, int, int | Callable[[], np.ndarray]]] = deque()
+        # Frames exposed and not yet out of the camera's pipeline, then those held on the video link
+        # (a delay fault): (when they leave it, the frame).
+        self._frames_in_flight: deque[_FrameInFlight] = deque()
+        self._frames_on_link: deque[tuple[int, VideoFrame]] = deque()
+        # The image a frozen camera repeats (None: not frozen), and a frame held back to be sent after
+        # the next one (reorder).
+        self._frozen_image: Callable[[], np.ndarray] | None = None
+        self._held_frame: VideoFrame | None = None
         # An in-memory bus hands its subscribers the very payload published, all in this process (the
         # lockstep runner): frames go out deferred, rendered only if a receiver reads their pixels.
         self._defer_frames = isinstance(self._video, InMemoryBus)
@@ -354,20 +361,52 @@ class SimNode:
         """Expose a frame now (the middle of the exposure; motion blur spreads poses over it); it leaves
         the video receiver ``video_latency_s`` later. The pose and motion are taken now; the image is
         made when the frame leaves (or, deferred, when a receiver reads it): its noise is drawn per
-        frame (:func:`sim.camera.frame_noise_rng`), so when it is made does not change it."""
+        frame (:func:`sim.camera.frame_noise_rng`), so when it is made does not change it.
+
+        The camera's faults act here: a covered, black or white camera makes a uniform image (its
+        level plus the read noise, clipped to 8 bits); a frozen one sends the image of the first frame
+        of the freeze again and again, each time with the frame's own time and sequence number."""
         st = self.state
         seq = self.frames_rendered
         pose = (st.R_WB.copy(), st.position_W.copy(), st.velocity_W.copy(), st.omega_B.copy())
+        faults = self.faults
+        frozen = faults.active(FaultKind.CAMERA_FREEZE, now_us) is not None
+        if not frozen:
+            self._frozen_image = None
+        level = self._uniform_level(now_us)
         image: int | Callable[[], np.ndarray]
-        if self.camera_covered:
-            image = functools.partial(self._covered_frame, seq)
+        keep: _HeldImage | None = None
+        if frozen and self._frozen_image is not None:
+            image = self._frozen_image
+        elif level is not None:
+            image = functools.partial(self._covered_frame, seq, level)
         elif self.render_worker is not None:
             image = self.render_worker.submit(seq, *pose)
         else:
             image = functools.partial(self._rendered_frame, seq, pose)
-        self._frames_in_flight.append((now_us + self._video_latency_us, now_us, seq, image))
+        if frozen and self._frozen_image is None:
+            # This frame's image is the one the frozen camera repeats: made once, shared by them all.
+            if isinstance(image, int):
+                keep = self._frozen_image = _HeldImage()
+            else:
+                image = self._frozen_image = functools.cache(image)
+        delay = faults.active(FaultKind.CAMERA_DELAY, now_us)
+        link_delay_us = 0 if delay is None else max(0, round(delay.fault.strength * 1e3))
+        self._frames_in_flight.append(
+            _FrameInFlight(now_us + self._video_latency_us, now_us, seq, image, keep, link_delay_us)
+        )
         self.frames_rendered += 1
         self._release_frames(now_us)
+
+    def _uniform_level(self, now_us: int) -> float | None:
+        """The level [DN] of a camera that sees no scene now (covered, black, white), or None."""
+        if self.camera_covered:
+            return COVERED_DARK_DN
+        if self.faults.active(FaultKind.CAMERA_BLACK, now_us) is not None:
+            return 0.0
+        if self.faults.active(FaultKind.CAMERA_WHITE, now_us) is not None:
+            return 255.0
+        return None
 
     def _rendered_frame(
         self, seq: int, motion: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -377,32 +416,70 @@ class SimNode:
         self.images_made += 1
         return self.renderer.render_moving(*motion, frame_noise_rng(self._camera_seed, seq))
 
-    def _covered_frame(self, seq: int) -> np.ndarray:
-        """Frame ``seq`` of the covered camera: uniform dark level plus the read noise, 8-bit."""
+    def _covered_frame(self, seq: int, level_dn: float = COVERED_DARK_DN) -> np.ndarray:
+        """Frame ``seq`` of a camera that sees no scene: the uniform ``level_dn`` (a covered lens's dark
+        level, a black or a saturated white image) plus the read noise, clipped to 8 bits."""
         c = self.config.camera
         shape = (c.height_px, c.width_px)
         self.images_made += 1
         noise = self.config.render.noise_sigma_dn * frame_noise_rng(self._camera_seed, seq).standard_normal(
             shape
         )
-        return np.clip(np.rint(COVERED_DARK_DN + noise), 0, 255).astype(np.uint8)
+        return np.clip(np.rint(level_dn + noise), 0, 255).astype(np.uint8)
 
     def _release_frames(self, now_us: int) -> None:
-        while self._frames_in_flight and self._frames_in_flight[0][0] <= now_us:
-            _, exposure_us, seq, image = self._frames_in_flight.popleft()
+        """The frames whose time to leave the camera's pipeline has come go on the video link (held
+        there longer while a delay fault was on at their exposure), then out of it."""
+        while self._frames_in_flight and self._frames_in_flight[0].release_us <= now_us:
+            entry = self._frames_in_flight.popleft()
+            image = entry.image
             if isinstance(image, int):
                 assert self.render_worker is not None
                 # Collected even with no video link to send it on: that frees the worker's slot.
-                frame = VideoFrame(exposure_us, seq, self.render_worker.result(image))
+                frame = VideoFrame(entry.exposure_us, entry.seq, self.render_worker.result(image))
+                if entry.keep is not None:
+                    entry.keep.pixels = frame.pixels
             else:
                 c = self.config.camera
-                frame = VideoFrame.deferred(exposure_us, seq, c.width_px, c.height_px, image)
-            if self._video is None:
-                continue
-            if self._defer_frames and not frame.has_pixels:
-                self._video.publish(self.topics.video, DeferredFramePayload(frame))
-            else:
-                self._video.publish(self.topics.video, encode_frame(frame))
+                frame = VideoFrame.deferred(entry.exposure_us, entry.seq, c.width_px, c.height_px, image)
+            if self._video is not None:
+                self._frames_on_link.append((entry.release_us + entry.link_delay_us, frame))
+        while self._frames_on_link and self._frames_on_link[0][0] <= now_us:
+            _, frame = self._frames_on_link.popleft()
+            self._send_frame(frame, now_us)
+
+    def _send_frame(self, frame: VideoFrame, now_us: int) -> None:
+        """Publish ``frame`` on the video link as the link's faults have it: swapped with the next
+        frame (reorder), sent twice (duplicate), its bytes damaged (corrupt: every other frame)."""
+        assert self._video is not None
+        faults = self.faults
+        if faults.active(FaultKind.CAMERA_REORDER, now_us) is not None and self._held_frame is None:
+            self._held_frame = frame  # goes out right after the next one
+            return
+        payload = self._payload(frame, now_us)
+        copies = 2 if faults.active(FaultKind.CAMERA_DUPLICATE, now_us) is not None else 1
+        for _ in range(copies):
+            self._video.publish(self.topics.video, payload)
+        held, self._held_frame = self._held_frame, None
+        if held is not None:
+            self._video.publish(self.topics.video, self._payload(held, now_us))
+
+    def _payload(self, frame: VideoFrame, now_us: int) -> bytes:
+        """The bytes of ``frame`` on the video link: deferred where the bus allows it, on the wire
+        otherwise, and damaged (a burst of inverted bytes in the pixels, after the checksum was made)
+        for the odd-numbered frames of a corrupt fault."""
+        corrupt = self.faults.active(FaultKind.CAMERA_CORRUPT, now_us) is not None and frame.seq % 2 == 1
+        if self._defer_frames and not frame.has_pixels and not corrupt:
+            return DeferredFramePayload(frame)
+        payload = encode_frame(frame)
+        if not corrupt:
+            return payload
+        damaged = bytearray(payload)
+        start = HEADER_BYTES + (frame.seq * 7919) % (len(payload) - HEADER_BYTES - _CORRUPT_BURST_BYTES)
+        damaged[start : start + _CORRUPT_BURST_BYTES] = bytes(
+            b ^ 0xFF for b in damaged[start : start + _CORRUPT_BURST_BYTES]
+        )
+        return bytes(damaged)
 
     def close(self) -> None:
         """Stop the camera's child process, if there is one (frames still in flight are dropped)."""
@@ -410,6 +487,38 @@ class SimNode:
             self.render_worker.close()
             self.render_worker = None
         self._frames_in_flight.clear()
+        self._frames_on_link.clear()
+
+
+@dataclass
+class _HeldImage:
+    """An image known only once the render worker's result is collected (the image a frozen camera
+    repeats, when a worker renders): called by the frames that repeat it, all released after it."""
+
+    pixels: np.ndarray | None = None
+
+    def __call__(self) -> np.ndarray:
+        assert self.pixels is not None, "a frozen frame is released after the frame it repeats"
+        return self.pixels
+
+
+@dataclass(frozen=True)
+class _FrameInFlight:
+    """A frame exposed, not yet out of the camera's pipeline.
+
+    Attributes:
+        release_us, exposure_us: when it leaves the pipeline, and the middle of its exposure [us].
+        image: the render worker's ticket for the image, or what makes it.
+        keep: where the worker's image goes once collected (the first frame of a freeze), or None.
+        link_delay_us: how much longer the video link holds it (a delay fault) [us].
+    """
+
+    release_us: int
+    exposure_us: int
+    seq: int
+    image: int | Callable[[], np.ndarray]
+    keep: _HeldImage | None
+    link_delay_us: int
 
 
 def ground_map_of(ground: GroundTexture, max_side_px: int) -> GroundMap:

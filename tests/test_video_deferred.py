@@ -12,7 +12,7 @@ from ground.flow_stage import FlowStage
 from protocol.runtime.bus import InMemoryBus
 from protocol.runtime.clock import SimClock
 from protocol.topics import Link, Topics
-from protocol.video import DeferredFramePayload, VideoFrame, decode_frame, encode_frame
+from protocol.video import HEADER_BYTES, DeferredFramePayload, VideoFrame, decode_frame, encode_frame
 from sim.node import SimConfig, SimNode
 
 TOPICS = Topics("1")
@@ -45,8 +45,10 @@ def test_a_deferred_frame_makes_its_pixels_once_on_first_read_and_encodes_like_a
     frame.pixels  # noqa: B018 (read again: not made again)
     assert maker.calls == 1 and frame.has_pixels
     assert encode_frame(frame) == encode_frame(VideoFrame(1_000, 5, maker.image))
-    # Its bytes are the header of that wire form.
-    assert bytes(payload) == encode_frame(frame)[: len(payload)]
+    # Its bytes are the header of that wire form, but for the checksum (its last 4 bytes): a deferred
+    # frame has none.
+    assert len(payload) == HEADER_BYTES
+    assert bytes(payload)[:-4] == encode_frame(frame)[: HEADER_BYTES - 4] and payload[-4:] == bytes(4)
 
 
 def test_a_deferred_frame_that_makes_the_wrong_image_says_so() -> None:

@@ -103,6 +103,7 @@ class Snapshot:
         flow_rate_hz, flow_max_gap_ms: the ground's optic flow over the last 10 s.
         frames_received: video frames received.
         ground_map: the simulator's ground (display only).
+        camera_notice: what the ground finds wrong with the camera's frames now ("" when fine).
     """
 
     time_us: int
@@ -141,6 +142,7 @@ class Snapshot:
     flow_max_gap_ms: float | None
     frames_received: int
     ground_map: GroundMap | None
+    camera_notice: str = ""
 
     @property
     def ground_speed_from_gps(self) -> float | None:
@@ -373,6 +375,7 @@ class PanelFeed:
             flow_max_gap_ms=flow.max_gap_ms,
             frames_received=node.frames_received,
             ground_map=node.ground_map,
+            camera_notice=node.camera_notice(now_us),
         )
 
 

@@ -183,6 +183,8 @@ def status_markdown(snapshot: Snapshot | None, link: LinkEmulatorView, flow_view
         f"mean quality {_num(flow_view.get('quality'), '.0f')}, "
         f"prediction {flow_view.get('mode', '-')}, {_num(s.flow_rate_hz, '.1f')} Hz"
     )
+    if s.camera_notice:
+        lines.append(f"**camera** {s.camera_notice}")
     radio = s.radio
     rtt = next((c for c in reversed(s.commands) if "accepted (" in c.text), None)
     lines.append(

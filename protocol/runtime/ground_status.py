@@ -43,11 +43,40 @@ class TruthStatus:
 
 
 @dataclass(frozen=True)
+class FramesRefused:
+    """The camera's frames (or frame pairs) the ground refused, by reason, since its start
+    (:mod:`ground.frame_checks`).
+
+    Attributes:
+        corrupt: frames whose pixels failed the header's CRC-32.
+        duplicate: frames whose sequence number (or time) came already.
+        out_of_order: frames older than one taken before them.
+        late: frames that came much later than the video link usually brings them.
+        dark, saturated: frame pairs not measured: an image with nearly every pixel black, or white.
+        frozen: frame pairs not measured: their two images identical (a camera sending one image
+            again and again), and the pair that follows such a run.
+    """
+
+    corrupt: int = 0
+    duplicate: int = 0
+    out_of_order: int = 0
+    late: int = 0
+    dark: int = 0
+    saturated: int = 0
+    frozen: int = 0
+
+
+@dataclass(frozen=True)
 class VideoStatus:
+    """The video link's frames: received, malformed, missing (gaps in the sequence numbers), refused
+    by reason; ``camera_fault``: what the camera is doing wrong now, in words ("" when fine)."""
+
     frames_received: int = 0
     frames_malformed: int = 0
     frames_missing: int = 0
     last_frame_time_us: int | None = None
+    refused: FramesRefused = field(default_factory=FramesRefused)
+    camera_fault: str = ""
 
 
 @dataclass(frozen=True)
