@@ -32,7 +32,6 @@ import math
 from dataclasses import dataclass, field
 from enum import StrEnum
 
-import cv2
 import numpy as np
 
 from protocol.runtime.ground_status import FramesRefused
@@ -140,27 +139,30 @@ class FrameIntake:
         return None
 
 
+#: The image checks look at every this-many-th row: 60 of a 320x240 frame's 240, 19,200 pixels, which
+#: know a fraction of the image to about half a percent, for a few microseconds a check.
+SAMPLE_ROW_STEP = 4
+
+
 def image_fault(older: np.ndarray, newer: np.ndarray, params: FrameCheckParams) -> FrameFault | None:
     """Why the pair (``older``, ``newer``: (H, W) uint8 images) must not be measured, or None: either
-    image dark or saturated, or the two frozen (identical in nearly every pixel)."""
+    image dark or saturated, or the two frozen (identical in nearly every pixel). Both are judged on
+    every :data:`SAMPLE_ROW_STEP`-th row."""
+    older, newer = older[::SAMPLE_ROW_STEP], newer[::SAMPLE_ROW_STEP]
     fault = _level_fault(newer, params) or _level_fault(older, params)
     if fault is not None:
         return fault
-    changed = cv2.countNonZero(cv2.absdiff(older, newer))
-    if changed < params.min_changed_fraction * newer.size:
+    if np.count_nonzero(older != newer) < params.min_changed_fraction * newer.size:
         return FrameFault.FROZEN
     return None
 
 
 def _level_fault(image: np.ndarray, params: FrameCheckParams) -> FrameFault | None:
-    """Dark or saturated, or None. The mean bounds what the clipped fraction can be, so a usual image
-    costs one mean."""
-    mean = float(cv2.mean(image)[0])
-    f = params.max_clipped_fraction
-    limit = f * image.size
-    if mean <= f * params.dark_dn + (1 - f) * 255 and np.count_nonzero(image <= params.dark_dn) > limit:
+    """Dark or saturated, or None."""
+    limit = params.max_clipped_fraction * image.size
+    if np.count_nonzero(image <= params.dark_dn) > limit:
         return FrameFault.DARK
-    if mean >= f * params.saturated_dn and np.count_nonzero(image >= params.saturated_dn) > limit:
+    if np.count_nonzero(image >= params.saturated_dn) > limit:
         return FrameFault.SATURATED
     return None
 
