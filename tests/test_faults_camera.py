@@ -36,6 +36,7 @@ class Flown:
 
     result: FlightResult
     refused: FramesRefused
+    flow_too_late: int
     notices: tuple[tuple[float, str], ...]
     outcome: FaultOutcome
 
@@ -52,10 +53,14 @@ class Flown:
 
 
 @functools.cache
-def fly(kind: str | None, duration_s: float = FAULT_S, flight_s: float = FLIGHT_S) -> Flown:
+def fly(
+    kind: str | None, duration_s: float = FAULT_S, flight_s: float = FLIGHT_S, magnitude: float | None = None
+) -> Flown:
     """The hover cut to ``flight_s`` with the fault ``kind`` (None: none) at 25 s for ``duration_s``."""
     scenario = load_scenario("hover").with_duration(flight_s)
-    faults = () if kind is None else (Fault(at_s=INJECT_S, kind=kind, duration_s=duration_s),)
+    faults = (
+        () if kind is None else (Fault(at_s=INJECT_S, kind=kind, duration_s=duration_s, magnitude=magnitude),)
+    )
     flight = Flight(dataclasses.replace(scenario, faults=faults), None, plots=False)
     result = flight.run()
     ground = flight.ground
@@ -63,7 +68,9 @@ def fly(kind: str | None, duration_s: float = FAULT_S, flight_s: float = FLIGHT_
         result.record, result.metrics, kind or "none", INJECT_S, SAYS_LOST, until_s=INJECT_S + duration_s
     )
     notices = tuple((t / 1e6, text) for t, text in ground.camera_notices)
-    return Flown(result, ground.camera.as_status(), notices, outcome)
+    vision = flight.onboard.vision
+    assert vision is not None
+    return Flown(result, ground.camera.as_status(), vision.flow_too_late, notices, outcome)
 
 
 def refused_only(refused: FramesRefused, **expected_at_least: int) -> None:
@@ -131,6 +138,20 @@ def test_no_good_frame_left_the_vehicle_flies_blind_and_resumes(kind: str, reaso
     assert flown.drift_m(INJECT_S, FLIGHT_S) <= 1.5
     position = flown.result.record.truth_position.at(np.array([INJECT_S, FLIGHT_S]))
     assert np.hypot(*(position[1, :2] - position[0, :2])) <= 0.3
+
+
+def test_frames_late_within_the_grounds_bound_are_fused_at_their_own_time_or_dropped_onboard() -> None:
+    """80 ms more on the video link: under the ground's 0.1 s bound, so it sends their flow; the vehicle
+    applies each flow field at its own time on its delayed horizon, and drops those older than the
+    horizon (0.15 s), so no flow is ever used as current. Enough are fused to fly on."""
+    flown = fly("camera_delay", magnitude=80.0)
+    o = flown.outcome
+    refused_only(flown.refused)
+    assert flown.flow_too_late >= 10  # of the 30 fields of the fault (none on a clean flight)
+    assert fly(None).flow_too_late == 0
+    assert o.detected_s is None and o.modes_after == () and not o.landed
+    assert o.max_height_error_m <= 0.05
+    assert flown.drift_m(INJECT_S, FLIGHT_S) <= 0.15
 
 
 def test_a_frozen_camera_drifts_no_more_than_a_blind_one() -> None:
