@@ -129,6 +129,18 @@ class FramePairSelector:
 
 
 @dataclass
+class PairsRefused:
+    """Frame pairs not measured, by the reason their images gave (:class:`ground.frame_checks.FrameFault`)."""
+
+    dark: int = 0
+    saturated: int = 0
+    frozen: int = 0
+
+    def count(self, fault: FrameFault) -> None:
+        setattr(self, fault.value, getattr(self, fault.value) + 1)
+
+
+@dataclass
 class FlowStageStats:
     """Counters of the flow stage (all since start)."""
 
@@ -140,8 +152,7 @@ class FlowStageStats:
     pairs: int = 0
     fields_published: int = 0
     pairs_failed: int = 0
-    #: Pairs not measured, by the reason their images gave (:class:`ground.frame_checks.FrameFault`).
-    pairs_refused: dict[str, int] = field(default_factory=dict)
+    pairs_refused: PairsRefused = field(default_factory=PairsRefused)
     predictions_received: int = 0
     predictions_bad: int = 0
     predictions_out_of_order: int = 0
@@ -230,7 +241,7 @@ class FlowStage:
             # the motion since the freeze began over one pair's interval.
             fault = FrameFault.FROZEN
         if fault is not None:
-            s.pairs_refused[fault.value] = s.pairs_refused.get(fault.value, 0) + 1
+            s.pairs_refused.count(fault)
             s.last_error = f"pair {older.seq}-{newer.seq}: not measured: image {fault.value}"
             for refusal_listener in self.refusal_listeners:
                 refusal_listener(fault, newer)

@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from ground.flow_stage import FlowStage
+from ground.flow_stage import FlowStage, PairsRefused
 from ground.frame_checks import CameraHealth, FrameCheckParams, FrameFault, FrameIntake, image_fault
 from ground.gcs.status import LinkEmulatorView, status_markdown
 from ground.node import GroundConfig, GroundNode
@@ -135,7 +135,7 @@ def test_the_flow_stage_sends_no_flow_on_a_frozen_run_nor_on_the_pair_after_it()
     measured = [k for k, field in enumerate(fields) if field]
     assert measured == [3, 5, 8, 15, 18, 20]
     assert refusals == [(FrameFault.FROZEN, 10), (FrameFault.FROZEN, 13)]
-    assert stage.stats.pairs_refused == {"frozen": 2} and stage.stats.pairs_failed == 0
+    assert stage.stats.pairs_refused == PairsRefused(frozen=2) and stage.stats.pairs_failed == 0
 
 
 # --- the checksum, and what the ground says -------------------------------------------------------
