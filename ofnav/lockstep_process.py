@@ -10,6 +10,7 @@ with fresh views of the buses, takes its place, on the same task schedule.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Generic, Protocol, TypeVar
 
 from protocol.runtime.bus import Bus, Callback
@@ -29,11 +30,20 @@ class ProcessBus:
             self._bus.publish(topic, payload)
 
     def subscribe(self, topic: str, callback: Callback) -> None:
-        def deliver(payload: bytes) -> None:
-            if self.alive:
-                callback(payload)
+        self._bus.subscribe(topic, Delivery(self, callback))
 
-        self._bus.subscribe(topic, deliver)
+
+@dataclass(frozen=True)
+class Delivery:
+    """A subscriber behind its process's view: called while the process lives (``callback`` is the
+    node's own handler, which a test may inspect)."""
+
+    view: ProcessBus
+    callback: Callback
+
+    def __call__(self, payload: bytes) -> None:
+        if self.view.alive:
+            self.callback(payload)
 
 
 class _TaskNode(Protocol):

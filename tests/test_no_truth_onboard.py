@@ -115,7 +115,12 @@ def test_in_a_lockstep_vision_flight_only_sensors_and_ground_messages_reach_the_
     assert isinstance(flight.onboard.estimator, VisionEstimator)
     truth_bus = flight.buses[Link.TRUTH]
     # The truth link's only listener is the ground station (display and evaluation).
-    listeners = [callback for callbacks in truth_bus._subscribers.values() for callback in callbacks]
+    # The ground's handlers sit behind its process's view of the bus (ofnav.lockstep_process).
+    listeners = [
+        getattr(callback, "callback", callback)
+        for callbacks in truth_bus._subscribers.values()
+        for callback in callbacks
+    ]
     assert listeners and all(getattr(callback, "__self__", None) is flight.ground for callback in listeners)
     received: dict[Link, Counter[str]] = {Link.RADIO: Counter(), Link.WIRING: Counter()}
     codec = MavlinkCodec(0, 0)
