@@ -100,7 +100,10 @@ class FrameRecord:
 
     def decode(self) -> VideoFrame:
         """The frame with its pixels, (H, W) uint8; VideoLogError when the image does not decode."""
-        pixels = cv2.imdecode(np.frombuffer(self.data, np.uint8), cv2.IMREAD_GRAYSCALE)
+        try:
+            pixels = cv2.imdecode(np.frombuffer(self.data, np.uint8), cv2.IMREAD_GRAYSCALE)
+        except cv2.error:  # OpenCV asserts on some input (no bytes at all) instead of failing
+            pixels = None
         if pixels is None or pixels.ndim != 2 or pixels.size == 0:
             raise VideoLogError(
                 f"frame {self.seq} at {self.time_us} us: its {len(self.data)} bytes are not a "

@@ -230,6 +230,16 @@ def _replace(scenario: Scenario, **changes: Any) -> Scenario:
     return replace(scenario, **changes)
 
 
+def _is_finite_number(value: Any) -> bool:
+    """An int or float, finite (an int too large for a float is not: TOML's reader takes any)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
 class _Reader:
     """Typed access to one TOML table, with errors that name the key path."""
 
@@ -265,7 +275,7 @@ class _Reader:
         positive: bool = False,
     ) -> float:
         value = self.get(key, default, required=required)
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        if not _is_finite_number(value):
             raise self.fail(key, f"must be a finite number, got {value!r}")
         if positive and value <= 0:
             raise self.fail(key, f"must be a positive number, got {value!r}")
@@ -312,9 +322,7 @@ class _Reader:
         if (
             not isinstance(value, list | tuple)
             or len(value) != 3
-            or not all(
-                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value
-            )
+            or not all(_is_finite_number(v) for v in value)
         ):
             raise self.fail(key, f"must be a list of 3 finite numbers, got {value!r}")
         x, y, z = (float(v) for v in value)
@@ -382,8 +390,10 @@ def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
     """The scenario in TOML ``text``; :class:`ScenarioError` names the key and the reason otherwise."""
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
+    except ValueError as error:  # TOMLDecodeError, or an integer longer than Python reads
         raise ScenarioError(f"{source}: not valid TOML: {error}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: not valid TOML: nested deeper than the parser goes") from None
     top = _Reader(data, "", source)
     name = top.string("name", required=True)
     description = top.string("description", "")

@@ -440,6 +440,8 @@ def read_signing_key(path: Path) -> bytes:
         ) from None
     except OSError as error:
         raise ConfigError(f"radio.key_file: cannot read {path}: {error.strerror}") from None
+    except UnicodeDecodeError:
+        text = ""  # not hex digits either: said below
     if not re.fullmatch(r"[0-9A-Fa-f]{64}", text):
         raise ConfigError(
             f"radio.key_file: {path} must hold {SIGNING_KEY_BYTES} bytes as 64 hex digits; "
@@ -489,6 +491,9 @@ def _keys(cls: type, prefix: str = "") -> dict[str, tuple[type, Any]]:
     return out
 
 
+_INT64 = (-(2**63), 2**63 - 1)
+
+
 def _convert(kind: type, value: Any) -> Any:
     """``value`` as ``kind`` (an int is a fine float; a bool is not a number); TypeError otherwise."""
     if kind is bool:
@@ -497,11 +502,16 @@ def _convert(kind: type, value: Any) -> Any:
         raise TypeError("must be true or false")
     if kind is int:
         if isinstance(value, int) and not isinstance(value, bool):
+            if not _INT64[0] <= value <= _INT64[1]:  # TOML's integers; Python reads any
+                raise TypeError("must be a whole number of 64 bits")
             return value
         raise TypeError("must be a whole number")
     if kind is float:
         if isinstance(value, int | float) and not isinstance(value, bool):
-            return float(value)
+            try:
+                return float(value)
+            except OverflowError:  # an integer of more than 308 digits
+                raise TypeError("must be a number a float can hold") from None
         raise TypeError("must be a number")
     if kind is str:
         if isinstance(value, str):
@@ -515,7 +525,7 @@ def _parse_env_value(raw: str, kind: type) -> Any:
         return raw  # OFNAV_VEHICLE_ID=7 is the text "7"
     try:
         return tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (ValueError, RecursionError):  # not TOML (or an integer longer than Python reads): text
         return raw
 
 
@@ -573,8 +583,12 @@ def load_config(
             table = tomllib.loads(file_path.read_text())
         except FileNotFoundError:
             raise ConfigError(f"configuration file {file_path} does not exist") from None
-        except tomllib.TOMLDecodeError as error:
+        except OSError as error:
+            raise ConfigError(f"configuration file {file_path}: cannot read: {error.strerror}") from None
+        except ValueError as error:  # not UTF-8, not TOML, or an integer longer than Python reads
             raise ConfigError(f"{file_path}: not valid TOML: {error}") from None
+        except RecursionError:
+            raise ConfigError(f"{file_path}: not valid TOML: nested deeper than the parser goes") from None
         for key, value in _flatten(table).items():
             if key not in schema:
                 raise ConfigError(f"{file_path}: {key}: unknown key{_suggest(key, schema)}")

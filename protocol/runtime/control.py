@@ -60,8 +60,10 @@ def decode_request(payload: bytes) -> dict[str, Any]:
     """The request in ``payload``; ValueError saying what is wrong with it."""
     try:
         body = json.loads(payload.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+    except ValueError as error:  # not UTF-8, not JSON, or a number of more digits than Python reads
         raise ValueError(f"not JSON: {error}") from None
+    except RecursionError:
+        raise ValueError("not JSON: nested deeper than the parser goes") from None
     if not isinstance(body, dict):
         raise ValueError(f"a request is a JSON object, got {type(body).__name__}")
     return body

@@ -143,6 +143,20 @@ class LinkRequest:
         return body
 
 
+def _setting_values(settings: dict[str, Any]) -> dict[str, Any]:
+    """The values of a ``set`` request's settings, each read as its type (RequestError naming the one
+    that is not; the ranges are :class:`LinkSettings`' to check)."""
+    values: dict[str, Any] = {}
+    for name, value in settings.items():
+        if name == "cut":
+            values[name] = arg.boolean(settings, name)
+        elif name == "bandwidth_bps" and value is None:
+            values[name] = None  # unlimited
+        else:
+            values[name] = arg.number(settings, name)
+    return values
+
+
 def parse_link_request(body: dict[str, Any]) -> LinkRequest:
     """The request in a JSON object; RequestError naming the argument and the reason."""
     op_word = body.get("op")
@@ -178,7 +192,7 @@ def parse_link_request(body: dict[str, Any]) -> LinkRequest:
                 raise RequestError("settings", "must be an object of LinkSettings fields")
             names = [f.name for f in fields(LinkSettings)]
             arg.refuse_unknown(settings, names)
-            changes.update(settings)
+            changes.update(_setting_values(settings))
             LinkSettings(**changes)  # checks the values now, not when they are applied
         arg.refuse_unknown(body, known)
     except RequestError as error:
