@@ -28,7 +28,7 @@ import math
 import random
 import re
 import struct
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, TypeVar
 
 from hypothesis import strategies as st
@@ -273,7 +273,7 @@ def request_object(
     word_key: str,
     words: Sequence[str],
     argument_names: Sequence[str],
-    arguments_of: dict[str, Sequence[str]] | None = None,
+    arguments_of: Mapping[str, Sequence[str]] | None = None,
 ) -> Gen[dict[str, Any]]:
     """A JSON object as a request: ``word_key`` (``do``, ``op``, ``kind``) most often one of
     ``words``, some arguments with values of any type (mostly those ``arguments_of`` the word gives,
@@ -374,7 +374,7 @@ def toml_text(document: dict[str, Any]) -> str:
     return "".join(f"{toml_key(k)} = {toml_value(v)}\n" for k, v in document.items())
 
 
-_TOML_ODD = (
+_TOML_ODD: tuple[Any, ...] = (
     10**30,
     -(10**30),
     10**400,

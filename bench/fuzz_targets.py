@@ -35,6 +35,7 @@ from bench.fuzz_strategies import (
     any_float,
     any_text,
     argument_value,
+    changed_document,
     env_overrides,
     hostile_bytes,
     json_payload,
@@ -63,6 +64,7 @@ from protocol.mavlink.codec import LinkStats, MavlinkCodec
 from protocol.mavlink.messages import VIEWS, DialectMessage
 from protocol.mavlink.packet_memo import DEFAULT_CAPACITY, PacketMemo
 from protocol.mavlink.tlog import _PLAUSIBLE_US, TlogError, TlogWriter, read_tlog
+from protocol.runtime.arguments import RequestError
 from protocol.runtime.config import (
     DEFAULT_CONFIG_PATH,
     ConfigError,
@@ -72,11 +74,28 @@ from protocol.runtime.config import (
     load_config,
 )
 from protocol.runtime.control import decode_request
-from protocol.runtime.link_requests import LinkOp, LinkSettings, parse_link_request
+from protocol.runtime.ground_status import (
+    CommandsStatus,
+    FlowRateStatus,
+    GroundStatus,
+    VehicleStatus,
+    VideoStatus,
+)
+from protocol.runtime.json_dataclass import from_json, to_json
+from protocol.runtime.link_requests import (
+    DirectionStatus,
+    LinkCounters,
+    LinkOp,
+    LinkSettings,
+    LinkStatus,
+    RelayStatus,
+    parse_link_request,
+)
 from protocol.runtime.operator_requests import (
     COMMAND_WORDS,
     PATH_SHAPES,
     TRAJECTORY_NAMES,
+    CommandReply,
     OperatorCommand,
     parse_operator_command,
 )
@@ -849,6 +868,53 @@ def parameters_target() -> Target:
     return Target("parameters_file", "onboard.parameters.store.parse_parameters", text, run)
 
 
+def control_reply_target() -> Target:
+    """What a control client makes of a reply (``ControlClient.ask``): the JSON of each reply type,
+    changed as the TOML documents are, or any JSON value."""
+    direction = DirectionStatus(LinkSettings(bandwidth_bps=1e6), LinkCounters())
+    samples: list[tuple[type[Any], Any]] = [
+        (CommandReply, CommandReply("take-off", 3, 1.5)),
+        (
+            LinkStatus,
+            LinkStatus(
+                {"uplink": direction}, RelayStatus(), {"127.0.0.1:1": 2}, ("127.0.0.1", 1), ("127.0.0.1", 2)
+            ),
+        ),
+        (
+            GroundStatus,
+            GroundStatus(
+                VehicleStatus(),
+                None,
+                LinkStats(),
+                LinkStats(),
+                VideoStatus(),
+                CommandsStatus(),
+                None,
+                FlowRateStatus(),
+                None,
+            ),
+        ),
+    ]
+    documents = [(kind, to_json(sample)) for kind, sample in samples]
+
+    def generate(r: random.Random) -> tuple[type[Any], Any]:
+        kind, document = r.choice(documents)
+        return kind, changed_document(r, document) if r.randrange(4) else json_value(r)
+
+    def run(case: tuple[type[Any], Any]) -> bool:
+        kind, body = case
+        try:
+            reply = from_json(kind, json.loads(json.dumps(body)))
+        except RequestError:
+            return False
+        _require(isinstance(reply, kind), "a reply is of its type")
+        return True
+
+    return Target(
+        "control_reply", "json_dataclass.from_json of each reply (ControlClient.ask)", generate, run
+    )
+
+
 def make_targets(folder: Path) -> dict[str, Target]:
     """Every target, by name; ``folder`` holds the files the file readers are given."""
     targets = [
@@ -868,6 +934,7 @@ def make_targets(folder: Path) -> dict[str, Target]:
         config_target(folder),
         scenario_target(),
         parameters_target(),
+        control_reply_target(),
     ]
     return {t.name: t for t in targets}
 
@@ -889,4 +956,5 @@ TARGET_NAMES = (
     "config",
     "scenario",
     "parameters_file",
+    "control_reply",
 )

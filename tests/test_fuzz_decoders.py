@@ -20,8 +20,9 @@ from protocol.faults import parse_fault
 from protocol.runtime.arguments import RequestError
 from protocol.runtime.config import ConfigError, load_config, read_signing_key
 from protocol.runtime.control import decode_request
+from protocol.runtime.json_dataclass import from_json
 from protocol.runtime.link_requests import LinkSettings, parse_link_request
-from protocol.runtime.operator_requests import parse_operator_command
+from protocol.runtime.operator_requests import CommandReply, parse_operator_command
 from protocol.video_log import FrameEncoding, FrameRecord, VideoLogError
 
 #: Inputs per decoder (a few thousand in all); the slower readers get fewer.
@@ -157,3 +158,9 @@ def test_a_scenario_that_cannot_be_read_is_a_scenario_error(text: str, words: st
     with pytest.raises(ScenarioError) as refused:
         parse_scenario(text, "fuzz.toml")
     assert str(refused.value).startswith(words)
+
+
+def test_a_reply_number_too_large_for_a_float_is_refused_naming_it() -> None:
+    reason = r"CommandReply\.duration_s: must be a float, got an integer of 401 digits"
+    with pytest.raises(RequestError, match=reason):
+        from_json(CommandReply, {"sent": "take-off", "duration_s": 10**400})

@@ -120,7 +120,12 @@ def _convert(hint: Any, value: Any, where: str) -> Any:
         raise _fail(where, hint, value)
     if hint is float:
         if isinstance(value, int | float) and not isinstance(value, bool):
-            return float(value)
+            try:
+                return float(value)
+            except OverflowError:  # JSON carries integers of any size
+                raise RequestError(
+                    where, f"must be a float, got an integer of {len(str(value))} digits"
+                ) from None
         raise _fail(where, hint, value)
     if hint is str:
         if isinstance(value, str):
