@@ -17,6 +17,8 @@ from bench.fuzz import run_hypothesis
 from bench.fuzz_targets import TARGET_NAMES, Target, make_targets
 from ofnav.scenarios.spec import ScenarioError, parse_scenario
 from protocol.faults import parse_fault
+from protocol.mavlink import ofnav as mavlink
+from protocol.mavlink.messages import ActuatorWrenchMessage, FlowFieldMessage, SimTruthMessage
 from protocol.runtime.arguments import RequestError
 from protocol.runtime.config import ConfigError, load_config, read_signing_key
 from protocol.runtime.control import decode_request
@@ -164,3 +166,22 @@ def test_a_reply_number_too_large_for_a_float_is_refused_naming_it() -> None:
     reason = r"CommandReply\.duration_s: must be a float, got an integer of 401 digits"
     with pytest.raises(RequestError, match=reason):
         from_json(CommandReply, {"sent": "take-off", "duration_s": 10**400})
+
+
+def test_a_view_of_a_hand_made_message_with_an_integer_past_a_float_is_refused_naming_the_field() -> None:
+    # The wire carries no such value: a sender's own message can.
+    huge = 10**400
+    wrench = mavlink.MAVLink_ofnav_actuator_wrench_message(0, huge, [0.0] * 3, 1)
+    with pytest.raises(ValueError, match="thrust_n must be a number"):
+        ActuatorWrenchMessage.from_message(wrench)
+    truth = mavlink.MAVLink_ofnav_sim_truth_message(
+        0, [huge, 0.0, 0.0], [0.0] * 3, [1.0, 0.0, 0.0, 0.0], [0.0] * 3, [0.0] * 3, [0.0] * 4, 0.1, 1
+    )
+    with pytest.raises(ValueError, match="position_ned_m must be numbers"):
+        SimTruthMessage.from_message(truth)
+    zeros = [0.0] * 9
+    flow = mavlink.MAVLink_ofnav_flow_field_message(
+        2, 1, 0, [huge, *zeros[1:]], zeros, zeros, zeros, [0] * 9, [0] * 9, [0] * 9, 0
+    )
+    with pytest.raises(ValueError, match="x_px and y_px must be numbers"):
+        FlowFieldMessage.from_message(flow)

@@ -122,7 +122,7 @@ def _floats(name: str, value: Any, shape: tuple[int, ...], allowed: _Allowed, wh
     values, faster than numpy's calls."""
     try:
         array = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
+    except (TypeError, ValueError, OverflowError) as error:
         raise ValueError(f"{name} must be numbers, got {value!r}") from error
     if array.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {array.shape}")
@@ -141,7 +141,7 @@ def _read_only(array: np.ndarray) -> None:
 def _float(name: str, value: Any, allowed: _Allowed, when: str = "") -> float:
     try:
         number = float(value)
-    except (TypeError, ValueError) as error:
+    except (TypeError, ValueError, OverflowError) as error:  # OverflowError: an int past a float's range
         raise ValueError(f"{name} must be a number, got {value!r}") from error
     if not allowed.test(number):
         raise ValueError(f"{name} must be {allowed.meaning}{when} (float32), got {number}")
@@ -156,7 +156,7 @@ def _columns(x_name: str, x: Any, y_name: str, y: Any) -> np.ndarray:
             raise ValueError(f"{name} must have shape ({N_REGIONS},), got {np.shape(values)}")
     try:
         return np.array((x, y), dtype=np.float64).T
-    except (TypeError, ValueError) as error:
+    except (TypeError, ValueError, OverflowError) as error:
         raise ValueError(f"{x_name} and {y_name} must be numbers, got {x!r}, {y!r}") from error
 
 
