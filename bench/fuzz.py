@@ -1,19 +1,21 @@
 """Every decoder and parser of external input given N hostile inputs each (default 100,000).
 
-The decoders and their inputs are :mod:`bench.fuzz_targets`' (the strategies :mod:`bench.fuzz_strategies`'),
-the same that ``tests/test_fuzz_decoders.py`` runs a few hundred of. Hypothesis makes the inputs,
-derandomised (the same inputs every run). For each decoder the table says how many inputs it
-accepted, how many it refused with its own error (or counted and dropped), how many raised anything
-else or broke a promise (a drop not counted, a result that does not hold: "unhandled"), how much
-memory ofnav's own code held at the end beyond what it held after the first tenth of the inputs
-(tracemalloc, allocations made in protocol/, ground/, onboard/ and ofnav/; and the process's RSS,
-which includes Hypothesis's own bookkeeping), what the decoder keeps between inputs against its
-bound, and the inputs per second (tracemalloc on: about half the speed without).
+The decoders and their inputs are :mod:`bench.fuzz_targets`' (the generators
+:mod:`bench.fuzz_strategies`'), the same that ``tests/test_fuzz_decoders.py`` runs a few hundred of
+through Hypothesis. Here input ``i`` of a decoder is its generator seeded with ``i``: the same inputs
+every run, and a failure is reproduced from its number. For each decoder the table says how many
+inputs it accepted, how many it refused with its own error (or counted and dropped), how many raised
+anything else or broke a promise (a drop not counted, a result that does not hold: "unhandled"), how
+much the process's RSS grew from the end of the first tenth of the inputs to the end (with
+``--trace-memory``, also the memory ofnav's own code holds: tracemalloc, allocations made in
+protocol/, ground/, onboard/ and ofnav/; slower), what the decoder keeps between inputs against its
+bound, and the inputs per second (wall clock).
 
-Prints the table and the first failures of each decoder, writes JSON (``--json``, default
-out/bench/fuzz.json), and exits 1 when any input went unhandled.
+Prints the table and the first input of each kind of failure, writes JSON (``--json``, default
+out/bench/fuzz.json), and exits 1 when any input went unhandled. OpenCV and libpng print their own
+complaints about the corrupt images of the frames file on stderr.
 
-Usage: ``python -m bench.fuzz [--inputs 100000] [--only NAME[,NAME...]]``.
+Usage: ``python -m bench.fuzz [--inputs 100000] [--only NAME[,NAME...]] [--trace-memory]``.
 """
 
 from __future__ import annotations
