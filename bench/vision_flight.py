@@ -430,8 +430,8 @@ def shadow_flight(
         if isinstance(message, mavlink.MAVLink_scaled_pressure_message):
             estimator.on_pressure(message.time_boot_ms * 1000, message.press_abs)
             return
-        if not isinstance(message, mavlink.MAVLink_highres_imu_message):
-            return
+        if not isinstance(message, mavlink.MAVLink_highres_imu_message) or message.id != 0:
+            return  # the primary IMU only, as the vehicle flies while it is healthy
         ahrs = flight.onboard.ahrs
         accel = np.array([message.xacc, message.yacc, message.zacc])
         if true_attitude:

@@ -39,8 +39,10 @@ from onboard.control.controller import (
 from onboard.estimation.ahrs import Ahrs, AhrsParams
 from onboard.estimation.baro_height import BaroHeightFilter, BaroHeightParams
 from onboard.estimation.estimate import StateEstimate, TranslationEstimator
-from onboard.estimation.sfm_ekf import SfmEkfParams
+from onboard.estimation.sfm_ekf import BARO_BIAS, SfmEkfParams
 from onboard.estimation.vision_estimator import ImuInput, VisionEstimator, VisionParams
+from onboard.health.baro_drift import BaroDriftMonitor
+from onboard.health.imu_selector import ImuEventKind, ImuHealthEvent, ImuSelector
 from onboard.mavlink.identity import AutopilotIdentity
 from onboard.mavlink.parameters import ParameterService
 from onboard.mavlink.services import MavlinkServices, ServiceSettings
@@ -61,8 +63,10 @@ from onboard.parameters.store import MemoryStore, ParameterStore, StoreError
 from onboard.parameters.table import ParameterTable
 from onboard.parameters.tunables import TUNABLES
 from protocol.camera import CameraModel
-from protocol.conventions import period_us, seconds_to_us
+from protocol.conventions import GRAVITY_MPS2, period_us, seconds_to_us
+from protocol.faults import REDUNDANT_SENSORS
 from protocol.flight_modes import FlightMode
+from protocol.geometry.atmosphere import height_above_reference_m
 from protocol.geometry.geodesy import SIMULATED_SITE, GeodeticOrigin
 from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec, wall_signing_timestamp
@@ -252,8 +256,8 @@ class OnboardNode:
         # tasks on its own clock. In lockstep the two are one; in real time the simulator's clock
         # started elsewhere, as a separate sensor board's would on a vehicle.
         self._sensor_offset_us = 0
-        # When the latest IMU sample, barometer sample and flow field arrived, on the node's clock [us].
-        self._last_imu_us: int | None = None
+        # When the latest barometer sample and flow field arrived, on the node's clock [us] (the IMUs'
+        # monitors keep theirs).
         self._last_baro_us: int | None = None
         self._last_flow_us: int | None = None
         self._radio_bus = buses[Link.RADIO]
@@ -267,7 +271,17 @@ class OnboardNode:
         )
         self.wiring = MavlinkCodec(config.system_id, config.component_id)
         self.ahrs = Ahrs(config.ahrs)
+        #: The IMUs' health and the one flown on (:mod:`onboard.health`).
+        self.imus = ImuSelector(REDUNDANT_SENSORS["imu"])
         self.baro = BaroHeightFilter(config.baro_height)
+        # The vision estimator's barometric heights: above the first pressure's, shifted by the steps
+        # the height filter found (the estimator's own referencing, done here so it can be shifted).
+        self._vision_baro_reference_hpa: float | None = None
+        self._vision_baro_shift_m = 0.0
+        self._baro_steps_seen = 0
+        #: The barometer's drift, judged on the vision estimator's estimate of its error.
+        self.baro_drift = BaroDriftMonitor()
+        self._drift_checked_us: int | None = None
         self.modes = ModeMachine(config.modes, config.controller)
         self.controller = FlightController(config.controller)
         self.land_detector = LandDetector(config.land_detector)
@@ -336,32 +350,89 @@ class OnboardNode:
             return
         now_us = self.clock.now_us()
         if isinstance(message, mavlink.MAVLink_highres_imu_message):
-            self._last_imu_us = now_us
-            self._sensor_offset_us = int(message.time_usec) - now_us
-            gyro = np.array([message.xgyro, message.ygyro, message.zgyro])
-            accel = np.array([message.xacc, message.yacc, message.zacc])
-            mag = np.array([message.xmag, message.ymag, message.zmag])
-            self.ahrs.update(message.time_usec, gyro, accel, mag)
-            accel_up = self.ahrs.climb_acceleration_mps2(accel)
-            self.baro.predict(message.time_usec, accel_up)
-            if self.vision is not None and self.ahrs.initialised:
-                self.vision.on_imu(
-                    ImuInput(message.time_usec, accel, self.ahrs.rates_frd_radps, self.ahrs.R_WB_matrix)
-                )
-                if self._standing() or self._gear_down(message.time_usec):
-                    # From arming on, the odometer's origin is the take-off point; elsewhere (after
-                    # a landing) the position stays where the vehicle came down.
-                    keep = self.modes.mode not in (FlightMode.IDLE, FlightMode.TAKEOFF)
-                    self.vision.on_ground(message.time_usec, keep_position=keep)
+            self._on_imu(message, now_us)
         elif isinstance(message, mavlink.MAVLink_scaled_pressure_message):
-            self._last_baro_us = now_us
-            if self.vision is not None:
-                self.vision.on_pressure(message.time_boot_ms * 1000, message.press_abs)
-            if self.modes.mode is FlightMode.DISARMED:
-                # On the ground the barometer's reference follows the weather until arming, so the
-                # height starts at the landing gear's at take-off.
-                self.baro.set_reference(message.press_abs, height_m=self.config.resting_height_m)
-            self.baro.update_pressure(message.time_boot_ms * 1000, message.press_abs)
+            self._on_pressure(message, now_us)
+
+    def _on_imu(self, message: mavlink.MAVLink_highres_imu_message, now_us: int) -> None:
+        """One IMU's sample: judged by its monitor, and fed to the estimators when it is the IMU flown
+        on and fit (:mod:`onboard.health`)."""
+        reading = self.imus.on_sample(
+            message.id,
+            message.time_usec,
+            (message.xacc, message.yacc, message.zacc),
+            (message.xgyro, message.ygyro, message.zgyro),
+            (message.xmag, message.ymag, message.zmag),
+        )
+        self._report_imu_events(self.imus.take_events())
+        if reading is None:
+            return
+        self._sensor_offset_us = int(message.time_usec) - now_us
+        accel, gyro, mag = np.array(reading[0:3]), np.array(reading[3:6]), np.array(reading[6:9])
+        self.ahrs.update(message.time_usec, gyro, accel, mag)
+        accel_up = self.ahrs.climb_acceleration_mps2(accel)
+        self.baro.predict(message.time_usec, accel_up)
+        if self.vision is not None and self.ahrs.initialised:
+            self.vision.on_imu(
+                ImuInput(message.time_usec, accel, self.ahrs.rates_frd_radps, self.ahrs.R_WB_matrix)
+            )
+            if self._standing() or self._gear_down(message.time_usec):
+                # From arming on, the odometer's origin is the take-off point; elsewhere (after
+                # a landing) the position stays where the vehicle came down.
+                keep = self.modes.mode not in (FlightMode.IDLE, FlightMode.TAKEOFF)
+                self.vision.on_ground(message.time_usec, keep_position=keep)
+
+    def _report_imu_events(self, events: list[ImuHealthEvent]) -> None:
+        """Each IMU event to the ground; a switch to an IMU not yet aligned with the primary restarts
+        the AHRS's gyro bias."""
+        for event in events:
+            if event.kind is ImuEventKind.SWITCHED and not event.aligned:
+                self.ahrs.sensor_changed()
+            elif event.kind is ImuEventKind.ALL_FAILED:
+                self.baro.accelerometer_lost()
+            self.status_text(event.text, _IMU_EVENT_SEVERITY[event.kind])
+
+    def _on_pressure(self, message: mavlink.MAVLink_scaled_pressure_message, now_us: int) -> None:
+        self._last_baro_us = now_us
+        time_us, pressure = message.time_boot_ms * 1000, message.press_abs
+        if self.modes.mode is FlightMode.DISARMED:
+            # On the ground the barometer's reference follows the weather until arming, so the
+            # height starts at the landing gear's at take-off.
+            self.baro.set_reference(pressure, height_m=self.config.resting_height_m)
+        self.baro.update_pressure(time_us, pressure)
+        if self.baro.steps_detected > self._baro_steps_seen:
+            self._baro_steps_seen = self.baro.steps_detected
+            self._vision_baro_shift_m -= self.baro.last_step_m
+            self.status_text(
+                f"baro stepped {self.baro.last_step_m:+.1f} m: re-referenced", mavlink.MAV_SEVERITY_WARNING
+            )
+        if self.vision is None:
+            return
+        if not (math.isfinite(pressure) and pressure > 0.0):
+            self.vision.on_pressure(time_us, pressure)  # counted there as rejected
+            return
+        if self._vision_baro_reference_hpa is None:
+            self._vision_baro_reference_hpa = float(pressure)
+        height = height_above_reference_m(float(pressure), self._vision_baro_reference_hpa)
+        self.vision.on_baro_height(
+            time_us, float(height) + self.vision.params.resting_height_m + self._vision_baro_shift_m
+        )
+        self._check_baro_drift(now_us)
+
+    def _check_baro_drift(self, now_us: int) -> None:
+        """Twice a second: the vision estimator's barometer error to the drift monitor."""
+        if self.vision is None or (
+            self._drift_checked_us is not None and now_us - self._drift_checked_us < _DRIFT_CHECK_US
+        ):
+            return
+        self._drift_checked_us = now_us
+        observed = self.vision.initialised and self._fresh(self._last_flow_us, now_us, FLOW_STALE_S)
+        baro_error_m = float(self.vision.ekf.state_view[BARO_BIAS])
+        if self.baro_drift.update(now_us, baro_error_m, observed):
+            self.status_text(
+                f"baro drifting {self.baro_drift.rate_mps:+.2f} m/s: flying on vision height",
+                mavlink.MAV_SEVERITY_WARNING,
+            )
 
     def _gear_down(self, now_us: int) -> bool:
         """A landing flown on the vision estimate (LAND) whose height has come down to the landing
@@ -404,7 +475,15 @@ class OnboardNode:
         return now_us + self._sensor_offset_us
 
     def _baro_inertial_estimate(self, estimate: StateEstimate) -> StateEstimate:
-        """The estimate EMERGENCY_LAND flies on: attitude, barometer-inertial height, nothing horizontal."""
+        """The estimate EMERGENCY_LAND flies on: attitude, barometer-inertial height, nothing horizontal.
+
+        With no IMU left the attitude is unknown: the AHRS's froze at the last sample used. The
+        controller is then told the vehicle is level and still, so it holds the torques at zero
+        (the airframe keeps whatever attitude it had, with nothing to correct a disturbance) and
+        flies the descent on the barometer's climb rate; the accelerometers' input to the height
+        filter is the last one's (held)."""
+        if not self.imus.any_left:
+            estimate = replace(estimate, R_WB=np.eye(3), rates_frd_radps=np.zeros(3))
         return replace(
             estimate,
             velocity_ned_mps=np.array([np.nan, np.nan, -self.baro.climb_rate_mps]),
@@ -415,7 +494,21 @@ class OnboardNode:
             healthy=True,
         )
 
+    def _predict_height_on_thrust(self, sensor_now_us: int) -> None:
+        """With no accelerometer left, the height filter predicts with the acceleration of the thrust
+        last sent, taken as vertical: g (thrust / hover thrust - 1), up positive."""
+        if self._last_wrench is None or self.baro.time_us is None or sensor_now_us <= self.baro.time_us:
+            return
+        ratio = float(self._last_wrench.thrust_n) / self.config.controller.hover_thrust_n
+        self.baro.predict(sensor_now_us, GRAVITY_MPS2 * (ratio - 1.0))
+
     def _inputs(self, now_us: int, estimate: StateEstimate) -> VehicleInputs:
+        # A silent IMU is found here when no IMU speaks at all (else by another's next sample).
+        sensor_now_us = self.sensor_time_us(now_us)
+        self.imus.check_gaps(sensor_now_us)
+        self._report_imu_events(self.imus.take_events())
+        if not self.imus.any_left:
+            self._predict_height_on_thrust(sensor_now_us)
         return VehicleInputs(
             now_us=now_us,
             estimate=estimate,
@@ -423,6 +516,8 @@ class OnboardNode:
             baro_climb_rate_mps=self.baro.climb_rate_mps,
             landed=self._landed,
             uplink_age_s=self.link.age_s(now_us),
+            imu_failures=self.imus.failures,
+            imu_left=self.imus.any_left,
         )
 
     def _control(self, now_us: int) -> None:
@@ -567,9 +662,13 @@ class OnboardNode:
         control = self._last_output.control if self._last_output is not None else None
         stats = self.radio.stats
         seen = stats.received + stats.dropped
+        sensor_now_us = self.sensor_time_us(now_us)
         return SensorHealth(
-            imu_ok=initialised and self._fresh(self._last_imu_us, now_us, SENSOR_STALE_S),
+            imu_ok=initialised and self.imus.fresh(0, sensor_now_us, SENSOR_STALE_S),
+            imu2_present=1 in self.imus.monitors,
+            imu2_ok=self.imus.fresh(1, sensor_now_us, SENSOR_STALE_S),
             baro_ok=math.isfinite(self.baro.height_m)
+            and not self.baro_drift.drifting
             and self._fresh(self._last_baro_us, now_us, SENSOR_STALE_S),
             ahrs_ok=initialised,
             vision=self.vision is not None,
@@ -624,6 +723,17 @@ class OnboardNode:
         """Send ``text`` as STATUSTEXT, in 50-byte chunks sharing an id when it is longer."""
         self.mavlink.status_text(text, severity)
 
+
+#: How often the barometer's drift is judged [us].
+_DRIFT_CHECK_US = 500_000
+#: How loud each IMU event is said (MAV_SEVERITY).
+_IMU_EVENT_SEVERITY = {
+    ImuEventKind.SPIKE_REJECTED: mavlink.MAV_SEVERITY_WARNING,
+    ImuEventKind.GAP_RIDDEN: mavlink.MAV_SEVERITY_WARNING,
+    ImuEventKind.BACKUP_LOST: mavlink.MAV_SEVERITY_WARNING,
+    ImuEventKind.SWITCHED: mavlink.MAV_SEVERITY_CRITICAL,
+    ImuEventKind.ALL_FAILED: mavlink.MAV_SEVERITY_EMERGENCY,
+}
 
 #: The settings the node itself reads while it flies (the cores have their own copies).
 _LIVE_SETTINGS = ("modes", "controller", "flow_prediction", "setpoints", "takeoff_height_m")

@@ -78,7 +78,9 @@ FAULT_TARGETS: dict[FaultKind, FaultTarget] = {
 #: The unit of ``magnitude`` for the kinds that have one, and its default.
 FAULT_UNITS: dict[FaultKind, tuple[str, float]] = {
     FaultKind.IMU_SPIKE: ("m/s^2", 50.0),
-    FaultKind.IMU_SATURATION: ("m/s^2", 12.0),
+    # Below 1 g, so the vertical axis clips in a hover too (at 12 a hover clips nothing: its 9.8 m/s^2
+    # is within range, and only a manoeuvre's peaks would be cut).
+    FaultKind.IMU_SATURATION: ("m/s^2", 8.0),
     FaultKind.BARO_STEP: ("m", 3.0),
     FaultKind.BARO_DRIFT: ("m/s", 0.1),
     FaultKind.CAMERA_DELAY: ("ms", 300.0),

@@ -17,7 +17,7 @@ import numpy as np
 
 from protocol.camera import CameraModel
 from protocol.conventions import period_us
-from protocol.faults import Fault, FaultKind
+from protocol.faults import REDUNDANT_SENSORS, Fault, FaultKind
 from protocol.geometry.rotations import quat_wxyz_from_rows
 from protocol.ground_map import MAX_SIDE_TEXELS, GroundMap, encode_ground_map
 from protocol.mavlink import ofnav as mavlink
@@ -31,6 +31,7 @@ from protocol.video import DeferredFramePayload, VideoFrame, encode_frame
 from sim.camera import CameraRenderer, RenderParams, frame_noise_rng
 from sim.faults import SensorFaults
 from sim.render_worker import RenderThread, RenderWorker
+from sim.sensor_faults import ImuFaultShaper, baro_height_error_m
 from sim.sensors import Barometer, BaroParams, Gps, GpsParams, Imu, ImuParams
 from sim.state import ATTITUDE, POSITION, RATES, ROTOR_SPEEDS, VELOCITY, WIND, VehicleState
 from sim.vehicle import MotorMixer, Quadrotor, QuadrotorParams, resting_state
@@ -57,6 +58,8 @@ class SimConfig:
             paper's: IMU and barometer 50 Hz, GPS 4 Hz, camera 25 Hz).
         wind_rate_hz: how often the wind is updated (held in between): its turbulence has a
             correlation time of seconds and its gusts last seconds, so 50 Hz resolves them.
+        imu_count: how many IMUs the vehicle carries (1 or 2), each with its own biases and noise,
+            published as HIGHRES_IMU with its index as ``id`` (redundancy, as real autopilots carry).
         actuator_timeout_s: the motor controllers stop the rotors when the flight software has sent
             nothing for this long (as real ESCs do when their input stops).
         camera_enabled: render the camera (off for the fastest runs of the control loop alone).
@@ -84,6 +87,7 @@ class SimConfig:
     camera_rate_hz: float = 25.0
     truth_rate_hz: float = 50.0
     wind_rate_hz: float = 50.0
+    imu_count: int = REDUNDANT_SENSORS["imu"]
     actuator_timeout_s: float = 0.5
     camera_enabled: bool = True
     camera_in_child_process: bool = False
@@ -105,6 +109,8 @@ class SimConfig:
             raise ValueError(f"physics_rate_hz must be >= 500 Hz, got {self.physics_rate_hz}")
         if self.camera_in_child_process and self.camera_in_thread:
             raise ValueError("camera_in_child_process and camera_in_thread: the camera renders in one place")
+        if not 1 <= self.imu_count <= REDUNDANT_SENSORS["imu"]:
+            raise ValueError(f"imu_count must be 1..{REDUNDANT_SENSORS['imu']}, got {self.imu_count}")
         if self.video_latency_s < 0:
             raise ValueError(f"video_latency_s must be >= 0, got {self.video_latency_s}")
         if not self.ground_map_period_s >= 0:
@@ -142,13 +148,19 @@ class SimNode:
         self._wiring = buses[Link.WIRING]
         self._video = buses.get(Link.VIDEO)
         self._truth = buses.get(Link.TRUTH)
-        seeds = np.random.SeedSequence(config.seed).spawn(6)
+        # The seventh child onwards for the IMUs after the first: a SeedSequence's children do not
+        # depend on how many are spawned, so the first six (and every flight of one IMU) stay as before.
+        seeds = np.random.SeedSequence(config.seed).spawn(6 + config.imu_count - 1)
         wind_rng, imu_rng, baro_rng, gps_rng = (np.random.default_rng(s) for s in seeds[:4])
         ground_seed, camera_seed = seeds[4], seeds[5]
         self.vehicle = Quadrotor(config.vehicle, initial_state or resting_state(config.vehicle))
         self.mixer = MotorMixer(config.vehicle)
         self.wind = WindModel(config.wind, wind_rng)
-        self.imu = Imu(config.imu, imu_rng)
+        #: The IMUs, the primary first; ``imu`` is the primary.
+        backups = (Imu(config.imu, np.random.default_rng(seed)) for seed in seeds[6:])
+        self.imus = (Imu(config.imu, imu_rng), *backups)
+        self.imu = self.imus[0]
+        self._imu_shapers = tuple(ImuFaultShaper(index) for index in range(len(self.imus)))
         self.baro = Barometer(config.baro, baro_rng)
         self.gps = Gps(config.gps, gps_rng)
         self._camera_seed = camera_seed
@@ -261,34 +273,37 @@ class SimNode:
             bus.publish(topic, self.codec.encode(message))
 
     def _publish_imu(self, now_us: int) -> None:
-        s = self.imu.sample(self.state, now_us)
-        # Python floats: numpy scalars are slower to pack and to check.
-        a, g, m = s.accel_B_mps2.tolist(), s.gyro_B_radps.tolist(), s.mag_B_gauss.tolist()
-        self._publish(
-            self._wiring,
-            self.topics.sensors,
-            mavlink.MAVLink_highres_imu_message(
-                now_us,
-                a[0],
-                a[1],
-                a[2],
-                g[0],
-                g[1],
-                g[2],
-                m[0],
-                m[1],
-                m[2],
-                0.0,
-                0.0,
-                float("nan"),
-                float("nan"),
-                _HIGHRES_IMU_ACCEL_GYRO_MAG,
-                0,
-            ),
-        )
+        for index, (imu, shaper) in enumerate(zip(self.imus, self._imu_shapers, strict=True)):
+            s = shaper.shape(imu.sample(self.state, now_us), self.faults)
+            if s is None:  # a dropout: the sensor sends nothing
+                continue
+            # Python floats: numpy scalars are slower to pack and to check.
+            a, g, m = s.accel_B_mps2.tolist(), s.gyro_B_radps.tolist(), s.mag_B_gauss.tolist()
+            self._publish(
+                self._wiring,
+                self.topics.sensors,
+                mavlink.MAVLink_highres_imu_message(
+                    now_us,
+                    a[0],
+                    a[1],
+                    a[2],
+                    g[0],
+                    g[1],
+                    g[2],
+                    m[0],
+                    m[1],
+                    m[2],
+                    0.0,
+                    0.0,
+                    float("nan"),
+                    float("nan"),
+                    _HIGHRES_IMU_ACCEL_GYRO_MAG,
+                    index,
+                ),
+            )
 
     def _publish_baro(self, now_us: int) -> None:
-        s = self.baro.sample(self.state, now_us)
+        s = self.baro.sample(self.state, now_us, baro_height_error_m(self.faults, now_us))
         self._publish(
             self._wiring,
             self.topics.sensors,

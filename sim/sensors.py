@@ -370,8 +370,10 @@ class Barometer:
         """True pressure-altitude error at the latest sample [m] (positive: reads too high)."""
         return float(self._drift.value[0])
 
-    def sample(self, state: VehicleState, time_us: int) -> BaroSample:
-        """Read the sensor at ``time_us`` (not earlier than the previous sample) from the true ``state``.
+    def sample(self, state: VehicleState, time_us: int, height_error_m: float = 0.0) -> BaroSample:
+        """Read the sensor at ``time_us`` (not earlier than the previous sample) from the true ``state``,
+        with ``height_error_m`` [m] more pressure altitude than its own drift (an injected fault,
+        :func:`sim.sensor_faults.baro_height_error_m`).
 
         On floats, with the three normal draws (drift, pressure, temperature) taken in one call: at
         50 Hz numpy's per-call cost was most of the sample's time."""
@@ -381,7 +383,7 @@ class Barometer:
         (drift_m,) = self._drift.advance_with(dt_s, (n_drift,))
         _, _, down_m = state.floats()[POSITION]
         altitude_msl_m = p.ground_altitude_msl_m - down_m
-        pressure = float(atmosphere.pressure_hpa(altitude_msl_m + drift_m))
+        pressure = float(atmosphere.pressure_hpa(altitude_msl_m + drift_m + height_error_m))
         pressure += p.pressure_noise_hpa * n_pressure
         temperature_c = float(atmosphere.temperature_k(altitude_msl_m)) - 273.15
         temperature_c += p.temperature_noise_c * n_temperature

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -23,6 +24,8 @@ BARO_NOISE_M = 0.1
 #: Per-sample accelerometer noise at 50 Hz: 400 ug/sqrt(Hz) * sqrt(25 Hz).
 ACCEL_NOISE_MPS2 = 400e-6 * GRAVITY_MPS2 * math.sqrt(25.0)
 GROUND_HPA = float(pressure_hpa(GROUND_MSL_M))
+#: The filter with its step test out of reach (no innovation is 1 km).
+NO_STEP_TEST = BaroHeightParams(step_min_m=1000.0)
 
 
 @dataclass
@@ -153,10 +156,26 @@ def test_baro_spikes_are_gated_and_counted() -> None:
     assert np.abs(spiky - clean).max() < 0.02
 
 
-def test_lasting_baro_step_is_taken_after_the_timeout() -> None:
+def test_sudden_baro_step_is_found_and_re_referenced() -> None:
     flight = climb_hold_descend()
     offset = np.where(np.arange(len(flight.time_us)) >= 300, 2.0, 0.0)  # +2 m from 6 s on
     height_filter = _on_the_ground_filter()
+    heights, _, _ = run(
+        height_filter, flight, *measurements(flight, np.random.default_rng(4), baro_offset_m=offset)
+    )
+    assert height_filter.steps_detected == 1
+    assert height_filter.last_step_m == pytest.approx(2.0, abs=0.2)
+    assert height_filter.outliers_rejected == height_filter.params.step_samples
+    assert height_filter.outliers_forced == 0
+    assert np.abs(heights[300:] - flight.height_m[300:]).max() < 0.3
+
+
+def test_lasting_baro_offset_is_taken_after_the_timeout_when_no_step_is_seen() -> None:
+    """Without the step test (its threshold out of reach), the gate gives way after its timeout: the
+    filter, more likely wrong than a barometer that disagrees for so long, follows it."""
+    flight = climb_hold_descend()
+    offset = np.where(np.arange(len(flight.time_us)) >= 300, 2.0, 0.0)  # +2 m from 6 s on
+    height_filter = _on_the_ground_filter(NO_STEP_TEST)
     heights, _, _ = run(
         height_filter, flight, *measurements(flight, np.random.default_rng(4), baro_offset_m=offset)
     )
@@ -180,7 +199,7 @@ def test_baro_nis_is_consistent_when_the_model_matches() -> None:
 
 def test_set_reference_takes_the_pressure_as_the_given_height() -> None:
     rng = np.random.default_rng(6)
-    height_filter = BaroHeightFilter()
+    height_filter = BaroHeightFilter(NO_STEP_TEST)  # the height jumps to 1 m: no step
     height_filter.set_reference(GROUND_HPA, height_m=0.0)
     assert height_filter.reference_hpa == GROUND_HPA
     for k in range(250):  # held 1 m above the take-off point for 5 s
@@ -197,7 +216,7 @@ def test_set_reference_takes_the_pressure_as_the_given_height() -> None:
 
 
 def test_first_pressure_becomes_the_reference_until_one_is_set() -> None:
-    height_filter = BaroHeightFilter()
+    height_filter = BaroHeightFilter(NO_STEP_TEST)  # the height jumps by 0.5 m: no step
     first_hpa = float(pressure_hpa(GROUND_MSL_M + 12.0))  # switched on on a 12 m hill
     assert height_filter.update_pressure(START_US, first_hpa)
     assert height_filter.reference_hpa == first_hpa
@@ -247,5 +266,6 @@ def test_bad_pressure_raises(pressure: float) -> None:
     ("name", "value"), [("baro_noise_m", 0.0), ("accel_bias_random_walk_mps2_per_rts", -1.0)]
 )
 def test_bad_parameters_raise_naming_them(name: str, value: float) -> None:
+    changes: dict[str, Any] = {name: value}
     with pytest.raises(ValueError, match=name):
-        replace(BaroHeightParams(), **{name: value})
+        replace(BaroHeightParams(), **changes)

@@ -370,6 +370,20 @@ class Ahrs:
         self._mag_gate.reset()
         self._initialised = True
 
+    def sensor_changed(self) -> None:
+        """Another IMU feeds the filter from now on (the one flown on failed): the attitude is kept,
+        but the gyro bias learnt was the old sensor's, which says nothing of the new one's; it starts
+        again at zero with the initial uncertainty, uncorrelated with the attitude, and the gates
+        forget the old sensor's rejections."""
+        P = self._P.copy()
+        P[3:6, :] = 0.0
+        P[:, 3:6] = 0.0
+        P[3:6, 3:6] = np.eye(3) * self.params.initial_gyro_bias_sigma_radps**2
+        self._P = P
+        self._bias_radps = np.zeros(3)
+        self._accel_gate.reset()
+        self._mag_gate.reset()
+
     # ---------------------------------------------------------------------------------------- update
 
     def update(

@@ -18,6 +18,16 @@ normalised innovation squared exceeds ``baro_nis_gate`` (chi-square, 1 dof) is r
 off. So that a real, lasting step (the filter being wrong) is not locked out, once every sample has
 been rejected for ``baro_reject_timeout_s`` the height variance is raised by the squared innovation and
 the sample is used (``outliers_forced``).
+
+A barometer that steps (a door opening, sun on the sensor, a gust held on the port) shows as a run of
+rejected samples that all read off by about the same height, on the same side: after
+``step_samples`` of them in a row, each off by at least ``step_min_m``, the filter takes the run's
+median as the step and re-references the barometer by it (``steps_detected``, ``last_step_m``): the
+height goes on from the accelerometers' prediction, and the barometer, shifted, is used again at
+once. It is judged against the inertial prediction only, which is what a gate can judge against: a
+step smaller than the gate (about 0.4 m in a hover, where the innovation's std is 0.12 m) is taken
+as height and followed; a filter gone wrong faster than ``step_min_m`` in 0.1 s would be taken for a
+step (the accelerometers do not let the height filter run off so fast).
 """
 
 from __future__ import annotations
@@ -64,6 +74,16 @@ class BaroHeightParams:
         max_pressure_lag_s: a pressure sample older than the filter's time by more than this [s] is
             discarded (counted in ``stale_samples``); a smaller lag is handled exactly in the
             measurement model. 0.1 s, five samples at 50 Hz.
+        step_samples: rejected samples in a row, off to the same side, that make a step: 5 (0.1 s).
+            Ten times the gate's false-rejection rate of 0.1 % makes a chance of 1e-15 that noise does.
+        step_min_m: the smallest innovation [m] a step's samples have: 0.5 m, five per-sample noise
+            stds, above the gate's own bound in a hover.
+        no_accel_noise_density_mps2_per_rthz: the acceleration noise once no accelerometer is left
+            [m/s^2/sqrt(Hz)], when the prediction is the thrust's acceleration, level: 0.3, for the
+            thrust's lag, the unknown tilt and the wind's vertical push. With no prediction at all
+            (zero acceleration) the filter would be the barometer's alone, too slow for the land
+            detector (a climb rate of 0.1 m/s std takes 0.6 s to follow the start of a descent, and
+            meanwhile a vehicle asked down that does not seem to move is taken as landed).
     """
 
     baro_noise_m: float = 0.1
@@ -75,8 +95,13 @@ class BaroHeightParams:
     baro_nis_gate: float = 10.83
     baro_reject_timeout_s: float = 1.0
     max_pressure_lag_s: float = 0.1
+    step_samples: int = 5
+    step_min_m: float = 0.5
+    no_accel_noise_density_mps2_per_rthz: float = 0.3
 
     def __post_init__(self) -> None:
+        if self.step_samples < 2:
+            raise ValueError(f"step_samples must be at least 2, got {self.step_samples}")
         for name in (
             "baro_noise_m",
             "initial_height_sigma_m",
@@ -84,6 +109,8 @@ class BaroHeightParams:
             "initial_accel_bias_sigma_mps2",
             "baro_nis_gate",
             "baro_reject_timeout_s",
+            "step_min_m",
+            "no_accel_noise_density_mps2_per_rthz",
         ):
             value = getattr(self, name)
             if not (value > 0.0 and math.isfinite(value)):
@@ -128,6 +155,12 @@ class BaroHeightFilter:
         self.outliers_rejected = 0
         self.outliers_forced = 0
         self.stale_samples = 0
+        self.steps_detected = 0
+        self.last_step_m = math.nan
+        self._step_run: list[float] = []
+        self._q_accel = p.accel_noise_density_mps2_per_rthz**2
+        #: The accelerometers are gone (:meth:`accelerometer_lost`): a barometer-only filter.
+        self.without_accelerometer = False
 
     def set_reference(self, pressure_hpa: float, height_m: float = 0.0) -> None:
         """Take ``pressure_hpa`` as the pressure at height ``height_m`` [m] above the take-off point
@@ -207,7 +240,9 @@ class BaroHeightFilter:
         if verdict is GateVerdict.REJECT:
             self.last_update = UpdateInfo.of_scalar(time_us, self._x, self._P, y, S, nis)
             self.outliers_rejected += 1
+            self._watch_for_step(y)
             return False
+        self._step_run.clear()
         if verdict is GateVerdict.FORCE:
             # Rejected for too long: the height estimate is more likely wrong than the barometer.
             self._P = self._P.copy()
@@ -231,6 +266,38 @@ class BaroHeightFilter:
         self.updates += 1
         return True
 
+    def accelerometer_lost(self) -> None:
+        """No accelerometer is left: the caller predicts with a model's acceleration instead (the
+        thrust's, level), whose error is larger than the accelerometer's and its bias unknown: the
+        acceleration noise becomes ``no_accel_noise_density_mps2_per_rthz`` and the bias starts again
+        at zero with its initial std, uncorrelated."""
+        self.without_accelerometer = True
+        x, P = self._x.copy(), self._P.copy()
+        x[2] = 0.0
+        P[2, :] = 0.0
+        P[:, 2] = 0.0
+        P[2, 2] = self.params.initial_accel_bias_sigma_mps2**2
+        self._x, self._P = x, P
+        self._q_accel = self.params.no_accel_noise_density_mps2_per_rthz**2
+
+    def _watch_for_step(self, innovation_m: float) -> None:
+        """Count a rejected sample towards a step; re-reference the barometer when the run is long
+        enough (module docstring)."""
+        run = self._step_run
+        if abs(innovation_m) < self.params.step_min_m or (run and (run[0] > 0) != (innovation_m > 0)):
+            run.clear()
+            if abs(innovation_m) < self.params.step_min_m:
+                return
+        run.append(innovation_m)
+        if len(run) < self.params.step_samples:
+            return
+        step_m = float(np.median(run))
+        run.clear()
+        self._reference_height_m -= step_m
+        self._gate.reset()
+        self.steps_detected += 1
+        self.last_step_m = step_m
+
     def _propagate(self, dt_s: float, accel_up_mps2: float) -> None:
         # On floats (update_pressure says why), with F = [[1, dt, -dt^2/2], [0, 1, -dt], [0, 0, 1]]
         # and B = (dt^2 / 2, dt, 0): x = F x + B a, P = F P F^T + Q, symmetrised.
@@ -247,7 +314,7 @@ class BaroHeightFilter:
             )
         )
         # Continuous white acceleration noise integrated over the step, and the bias random walk.
-        q_accel = p.accel_noise_density_mps2_per_rthz**2
+        q_accel = self._q_accel
         q00, q01, q11 = q_accel * (dt_s**3 / 3.0), q_accel * (dt_s**2 / 2.0), q_accel * dt_s
         q22 = p.accel_bias_random_walk_mps2_per_rts**2 * dt_s
         # M = F P (its rows), then F P F^T = M F^T (its columns are M's rows against F's rows).

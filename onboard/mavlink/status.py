@@ -3,7 +3,9 @@
 =============================  ====================================  ==================================
 bit                            present                               healthy
 =============================  ====================================  ==================================
-3D_GYRO, 3D_ACCEL, 3D_MAG      always (the IMU)                      an IMU sample within 0.1 s, AHRS up
+3D_GYRO, 3D_ACCEL, 3D_MAG      always (IMU 0, the primary)           its sample within 0.1 s, not failed
+                                                                     (onboard.health), AHRS up
+3D_GYRO2, 3D_ACCEL2, 3D_MAG2   once IMU 1 has sent a sample          the same for IMU 1
 ABSOLUTE_PRESSURE              always (the barometer)                a sample within 0.1 s, a height
 OPTICAL_FLOW                   with the vision estimator             a flow field within 0.5 s and
                                                                      the estimator using the flow
@@ -35,6 +37,9 @@ _S = mavlink
 IMU_BITS = (
     _S.MAV_SYS_STATUS_SENSOR_3D_GYRO | _S.MAV_SYS_STATUS_SENSOR_3D_ACCEL | _S.MAV_SYS_STATUS_SENSOR_3D_MAG
 )
+IMU2_BITS = (
+    _S.MAV_SYS_STATUS_SENSOR_3D_GYRO2 | _S.MAV_SYS_STATUS_SENSOR_3D_ACCEL2 | _S.MAV_SYS_STATUS_SENSOR_3D_MAG2
+)
 ATTITUDE_CONTROL_BITS = (
     _S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
     | _S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
@@ -53,7 +58,10 @@ class SensorHealth:
     """What SYS_STATUS reports, as the node sees it at one instant.
 
     Attributes:
-        imu_ok: an IMU sample arrived recently and the AHRS has initialised.
+        imu_ok: IMU 0 (the primary) sent a sample recently, has not failed, and the AHRS has
+            initialised.
+        imu2_present: IMU 1 has sent a sample.
+        imu2_ok: IMU 1 sent a sample recently and has not failed.
         baro_ok: a barometer sample arrived recently and the height filter has a height.
         ahrs_ok: the AHRS has initialised.
         vision: the estimator is the vision estimator (optic flow and vision position are present).
@@ -79,6 +87,8 @@ class SensorHealth:
     armable: bool
     uplink_drop_rate: float = 0.0
     uplink_errors: int = 0
+    imu2_present: bool = False
+    imu2_ok: bool = False
 
 
 def _bits(*pairs: tuple[int, bool]) -> int:
@@ -99,11 +109,13 @@ def sys_status(health: SensorHealth) -> mavlink.MAVLink_sys_status_message:
         else _S.MAV_SYS_STATUS_SENSOR_EXTERNAL_GROUND_TRUTH
     )
     flow_bit = _S.MAV_SYS_STATUS_SENSOR_OPTICAL_FLOW if h.vision else 0
+    imu2_bits = IMU2_BITS if h.imu2_present else 0
     translation_bits = (
         _S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | _S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
     )
     present = (
         IMU_BITS
+        | imu2_bits
         | _S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
         | flow_bit
         | estimator_bit
@@ -115,6 +127,7 @@ def sys_status(health: SensorHealth) -> mavlink.MAVLink_sys_status_message:
     )
     enabled = (
         IMU_BITS
+        | imu2_bits
         | _S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
         | flow_bit
         | estimator_bit
@@ -128,6 +141,7 @@ def sys_status(health: SensorHealth) -> mavlink.MAVLink_sys_status_message:
     )
     healthy = _bits(
         (IMU_BITS, h.imu_ok),
+        (imu2_bits, h.imu2_ok),
         (_S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE, h.baro_ok),
         (flow_bit, h.flow_ok),
         (estimator_bit, h.estimate_ok),

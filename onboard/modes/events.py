@@ -50,6 +50,10 @@ class ModeEventKind(enum.Enum):
     LINK_LOST = "link lost for {timeout_s:.1f} s"
     #: EMERGENCY_LAND, the failsafe: the state estimate unusable for ``timeout_s``.
     ESTIMATE_LOST = "state estimate unusable for {timeout_s:.1f} s"
+    #: LAND, the failsafe: an IMU failed; the vehicle lands on the one left (no redundancy any more).
+    IMU_REDUNDANCY_LOST = "IMU redundancy lost"
+    #: EMERGENCY_LAND, the failsafe: every IMU failed; the descent is flown without attitude sensing.
+    IMUS_LOST = "no IMU left: level descent on baro"
     #: The uplink is back during a link-loss emergency landing, which goes on until a command.
     LINK_RESTORED = "link restored: continuing emergency landing until commanded"
     #: Blind flight started: level on the barometer, an emergency landing after ``timeout_s``.

@@ -10,7 +10,8 @@ automatic transitions and the references of the active mode, and says what the c
     HOVER <--SetVelocity / SetPosition / Hover--> VELOCITY, POSITION
     any airborne mode --Land--> LAND --touchdown--> DISARMED
     any airborne mode --SetMode(MANUAL)--> MANUAL --SetMode(HOVER) or an autonomous command--> ...
-    any airborne mode --EmergencyLand, link lost 5 s, estimate lost 5 s--> EMERGENCY_LAND
+    any airborne mode --EmergencyLand, link lost 5 s, estimate lost 5 s, no IMU left--> EMERGENCY_LAND
+    any airborne mode but the landings --an IMU failed--> LAND
     EMERGENCY_LAND --touchdown--> DISARMED
     IDLE --Disarm or 10 s without take-off--> DISARMED;   any mode --Disarm(force)--> DISARMED (kill)
 
@@ -25,6 +26,11 @@ LAND keeps descending), the mode and its references kept, so that the mode resum
 estimate returns. Only when the estimate stays unusable for ``estimator_loss_timeout_s`` (5 s, the same
 grace as the link's: a radio outage the link-loss failsafe rides through does not land the vehicle
 through the flow it carried) does EMERGENCY_LAND follow; LAND simply goes on down.
+
+An IMU failure (:mod:`onboard.health`) lands the vehicle: while an IMU is left, the node flies on it
+and the mode machine enters LAND (on the estimate, position held), as one more failure would leave
+nothing to fly on; when none is left, EMERGENCY_LAND, which the node then flies without attitude
+sensing. Each new failure acts once; the operator may take over again with a command.
 """
 
 from __future__ import annotations
@@ -207,6 +213,8 @@ class VehicleInputs:
         baro_climb_rate_mps: climb rate from the barometer-inertial filter, up positive [m/s].
         landed: the land detector's verdict.
         uplink_age_s: seconds since the last valid uplink message (the link monitor); inf before any.
+        imu_failures: IMUs failed since the start (:class:`onboard.health.imu_selector.ImuSelector`).
+        imu_left: an IMU is left to fly on.
     """
 
     now_us: int
@@ -215,6 +223,8 @@ class VehicleInputs:
     baro_climb_rate_mps: float
     landed: bool
     uplink_age_s: float
+    imu_failures: int = 0
+    imu_left: bool = True
 
 
 @dataclass
@@ -285,6 +295,7 @@ class ModeMachine:
         self._blind = False
         self._blind_height_m = 0.0
         self._link_failsafe_active = False
+        self._imu_failures_seen = 0
         # References of the active mode (which of them are used depends on the mode).
         self._hold_position_ne: np.ndarray | None = None
         # The latest setpoint of _translation, with what it was made from (the position by identity:
@@ -503,6 +514,8 @@ class ModeMachine:
                 timeout_s=p.estimator_loss_timeout_s,
             )
 
+        self._imu_failsafe(inputs)
+
         if (
             self.mode == FlightMode.IDLE
             and us_to_seconds(inputs.now_us - self._mode_entered_us) >= p.idle_disarm_timeout_s
@@ -526,6 +539,20 @@ class ModeMachine:
         self._pending_events = []
         self._pending_reset = False
         return output
+
+    def _imu_failsafe(self, inputs: VehicleInputs) -> None:
+        """Land on a new IMU failure in the air: LAND while an IMU is left, EMERGENCY_LAND when none is."""
+        if inputs.imu_failures <= self._imu_failures_seen:
+            return
+        self._imu_failures_seen = inputs.imu_failures
+        if not self.mode.airborne:
+            return
+        if not inputs.imu_left:
+            if self.mode != FlightMode.EMERGENCY_LAND:
+                self._enter(FlightMode.EMERGENCY_LAND, inputs, ModeEventKind.IMUS_LOST)
+        elif self.mode not in (FlightMode.LAND, FlightMode.EMERGENCY_LAND):
+            self._hold_position_ne = self._position_to_hold(inputs.estimate)
+            self._enter(FlightMode.LAND, inputs, ModeEventKind.IMU_REDUNDANCY_LOST)
 
     def _update_blind(self, inputs: VehicleInputs) -> None:
         """Start or end blind flight on the estimate's loss and return, saying so."""
