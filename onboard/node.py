@@ -480,8 +480,8 @@ class OnboardNode:
         With no IMU left the attitude is unknown: the AHRS's froze at the last sample used. The
         controller is then told the vehicle is level and still, so it holds the torques at zero
         (the airframe keeps whatever attitude it had, with nothing to correct a disturbance) and
-        flies the descent on the barometer's climb rate; the accelerometers' input to the height
-        filter is the last one's (held)."""
+        flies the descent on the barometer's climb rate, whose filter predicts with the thrust's
+        acceleration instead of the accelerometers' (:meth:`_predict_height_on_thrust`)."""
         if not self.imus.any_left:
             estimate = replace(estimate, R_WB=np.eye(3), rates_frd_radps=np.zeros(3))
         return replace(

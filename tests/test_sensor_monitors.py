@@ -171,7 +171,10 @@ def test_the_selector_says_when_no_imu_is_left() -> None:
     stream = imu_stream(2.0)
     for t, a, g in stream[:50]:
         feed(selector, t, a, g, 0.0)
-    selector.check_gaps(stream[49][0] + 100_001)
+    # Both silent at once: ridden through for 0.5 s (a stalled process as likely as two failed sensors).
+    selector.check_gaps(stream[49][0] + 500_000)
+    assert selector.take_events() == [] and selector.active == 0
+    selector.check_gaps(stream[49][0] + 500_001)
     events = selector.take_events()
     assert [e.kind for e in events] == [ImuEventKind.SWITCHED, ImuEventKind.ALL_FAILED]
     assert not events[0].aligned  # 1 s of pairs: too few to trust the offset

@@ -17,18 +17,20 @@ once is not trusted again in the flight) on:
   more often than all six: 0.2^9 = 5e-7 a sample and axis for a real part; a sample at full scale is
   never used;
 - **spikes**: a jump from the last sample used that no rigid body of this vehicle makes in one sample
-  period is a spike, and the sample is not used; ``max_spikes`` of them in a row (the "jump" lasting,
-  so the reference is more likely wrong than the sensor... or the sensor broken for good) fail the
-  sensor. The limits: ``max_accel_jump_mps2`` = 20 m/s^2, the whole thrust range of the vehicle (0 to
-  2 m g, 19.5 m/s^2; its rotors' 25 ms lag lets about half of it through in 20 ms); and
-  ``max_gyro_jump_radps`` = 5 rad/s, where full differential thrust (about 150 rad/s^2 on the roll
-  and pitch axes) gives 3 rad/s in 20 ms. A smaller spike passes: the AHRS's accelerometer gate
-  rejects tilt errors beyond its chi-square bound, and a gyro spike of under 5 rad/s for one sample
-  turns the attitude by under 0.1 rad, which the accelerometer corrects over the next seconds;
+  period is a spike, and the sample is not used; ``max_spikes`` of them in a row fail the sensor
+  (readings that keep jumping are a broken sensor, not a glitch). The limits:
+  ``max_accel_jump_mps2`` = 20 m/s^2: the rotors' full thrust is 2.85 m g (28 m/s^2 of specific
+  force), and their 25 ms lag lets 55 % of a step from none to all of it through in 20 ms, 15 m/s^2;
+  ``max_gyro_jump_radps`` = 5 rad/s: one rotor at full thrust and its opposite stopped turn the
+  vehicle at 150 rad/s^2 on the roll and pitch axes, 3 rad/s in 20 ms even without the rotors' lag.
+  A smaller spike passes: the AHRS's accelerometer gate rejects tilt errors beyond its chi-square
+  bound, and a gyro spike of under 5 rad/s for one sample turns the attitude by under 0.1 rad, which
+  the accelerometer corrects over the next seconds;
 - **dropout**: no sample for longer than ``max_gap_s`` (0.1 s: five samples at 50 Hz, the rate at which
-  SYS_STATUS already calls the IMU stale) on the clock the samples are stamped with
-  (:meth:`ImuMonitor.check_gap`). A shorter gap rides through: the AHRS propagates across it
-  (:class:`onboard.estimation.ahrs.AhrsParams` ``max_gap_s``) and the controller holds its output;
+  SYS_STATUS already calls the IMU stale) on the clock the samples are stamped with, seen at another
+  IMU's sample (:meth:`ImuMonitor.check_gap`); when every IMU is silent, ``all_silent_gap_s``. A
+  shorter gap rides through: the AHRS propagates across it (:class:`onboard.estimation.ahrs.AhrsParams`
+  ``max_gap_s``) and the controller holds its output;
   one longer than ``report_gap_s`` (0.05 s, two samples missed) is counted and its length kept
   (``gaps``, ``last_gap_s``) for the ground to be told.
 """
@@ -81,7 +83,11 @@ class ImuMonitorParams:
             vehicle makes [m/s^2].
         max_gyro_jump_radps: the largest rate change between samples [rad/s].
         max_spikes: consecutive spikes that fail the sensor.
-        max_gap_s: the longest silence that rides through [s].
+        max_gap_s: the longest silence that rides through [s], while another IMU speaks.
+        all_silent_gap_s: the longest silence that rides through when every IMU is silent [s]: 0.5 s,
+            the AHRS's own ``max_gap_s``. All at once, the cause is as likely the wiring or a stalled
+            process (a real-time simulator under load misses its deadlines by tens of milliseconds)
+            as every sensor failing together, and a false alarm would leave nothing to fly on.
         report_gap_s: a silence longer than this is counted and reported [s].
     """
 
@@ -94,6 +100,7 @@ class ImuMonitorParams:
     max_spikes: int = 3
     max_gap_s: float = 0.1
     report_gap_s: float = 0.05
+    all_silent_gap_s: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("freeze_samples", "flatline_samples", "max_spikes"):
@@ -106,6 +113,7 @@ class ImuMonitorParams:
             "max_gyro_jump_radps",
             "max_gap_s",
             "report_gap_s",
+            "all_silent_gap_s",
         ):
             value = getattr(self, name)
             if not value > 0.0:
@@ -138,39 +146,58 @@ class ImuMonitor:
         self._axis_runs = [1, 1, 1]
         self._range_run = 0
         self._spike_run = 0
+        self._max_gap_us = seconds_to_us(self.params.max_gap_s)
+        self._report_gap_us = seconds_to_us(self.params.report_gap_s)
 
     @property
     def healthy(self) -> bool:
         return self.failure is None
 
     def check(self, time_us: int, accel_B_mps2: Triad, gyro_B_radps: Triad) -> SampleVerdict:
-        """The verdict on the sample at ``time_us`` (accelerometers [m/s^2], gyros [rad/s], body FRD)."""
+        """The verdict on the sample at ``time_us`` (accelerometers [m/s^2], gyros [rad/s], body FRD).
+
+        Written out on floats: it runs for every sample of every IMU, and Python's generators and
+        loops over three axes cost several times the arithmetic."""
         if self.failure is not None:
             return SampleVerdict.FAILED
-        self.check_gap(time_us)
-        gap_s = self.silence_s(time_us)
-        if gap_s > self.params.report_gap_s and self.failure is None:
-            self.gaps += 1
-            self.last_gap_s = gap_s
-        self._last_time_us = time_us
-        if self.failure is not None:  # a silence just ended: too late, the sensor failed meanwhile
-            return SampleVerdict.FAILED
         p = self.params
-        values = (*accel_B_mps2, *gyro_B_radps)
-        previous, self._previous = self._previous, values
+        last_us = self._last_time_us
+        self._last_time_us = time_us
+        if last_us is not None:
+            gap_us = time_us - last_us
+            if gap_us > self._max_gap_us:
+                return self._fail(ImuFailure.SILENT, time_us)  # a silence just ended: too late
+            if gap_us > self._report_gap_us:
+                self.gaps += 1
+                self.last_gap_s = gap_us / 1e6
+        ax, ay, az = accel_B_mps2
+        gx, gy, gz = gyro_B_radps
+        previous = self._previous
+        self._previous = (ax, ay, az, gx, gy, gz)
         if previous is not None:
-            self._identical_run = self._identical_run + 1 if values == previous else 1
-            for axis in range(3):
-                same = values[axis] == previous[axis]
-                self._axis_runs[axis] = self._axis_runs[axis] + 1 if same else 1
-        if self._identical_run >= p.freeze_samples:
-            return self._fail(ImuFailure.FROZEN, time_us)
-        if max(self._axis_runs) >= p.flatline_samples:
-            return self._fail(ImuFailure.SATURATED, time_us)
-        if self._identical_run > 1:
-            self.repeats += 1
-            return SampleVerdict.REPEATED
-        if _beyond(accel_B_mps2, p.accel_full_scale_mps2) or _beyond(gyro_B_radps, p.gyro_full_scale_radps):
+            px, py, pz, qx, qy, qz = previous
+            runs = self._axis_runs
+            runs[0] = runs[0] + 1 if ax == px else 1
+            runs[1] = runs[1] + 1 if ay == py else 1
+            runs[2] = runs[2] + 1 if az == pz else 1
+            identical = ax == px and ay == py and az == pz and gx == qx and gy == qy and gz == qz
+            self._identical_run = self._identical_run + 1 if identical else 1
+            if self._identical_run >= p.freeze_samples:
+                return self._fail(ImuFailure.FROZEN, time_us)
+            if max(runs) >= p.flatline_samples:
+                return self._fail(ImuFailure.SATURATED, time_us)
+            if identical:
+                self.repeats += 1
+                return SampleVerdict.REPEATED
+        a_full, g_full = p.accel_full_scale_mps2, p.gyro_full_scale_radps
+        if (
+            abs(ax) >= a_full
+            or abs(ay) >= a_full
+            or abs(az) >= a_full
+            or abs(gx) >= g_full
+            or abs(gy) >= g_full
+            or abs(gz) >= g_full
+        ):
             self._range_run += 1
             self.at_range += 1
             if self._range_run >= p.flatline_samples:
@@ -178,25 +205,28 @@ class ImuMonitor:
             return SampleVerdict.AT_RANGE
         self._range_run = 0
         used = self._used
-        if used is not None and (
-            _jump(values[:3], used[:3]) > p.max_accel_jump_mps2
-            or _jump(values[3:], used[3:]) > p.max_gyro_jump_radps
-        ):
-            self._spike_run += 1
-            self.spikes += 1
-            if self._spike_run >= p.max_spikes:
-                return self._fail(ImuFailure.SPIKING, time_us)
-            return SampleVerdict.SPIKE
+        if used is not None:
+            ux, uy, uz, vx, vy, vz = used
+            a_jump = max(abs(ax - ux), abs(ay - uy), abs(az - uz))
+            g_jump = max(abs(gx - vx), abs(gy - vy), abs(gz - vz))
+            if a_jump > p.max_accel_jump_mps2 or g_jump > p.max_gyro_jump_radps:
+                self._spike_run += 1
+                self.spikes += 1
+                if self._spike_run >= p.max_spikes:
+                    return self._fail(ImuFailure.SPIKING, time_us)
+                return SampleVerdict.SPIKE
         self._spike_run = 0
-        self._used = values
+        self._used = self._previous
         return SampleVerdict.USE
 
-    def check_gap(self, now_us: int) -> bool:
+    def check_gap(self, now_us: int, max_gap_s: float | None = None) -> bool:
         """Whether the sensor has been silent too long at ``now_us`` (the samples' clock); a silence
-        beyond ``max_gap_s`` fails it. False before its first sample (nothing to miss yet)."""
+        beyond ``max_gap_s`` (the parameters' when None) fails it. False before its first sample
+        (nothing to miss yet)."""
         if self.failure is not None:
             return self.failure is ImuFailure.SILENT
-        if self._last_time_us is None or now_us - self._last_time_us <= seconds_to_us(self.params.max_gap_s):
+        limit_us = self._max_gap_us if max_gap_s is None else seconds_to_us(max_gap_s)
+        if self._last_time_us is None or now_us - self._last_time_us <= limit_us:
             return False
         self._fail(ImuFailure.SILENT, now_us)
         return True
@@ -209,12 +239,3 @@ class ImuMonitor:
         self.failure = failure
         self.failed_us = time_us
         return SampleVerdict.FAILED
-
-
-def _beyond(reading: Triad, full_scale: float) -> bool:
-    return any(abs(value) >= full_scale for value in reading)
-
-
-def _jump(values: tuple[float, ...], reference: tuple[float, ...]) -> float:
-    """The largest change of one axis [the readings' unit]."""
-    return max(abs(a - b) for a, b in zip(values, reference, strict=True))

@@ -161,10 +161,11 @@ class ImuSelector:
         return monitor is not None and monitor.healthy and monitor.silence_s(now_us) <= stale_s
 
     def check_gaps(self, now_us: int) -> None:
-        """Check every IMU's silence at ``now_us`` (the samples' clock): when no sample arrives at all,
-        only this finds it."""
+        """Check every IMU's silence at ``now_us`` (the samples' clock, read off the caller's own):
+        when no sample arrives at all, only this finds it, after ``all_silent_gap_s`` (a single silent
+        IMU is found sooner, by another's samples)."""
         for sensor, monitor in self.monitors.items():
-            if monitor.healthy and monitor.check_gap(now_us):
+            if monitor.healthy and monitor.check_gap(now_us, self.params.all_silent_gap_s):
                 self._failed(sensor, now_us)
 
     def take_events(self) -> list[ImuHealthEvent]:
