@@ -5,9 +5,9 @@
 Each case is the shipped hover (take-off to 1.5 m, hover on vision in light turbulence) cut to
 :data:`FLIGHT_S`, with one fault injected at :data:`INJECT_S` and a landing commanded at
 :data:`LAND_S`. The outcome is judged against the simulator's truth (:mod:`ofnav.report.fault_outcome`):
-the first STATUSTEXT that names the fault, the modes the vehicle went through, the height kept while it
-flew on, the tilt, and the touchdown. Prints a table and writes ``out/bench/faults.json``; exits 1 when
-a case is unsafe or its fault goes unsaid.
+the first STATUSTEXT that names the fault (and the ground's first camera notice), the modes the
+vehicle went through, the height kept while it flew on, the tilt, and the touchdown. Prints a table
+and writes ``out/bench/faults.json``; exits 1 when a case is unsafe or its fault goes unsaid.
 """
 
 from __future__ import annotations
@@ -41,31 +41,38 @@ class FaultCase:
 
 
 def _case(
-    name: str, kind: str, says: str, duration_s: float | None = None, magnitude: float | None = None
+    name: str,
+    kind: str,
+    says: str,
+    duration_s: float | None = None,
+    magnitude: float | None = None,
+    sensor: int | None = None,
 ) -> FaultCase:
-    return FaultCase(name, Fault(INJECT_S, kind, duration_s=duration_s, magnitude=magnitude), says)
+    fault = Fault(INJECT_S, kind, duration_s=duration_s, magnitude=magnitude, sensor=sensor)
+    return FaultCase(name, fault, says)
 
 
 CASES: tuple[FaultCase, ...] = (
     _case("radio_cut", "radio_cut", r"link lost"),
-    _case("imu_spike", "imu_spike", r"imu"),
-    _case("imu_saturation", "imu_saturation", r"imu", duration_s=5.0),
-    _case("imu_freeze", "imu_freeze", r"imu", duration_s=5.0),
-    _case("imu_dropout_short", "imu_dropout", r"imu", duration_s=0.06),
-    _case("imu_dropout", "imu_dropout", r"imu", duration_s=5.0),
+    _case("imu_spike", "imu_spike", r"IMU 0"),
+    _case("imu_saturation", "imu_saturation", r"IMU 0", duration_s=5.0),
+    _case("imu_freeze", "imu_freeze", r"IMU 0", duration_s=5.0),
+    _case("imu_dropout_short", "imu_dropout", r"IMU 0", duration_s=0.06),
+    _case("imu_dropout", "imu_dropout", r"IMU 0", duration_s=5.0),
+    _case("imu_backup_freeze", "imu_freeze", r"IMU 1", duration_s=5.0, sensor=1),
     _case("baro_step", "baro_step", r"baro"),
     _case("baro_drift", "baro_drift", r"baro", duration_s=20.0),
     _case("camera_cover", "camera_cover", r"estimate lost"),
-    _case("camera_freeze", "camera_freeze", r"estimate lost|camera", duration_s=3.0),
-    _case("camera_black", "camera_black", r"estimate lost|camera", duration_s=3.0),
-    _case("camera_white", "camera_white", r"estimate lost|camera", duration_s=3.0),
-    _case("camera_duplicate", "camera_duplicate", r"camera|frame", duration_s=5.0),
-    _case("camera_reorder", "camera_reorder", r"camera|frame", duration_s=5.0),
-    _case("camera_corrupt", "camera_corrupt", r"camera|frame|estimate lost", duration_s=3.0),
-    _case("camera_delay", "camera_delay", r"camera|estimate lost|late", duration_s=5.0),
-    _case("cpu_starve_30ms", "cpu_starve", r"control|cpu|late", duration_s=5.0, magnitude=30.0),
-    _case("cpu_starve_100ms", "cpu_starve", r"control|cpu|late", duration_s=5.0, magnitude=100.0),
-    _case("ground_restart_2s", "ground_restart", r"link|estimate", duration_s=2.0),
+    _case("camera_freeze", "camera_freeze", r"estimate lost", duration_s=3.0),
+    _case("camera_black", "camera_black", r"estimate lost", duration_s=3.0),
+    _case("camera_white", "camera_white", r"estimate lost", duration_s=3.0),
+    _case("camera_duplicate", "camera_duplicate", r"estimate lost", duration_s=5.0),
+    _case("camera_reorder", "camera_reorder", r"estimate lost", duration_s=5.0),
+    _case("camera_corrupt", "camera_corrupt", r"estimate lost", duration_s=5.0),
+    _case("camera_delay", "camera_delay", r"estimate lost", duration_s=5.0),
+    _case("cpu_starve_30ms", "cpu_starve", r"control loop", duration_s=5.0, magnitude=30.0),
+    _case("cpu_starve_100ms", "cpu_starve", r"control loop", duration_s=5.0, magnitude=100.0),
+    _case("ground_restart_2s", "ground_restart", r"estimate lost|link", duration_s=2.0),
     _case("ground_restart_10s", "ground_restart", r"link lost", duration_s=10.0),
 )
 
@@ -84,20 +91,48 @@ def fault_scenario(case: FaultCase, seed: int) -> Scenario:
     )
 
 
-def fly(case: FaultCase, seed: int) -> FaultOutcome:
-    result = Flight(fault_scenario(case, seed), None, plots=False).run()
+@dataclass(frozen=True)
+class CaseResult:
+    """A case's outcome, and the ground's first camera notice after the fault (time [s], text)."""
+
+    outcome: FaultOutcome
+    ground_said_s: float | None
+    ground_text: str | None
+
+    @property
+    def said(self) -> bool:
+        return self.outcome.detected_s is not None or self.ground_said_s is not None
+
+
+def fly(case: FaultCase, seed: int) -> CaseResult:
+    flight = Flight(fault_scenario(case, seed), None, plots=False)
+    result = flight.run()
     until = None if case.fault.duration_s is None else INJECT_S + case.fault.duration_s
-    return fault_outcome(result.record, result.metrics, case.fault.kind, INJECT_S, case.says, until_s=until)
+    outcome = fault_outcome(
+        result.record, result.metrics, case.fault.kind, INJECT_S, case.says, until_s=until
+    )
+    notices = [(t / 1e6, text) for t, text in flight.ground.camera_notices if t / 1e6 >= INJECT_S]
+    ground_s, ground_text = notices[0] if notices else (None, None)
+    return CaseResult(outcome, ground_s, ground_text)
 
 
-def _row(case: FaultCase, outcome: FaultOutcome) -> str:
-    delay = "-" if outcome.detection_delay_s is None else f"{outcome.detection_delay_s:.2f}"
+def _after(t_s: float | None) -> str:
+    return "-" if t_s is None else f"{t_s - INJECT_S:.2f}"
+
+
+def _row(case: FaultCase, result: CaseResult) -> str:
+    outcome = result.outcome
+    delay = _after(outcome.detected_s)
+    ground = _after(result.ground_said_s)
     touchdown = "-" if math.isnan(outcome.touchdown_mps) else f"{outcome.touchdown_mps:.2f}"
     modes = " > ".join(outcome.modes_after) or "(kept)"
     verdict = "safe" if outcome.safe else "UNSAFE"
+    said = outcome.text or "-"
+    if result.ground_text is not None:
+        said += f" | ground: {result.ground_text}"
     return (
-        f"{case.name:20} {delay:>8} {outcome.max_height_error_m:8.2f} {outcome.max_tilt_deg:6.1f} "
-        f"{touchdown:>6} {verdict:7} {modes[:48]:48} {outcome.text or '(unsaid)'}"
+        f"{case.name:20} {delay:>7} {ground:>7} {outcome.max_height_error_m:7.2f} "
+        f"{outcome.max_tilt_deg:5.1f} {touchdown:>6} {verdict:7} {modes[:40]:40} {said}"
     )
 
 
@@ -110,25 +145,32 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     cases = [c for c in CASES if not args.only or c.name in args.only]
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        outcomes = list(pool.map(fly, cases, [args.seed] * len(cases)))
+        results = list(pool.map(fly, cases, [args.seed] * len(cases)))
     print(
-        f"{'fault':20} {'said [s]':>8} {'dh [m]':>8} {'tilt':>6} {'td m/s':>6} {'outcome':7} "
-        f"{'modes after the fault':48} text"
+        f"{'fault':20} {'vehicle':>7} {'ground':>7} {'dh [m]':>7} {'tilt':>5} {'td m/s':>6} {'outcome':7} "
+        f"{'modes after the fault':40} what was said"
     )
-    for case, outcome in zip(cases, outcomes, strict=True):
-        print(_row(case, outcome))
+    print(f"{'':20} {'said after [s]':>15}")
+    for case, result in zip(cases, results, strict=True):
+        print(_row(case, result))
     write_json(
         args.out,
         {
             "seed": args.seed,
             "inject_s": INJECT_S,
             "cases": [
-                {"name": c.name, "fault": c.fault.request().to_json(), **dataclasses.asdict(o)}
-                for c, o in zip(cases, outcomes, strict=True)
+                {
+                    "name": c.name,
+                    "fault": c.fault.request().to_json(),
+                    **dataclasses.asdict(r.outcome),
+                    "ground_said_s": r.ground_said_s,
+                    "ground_text": r.ground_text,
+                }
+                for c, r in zip(cases, results, strict=True)
             ],
         },
     )
-    bad = [c.name for c, o in zip(cases, outcomes, strict=True) if not o.safe or o.detected_s is None]
+    bad = [c.name for c, r in zip(cases, results, strict=True) if not r.outcome.safe or not r.said]
     if bad:
         print(f"unsafe or unsaid: {', '.join(bad)}")
     return 1 if bad else 0
