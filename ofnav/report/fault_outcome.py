@@ -38,7 +38,7 @@ class FaultOutcome:
         text: that STATUSTEXT.
         modes_after: the modes entered after the fault, in order.
         max_height_error_m: the largest |truth height - height at injection| while airborne from the
-            injection to ``until_s`` (the fault's end, or the landing's start) [m].
+            injection to ``until_s`` or the start of a landing, whichever comes first [m].
         max_tilt_deg: the largest truth tilt after the injection [deg].
         touchdown_mps: the hardest touchdown after the injection [m/s]; NaN if it did not land.
         landed: it touched down after the injection.
@@ -75,16 +75,16 @@ def fault_outcome(
 
     Args:
         says: a regular expression (case-insensitive) the vehicle's STATUSTEXT about this fault matches.
-        until_s: the end of the window the height is judged over (None: the first mode change to a
-            landing mode after the injection, or the end of the flight).
+        until_s: the end of the window the height is judged over (None: the end of the flight); it
+            ends sooner at the first change to a landing mode after the injection.
     """
     pattern = re.compile(says, re.IGNORECASE)
     said = [(t, text) for t, text in record.status_texts if t >= injected_s and pattern.search(text)]
     detected_s, text = said[0] if said else (None, None)
     modes_after = tuple(change.mode for change in metrics.modes if change.t_s >= injected_s)
-    if until_s is None:
-        landing_starts = [c.t_s for c in metrics.modes if c.t_s >= injected_s and "LAND" in c.mode]
-        until_s = landing_starts[0] if landing_starts else math.inf
+    # A landing, commanded or the failsafe's, leaves the height on purpose: the window ends there.
+    landing_starts = [c.t_s for c in metrics.modes if c.t_s >= injected_s and "LAND" in c.mode]
+    until_s = min(math.inf if until_s is None else until_s, landing_starts[0] if landing_starts else math.inf)
 
     position = record.truth_position
     on_ground = record.truth_on_ground.at(position.t_s).ravel() > 0.5
