@@ -26,7 +26,7 @@ from protocol.runtime.config import SIGNING_KEY_BYTES, write_signing_key
 from protocol.runtime.control import ControlClient, ControlError, gcs_status_key, linkemu_control_key
 from protocol.runtime.link_requests import LinkRequest
 from protocol.runtime.token import create_token, read_token
-from tests.e2e_system import System, local_endpoints, mavlink_endpoints
+from tests.e2e_system import LINK_COUNT, System, local_endpoints, mavlink_endpoints
 from tests.gcs_browser import free_tcp_port
 from tests.udp_ports import free_udp_ports
 
@@ -116,7 +116,7 @@ def test_up_makes_the_token_and_prints_the_panel_s_address_with_it(tmp_path: Pat
     token_file = tmp_path / "access.token"
     env = {
         **os.environ,
-        **local_endpoints(free_udp_ports(8)),
+        **local_endpoints(free_udp_ports(LINK_COUNT)),
         **mavlink_endpoints(free_udp_ports(3)),
         "OFNAV_RADIO_KEY_FILE": str(key),
         "OFNAV_ACCESS_TOKEN_FILE": str(token_file),
