@@ -33,12 +33,16 @@ class SensorFaults:
         self.history: list[tuple[int, Fault]] = []
 
     def inject(self, fault: Fault, now_us: int) -> None:
-        """Start ``fault`` at ``now_us``; ``clear`` ends them all."""
+        """Start ``fault`` at ``now_us``; ``camera_uncover`` ends ``camera_cover``; ``clear`` ends them
+        all."""
         if fault.target is not FaultTarget.SIM:
             raise ValueError(f"{fault.kind.value} is not a simulator fault")
         self.history.append((now_us, fault))
         if fault.kind is FaultKind.CLEAR:
             self._active.clear()
+            return
+        if fault.kind is FaultKind.CAMERA_UNCOVER:
+            self._active.pop(FaultKind.CAMERA_COVER, None)
             return
         end_us = None if fault.duration_s is None else now_us + round(fault.duration_s * 1e6)
         self._active[fault.kind] = ActiveFault(fault, now_us, end_us)
@@ -53,8 +57,6 @@ class SensorFaults:
             return None
         return entry if entry.covers(now_us) else None
 
-    def any_active(self, now_us: int) -> bool:
-        return any(self.active(kind, now_us) is not None for kind in list(self._active))
-
-    def kinds_active(self, now_us: int) -> list[FaultKind]:
-        return [kind for kind in list(self._active) if self.active(kind, now_us) is not None]
+    def all_active(self, now_us: int) -> list[ActiveFault]:
+        """The faults active at ``now_us``, oldest kind first."""
+        return [entry for kind in list(self._active) if (entry := self.active(kind, now_us)) is not None]

@@ -213,19 +213,12 @@ class SimNode:
         #: a receiver read.
         self.images_made = 0
         #: The lens is covered (a fault): the frames are the sensor's dark level and read noise.
-        self.camera_covered = False
-        #: The injected sensor and camera faults (:mod:`sim.faults`).
+        #: The injected sensor and camera faults (:mod:`sim.faults`), the lens cap among them.
         self.faults = SensorFaults()
         self._wiring.subscribe(topics.actuators, self._on_actuators)
 
     def inject_fault(self, fault: Fault, now_us: int) -> None:
         """Break a sensor or the camera at ``now_us`` (a :class:`protocol.faults.Fault` for the sim)."""
-        if fault.kind in (FaultKind.CAMERA_COVER, FaultKind.CAMERA_UNCOVER):
-            self.camera_covered = fault.kind is FaultKind.CAMERA_COVER
-            self.faults.history.append((now_us, fault))
-            return
-        if fault.kind is FaultKind.CLEAR:
-            self.camera_covered = False
         self.faults.inject(fault, now_us)
 
     @property
@@ -415,7 +408,7 @@ class SimNode:
 
     def _uniform_level(self, now_us: int) -> float | None:
         """The level [DN] of a camera that sees no scene now (covered, black, white), or None."""
-        if self.camera_covered:
+        if self.faults.active(FaultKind.CAMERA_COVER, now_us) is not None:
             return COVERED_DARK_DN
         if self.faults.active(FaultKind.CAMERA_BLACK, now_us) is not None:
             return 0.0

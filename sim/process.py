@@ -27,7 +27,6 @@ from dataclasses import replace
 from protocol.faults import (
     ActiveFaultStatus,
     Fault,
-    FaultKind,
     FaultService,
     FaultTarget,
     active_status,
@@ -191,18 +190,10 @@ class SimFaults:
         self.log.event("fault", t_us=now_us, **fault.to_json())
 
     def active(self, now_us: int) -> list[ActiveFaultStatus]:
-        faults = self.node.faults
-        shown = []
-        for kind in faults.kinds_active(now_us):
-            entry = faults.active(kind, now_us)
-            if entry is not None:
-                shown.append(active_status(entry.fault, entry.start_us, entry.end_us, now_us))
-        if self.node.camera_covered:
-            covered = [t for t, f in faults.history if f.kind is FaultKind.CAMERA_COVER]
-            shown.append(
-                active_status(Fault(FaultKind.CAMERA_COVER), covered[-1] if covered else 0, None, now_us)
-            )
-        return shown
+        return [
+            active_status(entry.fault, entry.start_us, entry.end_us, now_us)
+            for entry in self.node.faults.all_active(now_us)
+        ]
 
     def status(self) -> dict[str, object]:
         now = self.node.clock.now_us()

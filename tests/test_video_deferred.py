@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from ground.flow_stage import FlowStage
+from protocol.faults import Fault, FaultKind
 from protocol.runtime.bus import InMemoryBus
 from protocol.runtime.clock import SimClock
 from protocol.topics import Link, Topics
@@ -106,7 +107,8 @@ def sim_frames(video: InMemoryBus | ListBus, clock: SimClock, frames: int) -> tu
         video.tap(lambda _t, _topic, payload: published.append(payload))
     for k in range(frames):
         clock.advance_to(k * 40_000)
-        node.camera_covered = k >= frames - 2  # the last two: the covered camera's frames
+        if k == frames - 2:  # the last two: the covered camera's frames
+            node.inject_fault(Fault(FaultKind.CAMERA_COVER), clock.now_us())
         node._publish_frame(clock.now_us())
     if isinstance(video, ListBus):
         published = video.payloads
