@@ -20,6 +20,7 @@ import pytest
 from protocol.runtime.link_requests import LinkRequest
 from tests.e2e_figures import record
 from tests.e2e_system import System, heartbeat_age_s
+from tests.netns import ip
 
 pytestmark = pytest.mark.e2e
 
@@ -32,12 +33,6 @@ class Namespace:
     radio_vehicle_ip: str
     wiring_host_ip: str
     wiring_vehicle_ip: str
-
-
-def ip(*args: str) -> None:
-    result = subprocess.run(["ip", *args], capture_output=True, text=True, check=False)
-    if result.returncode != 0:
-        raise RuntimeError(f"ip {' '.join(args)}: {result.stderr.strip() or result.returncode}")
 
 
 @pytest.fixture

@@ -21,6 +21,7 @@ from protocol.mavlink import ofnav as mavlink
 from protocol.mavlink.codec import MavlinkCodec
 from protocol.runtime.config import parse_networks
 from protocol.runtime.realtime import Inbox
+from tests.netns import ip
 from tests.test_mavlink_endpoint import vehicle_heartbeat
 
 if os.geteuid() != 0:
@@ -55,12 +56,6 @@ class Namespace:
     host_ip: str
     allowed_ip: str
     other_ip: str
-
-
-def ip(*args: str) -> None:
-    result = subprocess.run(["ip", *args], capture_output=True, text=True, check=False)
-    if result.returncode != 0:
-        raise RuntimeError(f"ip {' '.join(args)}: {result.stderr.strip() or result.returncode}")
 
 
 @pytest.fixture
